@@ -1,0 +1,1 @@
+"""rals_jax: robot ball catching with anticipation (RALS), as vectorised JAX."""

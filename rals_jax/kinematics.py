@@ -1,0 +1,155 @@
+"""Kinematics of the upside-down RRR arm (SPEC §2).
+
+q1 turns about the vertical axis; in the arm's plane the radial reach is
+``r = l2 sin q2 + l3 sin(q2 + q3)`` and the drop below the shoulder is
+``d = l2 cos q2 + l3 cos(q2 + q3)``; ``p = base + (r cos q1, r sin q1, -(l1 + d))``.
+Every function broadcasts over leading axes and defaults to the paper's arm.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from rals_jax.config import RobotParams, paper_robot
+
+
+def _robot(robot: RobotParams | None) -> RobotParams:
+    return paper_robot() if robot is None else robot
+
+
+def forward_kinematics(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
+    """End-effector position.
+
+    Args:
+      q: (..., 3) joint angles, rad.
+      robot: the arm (default: the paper's).
+
+    Returns:
+      (..., 3) position in the world frame, m.
+
+    >>> import numpy as np
+    >>> np.round(np.asarray(forward_kinematics(jnp.deg2rad(jnp.array([0.0, 45.0, 90.0])))), 3)
+    array([0.424, 0.   , 1.6  ], dtype=float32)
+    """
+    robot = _robot(robot)
+    q = jnp.asarray(q)
+    l1, l2, l3 = robot.links[0], robot.links[1], robot.links[2]
+    q1, q2, q23 = q[..., 0], q[..., 1], q[..., 1] + q[..., 2]
+    r = l2 * jnp.sin(q2) + l3 * jnp.sin(q23)
+    d = l2 * jnp.cos(q2) + l3 * jnp.cos(q23)
+    local = jnp.stack([r * jnp.cos(q1), r * jnp.sin(q1), -(l1 + d)], axis=-1)
+    return jnp.asarray(robot.base, local.dtype) + local
+
+
+def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
+    """Analytic Jacobian dp/dq.
+
+    Args:
+      q: (..., 3) joint angles, rad.
+
+    Returns:
+      (..., 3, 3) with J[..., i, j] = d p_i / d q_j, m/rad.
+    """
+    robot = _robot(robot)
+    q = jnp.asarray(q)
+    l2, l3 = robot.links[1], robot.links[2]
+    q1, q2, q23 = q[..., 0], q[..., 1], q[..., 1] + q[..., 2]
+    s23, c23 = jnp.sin(q23), jnp.cos(q23)
+    r = l2 * jnp.sin(q2) + l3 * s23
+    d = l2 * jnp.cos(q2) + l3 * c23
+    c1, s1 = jnp.cos(q1), jnp.sin(q1)
+    zero = jnp.zeros_like(r)
+    # dr/dq2 = d, dd/dq2 = -r; dr/dq3 = l3 c23, dd/dq3 = -l3 s23; p_z = -(l1 + d).
+    col1 = jnp.stack([-r * s1, r * c1, zero], axis=-1)
+    col2 = jnp.stack([d * c1, d * s1, r], axis=-1)
+    col3 = jnp.stack([l3 * c23 * c1, l3 * c23 * s1, l3 * s23], axis=-1)
+    return jnp.stack([col1, col2, col3], axis=-1)
+
+
+def _wrap(a: jnp.ndarray) -> jnp.ndarray:
+    """Angle wrapped to (-pi, pi]."""
+    return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)
+
+
+def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Every analytic IK solution of a point, with a validity mask.
+
+    The elbow branch is q3 > 0 (law of cosines); the two solutions are
+    ``r = +rho, q1 = atan2(y, x)`` and ``r = -rho, q1 = atan2(y, x) +- pi``
+    (wrapped to (-pi, pi]).
+
+    Args:
+      p: (..., 3) target positions, m.
+
+    Returns:
+      q: (..., 2, 3) joint angles, rad (finite even where invalid).
+      valid: (..., 2) bool, the solution exists and lies strictly inside
+        the joint limits.
+    """
+    robot = _robot(robot)
+    p = jnp.asarray(p)
+    l2, l3 = robot.links[1], robot.links[2]
+    rel = p - jnp.asarray(robot.shoulder, p.dtype)
+    rho = jnp.hypot(rel[..., 0], rel[..., 1])
+    d = -rel[..., 2]
+    c3 = (rho**2 + d**2 - l2**2 - l3**2) / (2 * l2 * l3)
+    exists = jnp.abs(c3) <= 1.0
+    q3 = jnp.arccos(jnp.clip(c3, -1.0, 1.0))
+    beta = jnp.arctan2(l3 * jnp.sin(q3), l2 + l3 * jnp.cos(q3))
+    phi = jnp.arctan2(rel[..., 1], rel[..., 0])
+    q1 = jnp.stack([phi, _wrap(phi + jnp.pi)], axis=-1)
+    q2 = jnp.stack([_wrap(jnp.arctan2(rho, d) - beta), _wrap(jnp.arctan2(-rho, d) - beta)], axis=-1)
+    q3s = jnp.broadcast_to(q3[..., None], q2.shape)
+    q = jnp.stack([q1, q2, q3s], axis=-1)
+    lo, hi = jnp.asarray(robot.lower, p.dtype), jnp.asarray(robot.upper, p.dtype)
+    inside = jnp.all((q > lo) & (q < hi), axis=-1)
+    return q, inside & exists[..., None]
+
+
+def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
+    """Whether a point has an IK solution strictly inside the joint limits.
+
+    Same answer as ``inverse_kinematics(p)[1].any(-1)`` but with no
+    trigonometric calls: every angle test is a cosine comparison
+    ``cos(q - mid) > cos(half)`` of the limit interval (mid +- half), with
+    sin/cos of the IK angles built from the law of cosines. This is the inner
+    loop of the catch-point search, so it matters.
+
+    Args:
+      p: (..., 3) positions, m.
+
+    Returns:
+      (...) bool.
+    """
+    robot = _robot(robot)
+    p = jnp.asarray(p)
+    dt = p.dtype
+    l2, l3 = robot.links[1], robot.links[2]
+    lo, hi = jnp.asarray(robot.lower, dt), jnp.asarray(robot.upper, dt)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    cm, sm, ch = jnp.cos(mid), jnp.sin(mid), jnp.cos(half)
+    rel = p - jnp.asarray(robot.shoulder, dt)
+    x, y, d = rel[..., 0], rel[..., 1], -rel[..., 2]
+    rho2 = x * x + y * y
+    big_d2 = rho2 + d * d
+    c3 = (big_d2 - l2 * l2 - l3 * l3) / (2 * l2 * l3)
+    # q3 = arccos(c3) in (lo3, hi3), with 0 <= lo3 < hi3 <= pi (config checks it).
+    ok3 = (c3 < jnp.cos(lo[2])) & (c3 > jnp.cos(hi[2]))
+    s3 = jnp.sqrt(jnp.maximum(1.0 - c3 * c3, 0.0))
+    big_d = jnp.sqrt(jnp.maximum(big_d2, 1e-30))
+    inv_d = 1.0 / big_d
+    cb, sb = (l2 + l3 * c3) * inv_d, l3 * s3 * inv_d
+    rho = jnp.sqrt(rho2)
+    ct, st = d * inv_d, rho * inv_d
+    # Branch +: q2 = theta - beta; branch -: q2 = -theta - beta.
+    c2p, s2p = ct * cb + st * sb, st * cb - ct * sb
+    c2m, s2m = ct * cb - st * sb, -(st * cb + ct * sb)
+    ok2p = c2p * cm[1] + s2p * sm[1] > ch[1]
+    ok2m = c2m * cm[1] + s2m * sm[1] > ch[1]
+    has_rho = rho > 1e-12
+    cphi = jnp.where(has_rho, x / jnp.where(has_rho, rho, 1.0), 1.0)
+    sphi = jnp.where(has_rho, y / jnp.where(has_rho, rho, 1.0), 0.0)
+    cos1 = cphi * cm[0] + sphi * sm[0]
+    ok1p = cos1 > ch[0]
+    ok1m = -cos1 > ch[0]
+    return ok3 & ((ok1p & ok2p) | (ok1m & ok2m))

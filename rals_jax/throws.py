@@ -1,0 +1,98 @@
+"""Throw synthesis: the thrower's hand path before release (SPEC §4).
+
+We have no VICON recording, so the package ships a *demonstration template*
+as data (:data:`TEMPLATE`): an underarm pendulum swing of the hand about a
+virtual shoulder, radius 0.65 m (a human arm), from 25 deg behind the
+vertical to 40 deg in front of it. The swing angle follows
+``phi(tau) = phi_start + (phi_release - phi_start) (alpha tau + (1 - alpha) tau^3)``
+for normalised time tau in [0, 1]: the hand starts almost at rest (alpha =
+0.1), speeds up monotonically (phi'' >= 0), stays below the shoulder, and is
+rising at 40 deg at release. Its release speed is about 5.9 m/s, the middle
+of the launch box's speeds, so the scaling below stays moderate.
+
+A throw for a launch (P_i, v0) is the template rotated about z into the
+vertical plane of v0's horizontal part, scaled about its release point to
+release speed |v0|, translated to end at P_i, plus a per-coordinate
+polynomial ``c(tau) = dv * D * tau^3 (tau - 1)`` (D the throw duration,
+dv = v0 minus the scaled template's release velocity) with
+c = c' = c'' = 0 at the first sample and c(1) = 0, c'(1) = dv at release. The
+hand path therefore ends exactly in the release state; velocities are the
+analytic derivative, not finite differences.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from rals_jax.config import Config, StaticConfig
+
+TEMPLATE = {
+    "radius_m": 0.65,
+    "phi_start_deg": -25.0,
+    "phi_release_deg": 40.0,
+    "alpha": 0.1,
+}
+
+
+def template(static: StaticConfig, dtype=None):
+    """The demonstration template sampled at the T throw instants.
+
+    Returns:
+      (pos (T, 2), vel (T, 2)): hand (u forward, w up) relative to the
+      release point, m, and its velocity, m/s.
+    """
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    n = static.throw_samples
+    dur = (n - 1) * static.dt
+    tau = jnp.linspace(0.0, 1.0, n, dtype=dtype)
+    rad = TEMPLATE["radius_m"]
+    ps, pr = math.radians(TEMPLATE["phi_start_deg"]), math.radians(TEMPLATE["phi_release_deg"])
+    a = TEMPLATE["alpha"]
+    phi = ps + (pr - ps) * (a * tau + (1 - a) * tau**3)
+    dphi = (pr - ps) * (a + 3 * (1 - a) * tau**2) / dur
+    pos = rad * jnp.stack([jnp.sin(phi) - math.sin(pr), -jnp.cos(phi) + math.cos(pr)], -1)
+    vel = rad * dphi[:, None] * jnp.stack([jnp.cos(phi), jnp.sin(phi)], -1)
+    return pos, vel
+
+
+def synthesize_throw(p0: jnp.ndarray, v0: jnp.ndarray, static: StaticConfig) -> jnp.ndarray:
+    """One hand path ending exactly in the release state.
+
+    Args:
+      p0: (3,) release position, m.
+      v0: (3,) release velocity, m/s.
+      static: sizes (T, dt).
+
+    Returns:
+      (T, 6): rows at t = (a - T + 1) dt, columns position xyz (m) then
+      velocity xyz (m/s); the last row is (p0, v0).
+    """
+    pos_t, vel_t = template(static, p0.dtype)
+    n = static.throw_samples
+    dur = (n - 1) * static.dt
+    tau = jnp.linspace(0.0, 1.0, n, dtype=p0.dtype)[:, None]
+    psi = jnp.arctan2(v0[1], v0[0])
+    h = jnp.stack([jnp.cos(psi), jnp.sin(psi), jnp.zeros_like(psi)])
+    up = jnp.array([0.0, 0.0, 1.0], p0.dtype)
+    speed_t = jnp.linalg.norm(vel_t[-1])
+    k = jnp.linalg.norm(v0) / speed_t
+    pos = p0 + k * (pos_t[:, :1] * h + pos_t[:, 1:] * up)
+    vel = k * (vel_t[:, :1] * h + vel_t[:, 1:] * up)
+    dv = v0 - vel[-1]
+    pos = pos + dv * dur * tau**3 * (tau - 1.0)
+    vel = vel + dv * (4 * tau**3 - 3 * tau**2)
+    # Exact release state (the formulas give it up to rounding).
+    pos = pos.at[-1].set(p0)
+    vel = vel.at[-1].set(v0)
+    return jnp.concatenate([pos, vel], axis=-1)
+
+
+def synthesize_throws(p0: jnp.ndarray, v0: jnp.ndarray, config: Config) -> jnp.ndarray:
+    """Batched :func:`synthesize_throw`: (n, 3), (n, 3) -> (n, T, 6)."""
+    return _synth_batch(jnp.asarray(p0), jnp.asarray(v0), config.static)
+
+
+_synth_batch = jax.jit(jax.vmap(synthesize_throw, in_axes=(0, 0, None)), static_argnums=2)
