@@ -361,7 +361,7 @@ def noise_sigmas(p0, v0, snr_db):
         sigma_A[c] = _rms(throw[:, c]) * factor
 
     tg = t_ground(p0, v0)
-    # AMBIGUOUS-ish: floor(t_ground / dt) is taken in plain float arithmetic;
+    # AMBIGUOUS: floor(t_ground / dt) is taken in plain float arithmetic;
     # when t_ground is (numerically) a multiple of dt the count can differ by
     # one between implementations.
     n = int(math.floor(tg / dt))
@@ -624,6 +624,8 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples,
             qdot = np.zeros(3)
         else:
             q_next, qdot = controller_step(q, target, vmax, rb)
+        # AMBIGUOUS: "first instant with q-dot != 0" -- we test the commanded
+        # q-dot (after vmax / overshoot scaling, before the joint-limit clip).
         if not started and np.any(qdot != 0.0):
             started = True
             start_time = t_k
