@@ -1,85 +1,133 @@
-"""The saturated Jacobian controller (SPEC §8)."""
+"""The saturated Jacobian controller (SPEC §8).
+
+Written in scalar components (see :func:`rals_jax.kinematics.reach_c` for
+why); :func:`joint_velocity` and :func:`control_step` are the array-level
+views of one episode.
+"""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
+from flax import struct
 
 from rals_jax.config import Params
-from rals_jax.kinematics import jacobian
 
 
-def _det3(a):
-    return (
-        a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
-        - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
-        + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0])
-    )
+@struct.dataclass
+class ArmKin:
+    """Trigonometry of one pose, shared by FK and the Jacobian.
 
-
-def _solve_spd3(a, b):
-    """a^-1 b for a symmetric positive-definite 3x3 (adjugate; no LAPACK call per episode)."""
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
-    c02 = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
-    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
-    c12 = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
-    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    adj = jnp.stack(
-        [jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]), jnp.stack([c02, c12, c22])]
-    )
-    det = jnp.where(jnp.abs(det) > 1e-30, det, 1e-30)
-    return adj @ b / det
-
-
-def joint_velocity(q, target, has_target, params: Params, dt: float):
-    """Joint velocity command toward a target, for one episode.
-
-    e = target - p. If there is no target or |e| < hold_tol: zero. Else
-    ``qd* = J^T (J J^T + lambda^2 I)^-1 e/|e|`` (damped least squares, with
-    lambda^2 = lambda0^2 (1 - (w/w0)^2) when the manipulability w = |det J|
-    is below w0, zero above: the exact inverse away from singularities, never
-    a NaN at one); scaled so the largest joint speed equals vmax (the
-    direction is kept); then shortened so the linear end-effector step
-    |J qd| dt does not pass the target.
-
-    Args:
-      q: (3,) joint angles, rad.
-      target: (3,) target position, m.
-      has_target: () bool.
-      params: traced parameters (vmax rad/s, hold_tol m, robot).
-      dt: control period, s.
-
-    Returns:
-      (3,) joint velocity, rad/s, with max |qd_i| <= vmax.
+    Attributes: s1, c1 (sin/cos q1), s23, c23 (sin/cos(q2+q3)), r (radial
+    reach, m), d (drop below the shoulder, m), ee (end effector components, m).
     """
-    from rals_jax.kinematics import forward_kinematics
 
+    s1: jnp.ndarray
+    c1: jnp.ndarray
+    s23: jnp.ndarray
+    c23: jnp.ndarray
+    r: jnp.ndarray
+    d: jnp.ndarray
+    ee: tuple
+
+
+def arm_kin(q: tuple, robot) -> ArmKin:
+    """Pose trigonometry and end effector of joint angles q (components, rad)."""
+    l1, l2, l3 = robot.links[0], robot.links[1], robot.links[2]
+    s1, c1 = jnp.sin(q[0]), jnp.cos(q[0])
+    s2, c2 = jnp.sin(q[1]), jnp.cos(q[1])
+    q23 = q[1] + q[2]
+    s23, c23 = jnp.sin(q23), jnp.cos(q23)
+    r = l2 * s2 + l3 * s23
+    d = l2 * c2 + l3 * c23
+    b = robot.base
+    ee = (b[0] + r * c1, b[1] + r * s1, b[2] - (l1 + d))
+    return ArmKin(s1=s1, c1=c1, s23=s23, c23=c23, r=r, d=d, ee=ee)
+
+
+def _jac(kin: ArmKin, l3):
+    """Rows of the analytic Jacobian (SPEC §2): J[i][j] = dp_i/dq_j."""
+    return (
+        (-kin.r * kin.s1, kin.d * kin.c1, l3 * kin.c23 * kin.c1),
+        (kin.r * kin.c1, kin.d * kin.s1, l3 * kin.c23 * kin.s1),
+        (0.0 * kin.r, kin.r, l3 * kin.s23),
+    )
+
+
+def _det(a):
+    return (
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    )
+
+
+def joint_velocity_c(kin: ArmKin, target: tuple, has_target, params: Params, dt: float) -> tuple:
+    """Joint velocity command toward a target (components), rad/s.
+
+    e = target - p. With no target or |e| < hold_tol: zero. Else
+    ``qd* = J^T (J J^T + lambda^2 I)^-1 e/|e|`` (damped least squares:
+    lambda^2 = lambda0^2 (1 - (w/w0)^2) when the manipulability w = |det J| is
+    below w0, zero above, so the exact inverse away from singularities and
+    never a NaN at one), scaled so the largest joint speed equals vmax (the
+    direction is kept), then shortened so that the linear end-effector step
+    |J qd| dt does not pass the target. The inverse of the symmetric 3x3 is
+    written out (adjugate): a LAPACK call per episode would dominate.
+    """
     robot = params.robot
-    jac = jacobian(q, robot)
-    e = target - forward_kinematics(q, robot)
-    dist = jnp.sqrt(jnp.sum(e * e))
+    jac = _jac(kin, robot.links[2])
+    e = tuple(target[i] - kin.ee[i] for i in range(3))
+    dist = jnp.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
     move = has_target & (dist >= params.hold_tol)
-    u = e / jnp.where(move, dist, 1.0)
-    w = jnp.abs(_det3(jac))
+    inv = 1.0 / jnp.where(move, dist, 1.0)
+    u = tuple(ei * inv for ei in e)
+    w = jnp.abs(_det(jac))
     lam2 = jnp.where(w < robot.dls_w0, robot.dls_lambda**2 * (1.0 - (w / robot.dls_w0) ** 2), 0.0)
-    a = jac @ jac.T + lam2 * jnp.eye(3, dtype=q.dtype)
-    qd = jac.T @ _solve_spd3(a, u)
-    peak = jnp.max(jnp.abs(qd))
+    a = [[sum(jac[i][k] * jac[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+    for i in range(3):
+        a[i][i] = a[i][i] + lam2
+    c00 = a[1][1] * a[2][2] - a[1][2] * a[2][1]
+    c01 = a[0][2] * a[2][1] - a[0][1] * a[2][2]
+    c02 = a[0][1] * a[1][2] - a[0][2] * a[1][1]
+    c11 = a[0][0] * a[2][2] - a[0][2] * a[2][0]
+    c12 = a[0][2] * a[1][0] - a[0][0] * a[1][2]
+    c22 = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+    det_a = a[0][0] * c00 + a[0][1] * c01 + a[0][2] * c02
+    det_a = jnp.where(det_a > 1e-30, det_a, 1e-30)
+    adj = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
+    x = tuple(sum(adj[i][j] * u[j] for j in range(3)) / det_a for i in range(3))
+    qd = tuple(sum(jac[k][i] * x[k] for k in range(3)) for i in range(3))
+    peak = jnp.maximum(jnp.maximum(jnp.abs(qd[0]), jnp.abs(qd[1])), jnp.abs(qd[2]))
     ok = move & (peak > 1e-12)
-    qd = qd * (params.vmax / jnp.where(ok, peak, 1.0))
-    lin = jnp.sqrt(jnp.sum((jac @ qd) ** 2)) * dt
-    qd = qd * jnp.where(lin > dist, dist / jnp.where(lin > 0, lin, 1.0), 1.0)
-    return jnp.where(ok, qd, 0.0)
+    scale = params.vmax / jnp.where(ok, peak, 1.0)
+    # J qd* = (A - lambda^2 I) x = u - lambda^2 x: the linear step without another product.
+    lin = jnp.sqrt(sum((u[i] - lam2 * x[i]) ** 2 for i in range(3))) * scale * dt
+    scale = scale * jnp.where(lin > dist, dist / jnp.where(lin > 0, lin, 1.0), 1.0)
+    scale = jnp.where(ok, scale, 0.0)
+    return tuple(qdi * scale for qdi in qd)
+
+
+def integrate(q: tuple, qd: tuple, params: Params, dt: float) -> tuple:
+    """q + qd dt, stopped at the joint limits (a joint at its limit does not pass it)."""
+    lo, hi = params.robot.lower, params.robot.upper
+    return tuple(jnp.clip(q[i] + qd[i] * dt, lo[i], hi[i]) for i in range(3))
+
+
+def _split(a):
+    return (a[..., 0], a[..., 1], a[..., 2])
+
+
+def joint_velocity(q, target, has_target, params: Params, dt: float) -> jnp.ndarray:
+    """Array view of :func:`joint_velocity_c` for one episode: q (3,) rad, target (3,) m -> (3,) rad/s."""
+    kin = arm_kin(_split(jnp.asarray(q)), params.robot)
+    return jnp.stack(joint_velocity_c(kin, _split(jnp.asarray(target)), has_target, params, dt), axis=-1)
 
 
 def control_step(q, target, has_target, params: Params, dt: float):
-    """One control period: ``q <- clip(q + qd dt, lower, upper)``.
+    """One control period for one episode.
 
     Returns:
       (q_next (3,) rad, qd (3,) rad/s).
     """
     qd = joint_velocity(q, target, has_target, params, dt)
-    robot = params.robot
-    q_next = jnp.clip(q + qd * dt, robot.lower, robot.upper)
-    return q_next, qd
+    q_next = integrate(_split(jnp.asarray(q)), _split(qd), params, dt)
+    return jnp.stack(q_next, axis=-1), qd

@@ -2,99 +2,100 @@
 
 Least squares on every flight sample seen so far, model
 ``p(t) = p0 + v0 t - g t^2/2 z`` with known gravity: separable per axis, two
-unknowns each. The normal-equation sums are updated in O(1) per sample (the
-paper's "recursive estimation through least squares"). For float32
-accuracy the sums are kept relative to the first sample (time and position):
+unknowns each. Flight samples come at t_j = j dt (j = 1, 2, ...), so the time
+sums of the normal equations are closed forms of the sample count n; only the
+position sums are carried, updated in O(1) per sample (the paper's
+"recursive estimation through least squares"). For float32 accuracy time is
+measured from the first sample and positions from the first observation:
 least squares is shift-equivariant, so this changes nothing but rounding.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
 
 @struct.dataclass
-class LSState:
-    """Running least-squares sums, all relative to the first sample.
+class LSSums:
+    """Running sums of one episode (each field a tuple of x, y, z components).
 
     Attributes:
-      n: number of samples.
-      t_ref: time of the first sample, s.
-      y_ref: (3,) first sample (gravity-corrected), m.
-      st, stt: sums of tau and tau^2 (tau = t - t_ref), s, s^2.
-      sy, sty: (3,) sums of y' and tau y' (y' = gravity-corrected sample minus y_ref).
+      y_ref: first observation, gravity-corrected, m.
+      sy: sum of (corrected observation - y_ref), m.
+      sty: sum of tau (corrected observation - y_ref), tau = t - dt, m s.
     """
 
-    n: jnp.ndarray
-    t_ref: jnp.ndarray
-    y_ref: jnp.ndarray
-    st: jnp.ndarray
-    stt: jnp.ndarray
-    sy: jnp.ndarray
-    sty: jnp.ndarray
+    y_ref: tuple
+    sy: tuple
+    sty: tuple
 
 
-def ls_init(dtype) -> LSState:
+def ls_init(dtype) -> LSSums:
     """Empty sums."""
     z = jnp.zeros((), dtype)
-    return LSState(n=z, t_ref=z, y_ref=jnp.zeros(3, dtype), st=z, stt=z, sy=jnp.zeros(3, dtype), sty=jnp.zeros(3, dtype))
+    return LSSums(y_ref=(z, z, z), sy=(z, z, z), sty=(z, z, z))
 
 
-def ls_update(state: LSState, t: jnp.ndarray, y: jnp.ndarray, g, use: jnp.ndarray = True) -> LSState:
-    """Add one sample y (3,) at time t (s) when ``use`` is true; O(1)."""
-    yc = y + jnp.zeros_like(y).at[2].set(0.5 * g * t * t)
-    first = state.n == 0
-    t_ref = jnp.where(first, t, state.t_ref)
-    y_ref = jnp.where(first, yc, state.y_ref)
-    tau = t - t_ref
-    dy = yc - y_ref
-    new = LSState(
-        n=state.n + 1,
-        t_ref=t_ref,
+def ls_update(s: LSSums, j, y: tuple, dt: float, g) -> LSSums:
+    """Add flight sample j >= 1 (observed position y, components) at t = j dt."""
+    t = j * dt
+    tau = t - dt
+    yc = (y[0], y[1], y[2] + 0.5 * g * t * t)
+    first = j == 1
+    y_ref = tuple(jnp.where(first, yc[i], s.y_ref[i]) for i in range(3))
+    dy = tuple(yc[i] - y_ref[i] for i in range(3))
+    return LSSums(
         y_ref=y_ref,
-        st=state.st + tau,
-        stt=state.stt + tau * tau,
-        sy=state.sy + dy,
-        sty=state.sty + tau * dy,
+        sy=tuple(s.sy[i] + dy[i] for i in range(3)),
+        sty=tuple(s.sty[i] + tau * dy[i] for i in range(3)),
     )
-    return jax_tree_where(use, new, state)
 
 
-def ls_estimate(state: LSState):
-    """The fitted release state.
+def ls_estimate(s: LSSums, n, dt: float):
+    """Release state fitted to samples 1..n.
 
     Returns:
-      p0 (3,) m and v0 (3,) m/s at t = 0, and ok (bool): at least two samples.
+      (p0, v0, ok): components of position (m) and velocity (m/s) at t = 0,
+      and whether n >= 2 (the fit needs two samples).
     """
-    ok = state.n >= 2
-    det = state.n * state.stt - state.st * state.st
-    det = jnp.where(ok & (det > 0), det, 1.0)
-    a = (state.stt * state.sy - state.st * state.sty) / det
-    v = (state.n * state.sty - state.st * state.sy) / det
-    p0 = state.y_ref + a - v * state.t_ref
+    n = jnp.asarray(n)
+    ok = n >= 2
+    nf = jnp.maximum(n, 2).astype(s.sy[0].dtype)
+    # With tau_j = (j - 1) dt: sum tau, sum tau^2 and the determinant in closed form.
+    st = dt * nf * (nf - 1) / 2
+    stt = dt * dt * (nf - 1) * nf * (2 * nf - 1) / 6
+    det = dt * dt * nf * nf * (nf * nf - 1) / 12
+    v = tuple((nf * s.sty[i] - st * s.sy[i]) / det for i in range(3))
+    a = tuple((stt * s.sy[i] - st * s.sty[i]) / det for i in range(3))
+    p0 = tuple(s.y_ref[i] + a[i] - v[i] * dt for i in range(3))
     return p0, v, ok
 
 
-def fit_parabola(t: jnp.ndarray, y: jnp.ndarray, g: float = 9.81):
-    """Batch known-g least squares through the running sums.
+def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81):
+    """Known-g least squares of flight samples at t = dt, 2 dt, ..., n dt.
+
+    Uses the same O(1) running sums as the rollout.
 
     Args:
-      t: (n,) sample times, s.
-      y: (n, 3) observed positions, m.
+      positions: (n, 3) observed ball positions, n >= 2, m.
+      dt: sample period, s.
+      g: gravity, m/s^2.
 
     Returns:
       p0 (3,) m and v0 (3,) m/s at t = 0.
     """
-    state = ls_init(y.dtype)
-    for i in range(t.shape[0]):
-        state = ls_update(state, t[i], y[i], g)
-    p0, v0, _ = ls_estimate(state)
-    return p0, v0
+    positions = jnp.asarray(positions)
+    if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
+        raise ValueError(f"positions must have shape (n >= 2, 3), got {positions.shape}")
 
+    def body(s, x):
+        j, y = x
+        return ls_update(s, j, (y[0], y[1], y[2]), dt, g), None
 
-def jax_tree_where(c, a, b):
-    """Elementwise select between two pytrees of the same structure."""
-    import jax
-
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
+    n = positions.shape[0]
+    js = jnp.arange(1, n + 1)
+    s, _ = jax.lax.scan(body, ls_init(positions.dtype), (js, positions))
+    p0, v0, _ = ls_estimate(s, n, dt)
+    return jnp.stack(p0), jnp.stack(v0)

@@ -106,38 +106,32 @@ def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tupl
     return q, inside & exists[..., None]
 
 
-def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
-    """Whether a point has an IK solution strictly inside the joint limits.
+def reach_c(x, y, z, robot: RobotParams):
+    """Reachability of points given by components (elementwise, any shape).
 
-    Same answer as ``inverse_kinematics(p)[1].any(-1)`` but with no
-    trigonometric calls: every angle test is a cosine comparison
+    No trigonometric calls: every angle test is a cosine comparison
     ``cos(q - mid) > cos(half)`` of the limit interval (mid +- half), with
     sin/cos of the IK angles built from the law of cosines. This is the inner
-    loop of the catch-point search, so it matters.
-
-    Args:
-      p: (..., 3) positions, m.
-
-    Returns:
-      (...) bool.
+    loop of the catch-point search, so it matters. Components rather than
+    (..., 3) arrays keep the batch axis the only axis under ``vmap``, which
+    XLA vectorises well (a trailing axis of 3 does not).
     """
-    robot = _robot(robot)
-    p = jnp.asarray(p)
-    dt = p.dtype
     l2, l3 = robot.links[1], robot.links[2]
-    lo, hi = jnp.asarray(robot.lower, dt), jnp.asarray(robot.upper, dt)
-    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    cm, sm, ch = jnp.cos(mid), jnp.sin(mid), jnp.cos(half)
-    rel = p - jnp.asarray(robot.shoulder, dt)
-    x, y, d = rel[..., 0], rel[..., 1], -rel[..., 2]
-    rho2 = x * x + y * y
+    lo, hi = robot.lower, robot.upper
+    sh = robot.shoulder
+    mid = [0.5 * (lo[i] + hi[i]) for i in range(3)]
+    half = [0.5 * (hi[i] - lo[i]) for i in range(3)]
+    cm = [jnp.cos(m) for m in mid]
+    sm = [jnp.sin(m) for m in mid]
+    ch = [jnp.cos(h) for h in half]
+    rx, ry, d = x - sh[0], y - sh[1], sh[2] - z
+    rho2 = rx * rx + ry * ry
     big_d2 = rho2 + d * d
     c3 = (big_d2 - l2 * l2 - l3 * l3) / (2 * l2 * l3)
-    # q3 = arccos(c3) in (lo3, hi3), with 0 <= lo3 < hi3 <= pi (config checks it).
+    # q3 = arccos(c3) in (lo3, hi3), with 0 <= lo3 < hi3 <= pi (make_robot checks it).
     ok3 = (c3 < jnp.cos(lo[2])) & (c3 > jnp.cos(hi[2]))
     s3 = jnp.sqrt(jnp.maximum(1.0 - c3 * c3, 0.0))
-    big_d = jnp.sqrt(jnp.maximum(big_d2, 1e-30))
-    inv_d = 1.0 / big_d
+    inv_d = lax_rsqrt(jnp.maximum(big_d2, 1e-30))
     cb, sb = (l2 + l3 * c3) * inv_d, l3 * s3 * inv_d
     rho = jnp.sqrt(rho2)
     ct, st = d * inv_d, rho * inv_d
@@ -147,9 +141,33 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
     ok2p = c2p * cm[1] + s2p * sm[1] > ch[1]
     ok2m = c2m * cm[1] + s2m * sm[1] > ch[1]
     has_rho = rho > 1e-12
-    cphi = jnp.where(has_rho, x / jnp.where(has_rho, rho, 1.0), 1.0)
-    sphi = jnp.where(has_rho, y / jnp.where(has_rho, rho, 1.0), 0.0)
+    inv_rho = 1.0 / jnp.where(has_rho, rho, 1.0)
+    cphi = jnp.where(has_rho, rx * inv_rho, 1.0)
+    sphi = jnp.where(has_rho, ry * inv_rho, 0.0)
     cos1 = cphi * cm[0] + sphi * sm[0]
-    ok1p = cos1 > ch[0]
-    ok1m = -cos1 > ch[0]
-    return ok3 & ((ok1p & ok2p) | (ok1m & ok2m))
+    return ok3 & (((cos1 > ch[0]) & ok2p) | ((-cos1 > ch[0]) & ok2m))
+
+
+def lax_rsqrt(x):
+    """1/sqrt(x) (one XLA op)."""
+    import jax.lax
+
+    return jax.lax.rsqrt(x)
+
+
+def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
+    """Whether a point has an IK solution strictly inside the joint limits.
+
+    Same answer as ``inverse_kinematics(p)[1].any(-1)``, computed without
+    trigonometric calls (see :func:`reach_c`).
+
+    Args:
+      p: (..., 3) positions, m.
+      robot: the arm (default: the paper's).
+
+    Returns:
+      (...) bool.
+    """
+    robot = _robot(robot)
+    p = jnp.asarray(p)
+    return reach_c(p[..., 0], p[..., 1], p[..., 2], robot)

@@ -68,27 +68,37 @@ def _slab(c0, vc, lo, hi):
     return t_lo, t_hi
 
 
-def reach_window(p0, v0, params: Params):
+def reach_window_c(p, v, params: Params):
     """A time interval that contains every reachable point of a parabola.
 
     The reachable set lies in the ball of radius l2 + l3 about the shoulder,
     so the parabola can only be reachable while x and y are within that
     radius (linear in t) and z is above the shoulder minus that radius
-    (quadratic in t). Returns (t_lo, t_hi); empty when t_hi < t_lo.
+    (quadratic in t).
+
+    Args:
+      p, v: position (m) and velocity (m/s) at t = 0, as (x, y, z) components.
+
+    Returns:
+      (t_lo, t_hi), s; empty when t_hi < t_lo.
     """
     robot = params.robot
-    s = jnp.asarray(robot.shoulder, p0.dtype)
+    s = robot.shoulder
     reach = robot.links[1] + robot.links[2]
-    xa, xb = _slab(p0[..., 0], v0[..., 0], s[0] - reach, s[0] + reach)
-    ya, yb = _slab(p0[..., 1], v0[..., 1], s[1] - reach, s[1] + reach)
+    xa, xb = _slab(p[0], v[0], s[0] - reach, s[0] + reach)
+    ya, yb = _slab(p[1], v[1], s[1] - reach, s[1] + reach)
     g = params.g
-    z_lo = s[2] - reach
     # g/2 t^2 - v0z t + (z_lo - z0) <= 0 between its roots.
-    disc = v0[..., 2] ** 2 - 2 * g * (z_lo - p0[..., 2])
+    disc = v[2] ** 2 - 2 * g * (s[2] - reach - p[2])
     sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    za = jnp.where(disc >= 0, (v0[..., 2] - sq) / g, jnp.inf)
-    zb = jnp.where(disc >= 0, (v0[..., 2] + sq) / g, -jnp.inf)
+    za = jnp.where(disc >= 0, (v[2] - sq) / g, jnp.inf)
+    zb = jnp.where(disc >= 0, (v[2] + sq) / g, -jnp.inf)
     return jnp.maximum(jnp.maximum(xa, ya), za), jnp.minimum(jnp.minimum(xb, yb), zb)
+
+
+def reach_window(p0, v0, params: Params):
+    """:func:`reach_window_c` for (..., 3) arrays."""
+    return reach_window_c((p0[..., 0], p0[..., 1], p0[..., 2]), (v0[..., 0], v0[..., 1], v0[..., 2]), params)
 
 
 def _classify_one(p0, v0, params: Params, static: StaticConfig):

@@ -18,11 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax.catchpoint import select_catch_point
+from rals_jax.catchpoint import select_catch_point_c
 from rals_jax.config import Config, Params, StaticConfig
-from rals_jax.control import control_step
-from rals_jax.estimation import LSState, jax_tree_where, ls_estimate, ls_init, ls_update
-from rals_jax.kinematics import forward_kinematics
+from rals_jax.control import ArmKin, arm_kin, integrate, joint_velocity_c
+from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
 from rals_jax.launches import Launches, ball_position
 from rals_jax.noise import flight_sigma, observe_throw, unit_noise
 from rals_jax.throws import synthesize_throw
@@ -62,11 +61,12 @@ class Outcome:
 
 @struct.dataclass
 class _Carry:
-    q: jnp.ndarray
-    ee: jnp.ndarray
-    target: jnp.ndarray
+    # Everything a component tuple or scalar: under vmap each leaf is (episodes,).
+    q: tuple
+    kin: ArmKin
+    target: tuple
     has_target: jnp.ndarray
-    ls: LSState
+    ls: LSSums
     done: jnp.ndarray
     catch_step: jnp.ndarray
     catch_time: jnp.ndarray
@@ -74,8 +74,12 @@ class _Carry:
     start_step: jnp.ndarray
 
 
-def interval_min_distance(ball_p, ball_v, ee0, ee1, g, dt):
-    """Closest approach over one control period.
+def _ball(p0, v0, t, g):
+    return (p0[0] + v0[0] * t, p0[1] + v0[1] * t, p0[2] + (v0[2] - 0.5 * g * t) * t)
+
+
+def interval_min_distance_c(ball_p, ball_v, ee0, ee1, g, dt):
+    """Closest approach over one control period, in components.
 
     The ball moves on its parabola from (ball_p, ball_v), the end effector
     linearly from ee0 to ee1, for s in [0, dt]. The relative motion is
@@ -85,31 +89,43 @@ def interval_min_distance(ball_p, ball_v, ee0, ee1, g, dt):
     Returns:
       (distance m, s of the minimum in [0, dt] s).
     """
-    d0 = ball_p - ee0
-    w = ball_v - (ee1 - ee0) / dt
-    acc = jnp.zeros_like(d0).at[2].set(-g)
+    d0 = tuple(ball_p[i] - ee0[i] for i in range(3))
+    w = tuple(ball_v[i] - (ee1[i] - ee0[i]) / dt for i in range(3))
 
-    def rel(s):
-        return d0 + w * s + 0.5 * acc * s * s
+    def rel2(s):
+        return d0[0] + w[0] * s, d0[1] + w[1] * s, d0[2] + (w[2] - 0.5 * g * s) * s
 
-    ww = jnp.sum(w * w)
-    s_lin = jnp.clip(-jnp.sum(d0 * w) / jnp.where(ww > 0, ww, 1.0), 0.0, dt)
-    dd = rel(s_lin)
-    vel = w + acc * s_lin
-    f1 = jnp.sum(dd * vel)
-    f2 = jnp.sum(vel * vel) + jnp.sum(dd * acc)
+    ww = w[0] ** 2 + w[1] ** 2 + w[2] ** 2
+    dw = d0[0] * w[0] + d0[1] * w[1] + d0[2] * w[2]
+    s_lin = jnp.clip(-dw / jnp.where(ww > 0, ww, 1.0), 0.0, dt)
+    dd = rel2(s_lin)
+    vel = (w[0], w[1], w[2] - g * s_lin)
+    f1 = dd[0] * vel[0] + dd[1] * vel[1] + dd[2] * vel[2]
+    f2 = vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2 - g * dd[2]
     s_nt = jnp.clip(s_lin - f1 / jnp.where(f2 > 0, f2, 1.0), 0.0, dt)
-    cands = jnp.stack([jnp.zeros_like(dt * ww), s_nt, jnp.full_like(ww, dt)])
-    dist = jnp.sqrt(jax.vmap(lambda s: jnp.sum(rel(s) ** 2))(cands))
-    j = jnp.argmin(dist)
-    return dist[j], cands[j]
+    best, best_s = None, None
+    for s in (jnp.zeros_like(s_nt), s_nt, jnp.full_like(s_nt, dt)):
+        r = rel2(s)
+        d2 = r[0] ** 2 + r[1] ** 2 + r[2] ** 2
+        if best is None:
+            best, best_s = d2, s
+        else:
+            better = d2 < best
+            best, best_s = jnp.where(better, d2, best), jnp.where(better, s, best_s)
+    return jnp.sqrt(best), best_s
+
+
+def interval_min_distance(ball_p, ball_v, ee0, ee1, g, dt):
+    """Array view of :func:`interval_min_distance_c`: (3,) inputs -> (distance m, s)."""
+    sp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
+    return interval_min_distance_c(sp(ball_p), sp(ball_v), sp(ee0), sp(ee1), g, dt)
 
 
 def distance_to_path(point, p0, v0, t_ground, g):
     """Distance from a point to the ball's true path over [0, t_ground], m.
 
     Newton on d|b(t) - point|^2/dt from the time the (linear) x matches,
-    compared with both ends of the flight.
+    compared with both ends of the flight. Points are (3,) arrays.
     """
 
     def f(t):
@@ -118,7 +134,8 @@ def distance_to_path(point, p0, v0, t_ground, g):
     df = jax.grad(f)
     ddf = jax.grad(df)
     vx = v0[0]
-    t = jnp.where(jnp.abs(vx) > 1e-6, (point[0] - p0[0]) / jnp.where(jnp.abs(vx) > 1e-6, vx, 1.0), 0.5 * t_ground)
+    moving = jnp.abs(vx) > 1e-6
+    t = jnp.where(moving, (point[0] - p0[0]) / jnp.where(moving, vx, 1.0), 0.5 * t_ground)
     t = jnp.clip(t, 0.0, t_ground)
     for _ in range(4):
         h = ddf(t)
@@ -126,10 +143,13 @@ def distance_to_path(point, p0, v0, t_ground, g):
     return jnp.sqrt(jnp.minimum(jnp.minimum(f(t), f(jnp.zeros_like(t))), f(t_ground)))
 
 
+_NEVER = -(10**6)
+
+
 def simulate_episode(
     p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig
 ) -> Outcome:
-    """One catching episode.
+    """One catching episode (docs/algorithm.md, "The control loop").
 
     Args:
       p0, v0: (3,) true release state, m, m/s.
@@ -148,40 +168,43 @@ def simulate_episode(
     robot = params.robot
     sigma_b = flight_sigma(p0, v0, t_ground, params, static)
     s_eff = jnp.maximum(params.switch_samples, 2)
-    q0 = jnp.asarray(robot.q0, dtype)
-    ee0 = forward_kinematics(q0, robot)
     first = static.first_step
     ks = jnp.arange(first, static.horizon_steps, dtype=jnp.int32)
     # Row for instant k is z_b[k - 1] (flight sample k); zeros before release.
     zs = jnp.concatenate([jnp.zeros((1 - first, 3), dtype), z_b[: static.horizon_steps - 1]], axis=0)
+    pc = (p0[0], p0[1], p0[2])
+    vc = (v0[0], v0[1], v0[2])
+    rel_p = (release_est[0], release_est[1], release_est[2])
+    rel_v = (release_est[3], release_est[4], release_est[5])
+    sig = (sigma_b[0], sigma_b[1], sigma_b[2])
 
     def step(c: _Carry, x):
         k, z = x
         t = k.astype(dtype) * dt
-        y = ball_position(p0, v0, t, g) + sigma_b * z
-        ls = ls_update(c.ls, t, y, g, use=k >= 1)
-        p_ls, v_ls, ls_ok = ls_estimate(ls)
+        ball = _ball(pc, vc, t, g)
+        y = tuple(ball[i] + sig[i] * z[i] for i in range(3))
+        ls = jax.tree_util.tree_map(lambda a, b: jnp.where(k >= 1, a, b), ls_update(c.ls, k, y, dt, g), c.ls)
+        p_ls, v_ls, ls_ok = ls_estimate(ls, k, dt)
         use_ls = ls_ok & (k >= s_eff)
         has_est = use_ls | anticipate
-        p_hat = jnp.where(use_ls, p_ls, release_est[:3])
-        v_hat = jnp.where(use_ls, v_ls, release_est[3:])
-        cand, found, _ = select_catch_point(p_hat, v_hat, k, c.ee, params, static)
+        p_hat = tuple(jnp.where(use_ls, p_ls[i], rel_p[i]) for i in range(3))
+        v_hat = tuple(jnp.where(use_ls, v_ls[i], rel_v[i]) for i in range(3))
+        cand, found, _ = select_catch_point_c(p_hat, v_hat, k, c.kin.ee, params, static)
         found = found & has_est
-        target = jnp.where(found, cand, c.target)
+        target = tuple(jnp.where(found, cand[i], c.target[i]) for i in range(3))
         has_target = c.has_target | found
-        q_next, qd = control_step(c.q, target, has_target, params, dt)
-        ee_next = forward_kinematics(q_next, robot)
+        qd = joint_velocity_c(c.kin, target, has_target, params, dt)
+        q_next = integrate(c.q, qd, params, dt)
+        kin_next = arm_kin(q_next, robot)
         # The ball is in the hand before release and gone after landing.
-        in_flight = (k >= 0) & (t < t_ground)
-        b_p = ball_position(p0, v0, t, g)
-        b_v = v0 - jnp.zeros_like(v0).at[2].set(g * t)
-        dist, s = interval_min_distance(b_p, b_v, c.ee, ee_next, g, dt)
-        check = in_flight & ~c.done
+        check = (k >= 0) & (t < t_ground) & ~c.done
+        ball_v = (vc[0], vc[1], vc[2] - g * t)
+        dist, s = interval_min_distance_c(ball, ball_v, c.kin.ee, kin_next.ee, g, dt)
         caught_now = check & (dist < params.catch_radius)
-        moved = jnp.any(qd != 0) & (c.start_step == -(10**6))
+        moving = (qd[0] != 0) | (qd[1] != 0) | (qd[2] != 0)
         new = _Carry(
             q=q_next,
-            ee=ee_next,
+            kin=kin_next,
             target=target,
             has_target=has_target,
             ls=ls,
@@ -189,28 +212,31 @@ def simulate_episode(
             catch_step=jnp.where(caught_now, k, c.catch_step),
             catch_time=jnp.where(caught_now, t + s, c.catch_time),
             min_dist=jnp.where(check, jnp.minimum(c.min_dist, dist), c.min_dist),
-            start_step=jnp.where(moved, k, c.start_step),
+            start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
         )
         # After the catch nothing changes.
-        return jax_tree_where(c.done, c, new), None
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new), None
 
+    q0 = tuple(jnp.asarray(robot.q0[i], dtype) for i in range(3))
+    kin0 = arm_kin(q0, robot)
     init = _Carry(
         q=q0,
-        ee=ee0,
-        target=ee0,
+        kin=kin0,
+        target=kin0.ee,
         has_target=jnp.array(False),
         ls=ls_init(dtype),
         done=jnp.array(False),
         catch_step=jnp.array(-1, jnp.int32),
         catch_time=jnp.array(-1.0, dtype),
         min_dist=jnp.array(jnp.inf, dtype),
-        start_step=jnp.array(-(10**6), jnp.int32),
+        start_step=jnp.array(_NEVER, jnp.int32),
     )
     c, _ = jax.lax.scan(step, init, (ks, zs))
-    err = distance_to_path(c.target, p0, v0, t_ground, g)
+    target = jnp.stack(c.target)
+    err = distance_to_path(target, p0, v0, t_ground, g)
     bad = ~c.has_target | (err > params.catch_radius)
     cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
-    moved = c.start_step > -(10**6)
+    moved = c.start_step != _NEVER
     return Outcome(
         caught=c.done,
         cause=cause,

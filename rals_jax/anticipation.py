@@ -1,0 +1,277 @@
+"""The anticipation model of RALS (SPEC §6, paper §4.2): architecture, scaler, predictor.
+
+From the first L noisy phase-A samples (L, 6) the model predicts the release
+state (6,) = position (m), velocity (m/s). Two variants:
+
+- **Model 1**: one MLP 6L -> H -> 6.
+- **Model 2** (the one RALS uses): two MLPs 6L -> H -> 3, one for the release
+  position, one for the velocity, trained separately.
+
+Each net has one logistic (sigmoid) hidden layer and a linear output. Inputs
+and targets are mapped to [-1, 1] with MATLAB ``mapminmax`` statistics of the
+training split (:class:`Scaler`); the scaler is saved with the weights.
+
+Padding and masking: so that nets of different hidden width H can be
+trained in one vmapped call, every net has ``h_max`` hidden units and a
+0/1 ``mask`` of shape (h_max,) whose first H entries are 1. A masked unit's
+activation is multiplied by 0 before the output layer, so it contributes
+exactly nothing to the output and its weights get exactly zero gradient;
+training also keeps them at exactly 0.
+
+A net of Model 1 or 2 is one *head*; a trained model stacks its heads along
+an axis: ``model1`` has 1 head (outputs 0:6), ``model2`` has 2 (0:3, 3:6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from rals_jax.config import Config
+from rals_jax.datasets import features
+
+#: Output columns of each head, per model kind.
+HEADS: dict[str, tuple[tuple[int, int], ...]] = {
+    "model1": ((0, 6),),
+    "model2": ((0, 3), (3, 6)),
+}
+MODELS = tuple(HEADS)
+
+
+class MLP(nn.Module):
+    """One hidden sigmoid layer of ``hidden`` units (some masked), linear output.
+
+    Attributes:
+      hidden: h_max, the padded hidden width.
+      out: number of outputs.
+    """
+
+    hidden: int
+    out: int
+
+    @nn.compact
+    def __call__(self, x: jnp.ndarray, mask: jnp.ndarray) -> jnp.ndarray:
+        """(..., n_in) scaled features, (hidden,) 0/1 mask -> (..., out) scaled outputs."""
+        h = nn.sigmoid(nn.Dense(self.hidden, name="hidden")(x))
+        # Multiplying by the mask (not slicing) keeps shapes static under vmap over H.
+        return nn.Dense(self.out, name="out")(h * mask)
+
+
+def hidden_mask(hidden, h_max: int, dtype=None) -> jnp.ndarray:
+    """(h_max,) mask, 1 for the first ``hidden`` units and 0 after (``hidden`` may be traced)."""
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    return (jnp.arange(h_max) < hidden).astype(dtype)
+
+
+def init_mlp(key: jax.Array, n_in: int, h_max: int, n_out: int, hidden, dtype=None) -> dict:
+    """Initial weights of one net, masked units exactly 0.
+
+    Each hidden unit j draws its weights from ``fold_in(key, j)``, so unit j
+    starts the same whatever H or h_max (a net of width 5 padded to 20 starts
+    like the unpadded one). Hidden kernel ~ N(0, 1/n_in) (LeCun, inputs in
+    [-1, 1]), output kernel ~ N(0, 1/H), biases 0.
+
+    Returns:
+      flax params ``{"params": {"hidden": {kernel (n_in, h_max), bias (h_max,)},
+      "out": {kernel (h_max, n_out), bias (n_out,)}}}``.
+    """
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    k_h, k_o = jax.random.split(key)
+    units = jnp.arange(h_max)
+    w1 = jax.vmap(lambda j: jax.random.normal(jax.random.fold_in(k_h, j), (n_in,), dtype))(units).T
+    w2 = jax.vmap(lambda j: jax.random.normal(jax.random.fold_in(k_o, j), (n_out,), dtype))(units)
+    mask = hidden_mask(hidden, h_max, dtype)
+    h = jnp.maximum(jnp.asarray(hidden, dtype), 1.0)
+    return {
+        "params": {
+            "hidden": {"kernel": w1 * mask / np.sqrt(n_in), "bias": jnp.zeros((h_max,), dtype)},
+            "out": {"kernel": w2 * mask[:, None] / jnp.sqrt(h), "bias": jnp.zeros((n_out,), dtype)},
+        }
+    }
+
+
+def apply_mlp(params: dict, x: jnp.ndarray, mask: jnp.ndarray, n_out: int) -> jnp.ndarray:
+    """Run one net: params of :func:`init_mlp`, (..., n_in), (h_max,) -> (..., n_out)."""
+    h_max = params["params"]["hidden"]["bias"].shape[-1]
+    return MLP(hidden=h_max, out=n_out).apply(params, x, mask)
+
+
+@struct.dataclass
+class Scaler:
+    """MATLAB ``mapminmax`` to [-1, 1], per feature, from training-split statistics.
+
+    Attributes:
+      x_min, x_max: (..., 6L) feature range of the training inputs (m, m/s).
+      y_min, y_max: (..., 6) range of the training targets (m, m/s).
+    """
+
+    x_min: jnp.ndarray
+    x_max: jnp.ndarray
+    y_min: jnp.ndarray
+    y_max: jnp.ndarray
+
+    @staticmethod
+    def fit(x: jnp.ndarray, y: jnp.ndarray) -> Scaler:
+        """Statistics of (n, 6L) inputs and (n, 6) targets."""
+        return Scaler(x.min(0), x.max(0), y.min(0), y.max(0))
+
+    def scale_x(self, x):
+        return _to_unit(x, self.x_min, self.x_max)
+
+    def scale_y(self, y):
+        return _to_unit(y, self.y_min, self.y_max)
+
+    def unscale_y(self, y_scaled):
+        return _from_unit(y_scaled, self.y_min, self.y_max)
+
+    def unscale_x(self, x_scaled):
+        return _from_unit(x_scaled, self.x_min, self.x_max)
+
+
+def _gain(lo, hi):
+    # mapminmax leaves a constant feature's gain at 1 rather than dividing by 0.
+    rng = hi - lo
+    return jnp.where(rng > 0, 2.0 / jnp.where(rng > 0, rng, 1.0), 1.0)
+
+
+def _to_unit(v, lo, hi):
+    return (v - lo) * _gain(lo, hi) - 1.0
+
+
+def _from_unit(u, lo, hi):
+    return (u + 1.0) / _gain(lo, hi) + lo
+
+
+def predict_scaled(head_params: dict, x_scaled: jnp.ndarray, mask: jnp.ndarray, model: str) -> jnp.ndarray:
+    """All heads of one model: params with a leading head axis, (..., 6L) -> (..., 6) scaled."""
+    spans = HEADS[model]
+    outs = [
+        apply_mlp(jax.tree.map(lambda a, i=i: a[i], head_params), x_scaled, mask, hi - lo)
+        for i, (lo, hi) in enumerate(spans)
+    ]
+    return jnp.concatenate(outs, axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trained:
+    """A grid of trained anticipation models (output of ``train_models``).
+
+    Grid axes, in order: SNR (n_snr), hidden width (n_hidden), seed (n_seeds).
+
+    Attributes:
+      model: "model1" or "model2".
+      config: the configuration the data came from (L = ``config.static.memory``).
+      snr_db: (n_snr,) training SNRs, dB.
+      hidden: (n_hidden,) hidden widths H.
+      seeds: (n_seeds,) seed indices (init key ``fold_in(key, seed)``).
+      h_max: padded hidden width of the stored weights.
+      params: flax params, leaves (n_snr, n_hidden, n_seeds, n_heads, ...).
+      scaler: :class:`Scaler`, leaves (n_snr, ...) (one per SNR's training split).
+      metrics: ``train_mse``, ``val_mse``, ``test_mse``: (n_snr, n_hidden, n_seeds, 3)
+        MSE in physical units of [all 6 outputs, position (m^2), velocity ((m/s)^2)]
+        of the best-validation weights.
+      curves: ``train_loss``, ``val_loss`` (n_snr, n_hidden, n_seeds, n_heads, max_iter + 1)
+        scaled MSE per iteration (index 0 = initial weights, NaN after the
+        stop); ``stop_iter``, ``best_iter`` (..., n_heads) int; ``best_val``
+        (..., n_heads) scaled validation MSE of the returned weights.
+      options: training hyper-parameters (optimizer, max_iter, patience, ...).
+    """
+
+    model: str
+    config: Config
+    snr_db: np.ndarray
+    hidden: np.ndarray
+    seeds: np.ndarray
+    h_max: int
+    params: Any
+    scaler: Scaler
+    metrics: dict
+    curves: dict
+    options: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def memory(self) -> int:
+        """L, input samples."""
+        return self.config.static.memory
+
+    def snr_index(self, snr_db: float) -> int:
+        """Index of the model trained at ``snr_db`` (dB); ValueError if there is none."""
+        hit = np.flatnonzero(np.isclose(self.snr_db, float(snr_db), rtol=0.0, atol=1e-6))
+        if hit.size == 0:
+            raise ValueError(f"no model trained at {snr_db} dB; trained SNRs: {self.snr_db.tolist()}")
+        return int(hit[0])
+
+
+def _select(trained: Trained, hidden_index: int, seed_index: int | None):
+    """Per-SNR params (n_snr, n_heads, ...) of one hidden width and chosen seeds."""
+    n_snr, n_h, n_seed = len(trained.snr_db), len(trained.hidden), len(trained.seeds)
+    if not 0 <= hidden_index < n_h:
+        raise ValueError(f"hidden_index must be in [0, {n_h}), got {hidden_index}")
+    p = jax.tree.map(lambda a: jnp.asarray(a)[:, hidden_index], trained.params)  # (n_snr, n_seed, n_heads, ...)
+    if seed_index is None:
+        # Best of the restarts, head by head (the heads are independent nets).
+        best = np.argmin(np.asarray(trained.curves["best_val"])[:, hidden_index], axis=1)  # (n_snr, n_heads)
+        n_heads = best.shape[-1]
+        rows = np.arange(n_snr)[:, None]
+        heads = np.arange(n_heads)[None, :]
+        return jax.tree.map(lambda a: a[rows, best, heads], p)
+    if not 0 <= seed_index < n_seed:
+        raise ValueError(f"seed_index must be in [0, {n_seed}) or None, got {seed_index}")
+    return jax.tree.map(lambda a: a[:, seed_index], p)
+
+
+def make_predictor(trained: Trained, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None):
+    """A pure, jit- and vmap-friendly release-state predictor.
+
+    Args:
+      trained: output of ``train_models``.
+      snr_index: which training SNR's model to use. ``None`` with a single
+        SNR means that one. ``None`` with several SNRs returns
+        ``fn(obs, snr_index)`` whose second argument (an int, may be traced)
+        picks the model of ``trained.snr_db[snr_index]`` — how a sweep uses,
+        at each SNR, the model trained at that SNR (map dB to the index with
+        ``trained.snr_index(snr_db)``).
+      hidden_index: which hidden width of the grid (default the first).
+      seed_index: which restart; ``None`` picks, per SNR and per head, the
+        seed with the lowest validation loss.
+
+    Returns:
+      ``fn(obs)`` or ``fn(obs, snr_index)``: obs (L, 6) first L noisy phase-A
+      samples (position m, velocity m/s) -> (6,) predicted release position
+      (m) and velocity (m/s). ``jax.vmap(fn)`` predicts a batch.
+    """
+    n_snr = len(trained.snr_db)
+    if snr_index is not None and not 0 <= int(snr_index) < n_snr:
+        raise ValueError(f"snr_index must be in [0, {n_snr}), got {snr_index}")
+    params = _select(trained, hidden_index, seed_index)
+    scaler = jax.tree.map(jnp.asarray, trained.scaler)
+    memory, model = trained.memory, trained.model
+    mask = hidden_mask(int(trained.hidden[hidden_index]), trained.h_max, jax.tree.leaves(params)[0].dtype)
+
+    def predict(obs, s):
+        if obs.shape != (memory, 6):
+            raise ValueError(f"predictor expects the first L = {memory} samples, shape ({memory}, 6); got {obs.shape}")
+        p = jax.tree.map(lambda a: a[s], params)
+        sc = jax.tree.map(lambda a: a[s], scaler)
+        x = sc.scale_x(features(obs, memory))
+        return sc.unscale_y(predict_scaled(p, x, mask, model))
+
+    if snr_index is not None or n_snr == 1:
+        fixed = 0 if snr_index is None else int(snr_index)
+        return lambda obs: predict(jnp.asarray(obs), fixed)
+    return lambda obs, snr_index: predict(jnp.asarray(obs), snr_index)
+
+
+def predict_release(trained: Trained, obs_batch, snr_index: int = 0, hidden_index: int = 0, seed_index=None):
+    """Batch convenience: (n, L, 6) observations -> (n, 6) predicted release states (m, m/s)."""
+    obs_batch = jnp.asarray(obs_batch)
+    if obs_batch.ndim != 3 or obs_batch.shape[1:] != (trained.memory, 6):
+        raise ValueError(f"obs_batch must have shape (n, {trained.memory}, 6), got {obs_batch.shape}")
+    fn = make_predictor(trained, snr_index=snr_index, hidden_index=hidden_index, seed_index=seed_index)
+    return jax.jit(jax.vmap(fn))(obs_batch)
