@@ -226,7 +226,9 @@ def _select(trained: Trained, hidden_index: int, seed_index: int | None):
     return jax.tree.map(lambda a: a[:, seed_index], p)
 
 
-def make_predictor(trained: Trained, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None):
+def make_predictor(
+    trained: Trained, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None
+):
     """A pure, jit- and vmap-friendly release-state predictor.
 
     Args:

@@ -56,8 +56,8 @@ class StaticConfig:
     noise: str = "gaussian"
     noise_mode: str = "snr"
     search: str = "fast"
-    coarse: int = 16
-    fine: int = 7
+    coarse: int = 24
+    fine: int = 5
     attempts: int = 8
 
     def __post_init__(self) -> None:

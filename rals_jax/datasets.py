@@ -144,9 +144,7 @@ def split_dataset(inputs, targets, sizes: Sequence[int] = PAPER_SPLITS) -> Split
     if inputs.shape[0] != sum(sizes) or targets.shape[0] != sum(sizes):
         raise ValueError(f"need {sum(sizes)} examples for splits {sizes}, got {inputs.shape[0]}")
     a, b = sizes[0], sizes[0] + sizes[1]
-    return Splits(
-        Split(inputs[:a], targets[:a]), Split(inputs[a:b], targets[a:b]), Split(inputs[b:], targets[b:])
-    )
+    return Splits(Split(inputs[:a], targets[:a]), Split(inputs[a:b], targets[a:b]), Split(inputs[b:], targets[b:]))
 
 
 def make_splits(

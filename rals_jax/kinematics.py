@@ -38,7 +38,7 @@ def forward_kinematics(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.
     r = l2 * jnp.sin(q2) + l3 * jnp.sin(q23)
     d = l2 * jnp.cos(q2) + l3 * jnp.cos(q23)
     local = jnp.stack([r * jnp.cos(q1), r * jnp.sin(q1), -(l1 + d)], axis=-1)
-    return jnp.asarray(robot.base, local.dtype) + local
+    return jnp.asarray(robot.base, local.dtype).reshape((1,) * (local.ndim - 1) + (3,)) + local
 
 
 def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
@@ -89,7 +89,7 @@ def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tupl
     robot = _robot(robot)
     p = jnp.asarray(p)
     l2, l3 = robot.links[1], robot.links[2]
-    rel = p - jnp.asarray(robot.shoulder, p.dtype)
+    rel = p - jnp.asarray(robot.shoulder, p.dtype).reshape((1,) * (p.ndim - 1) + (3,))
     rho = jnp.hypot(rel[..., 0], rel[..., 1])
     d = -rel[..., 2]
     c3 = (rho**2 + d**2 - l2**2 - l3**2) / (2 * l2 * l3)
@@ -101,7 +101,8 @@ def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tupl
     q2 = jnp.stack([_wrap(jnp.arctan2(rho, d) - beta), _wrap(jnp.arctan2(-rho, d) - beta)], axis=-1)
     q3s = jnp.broadcast_to(q3[..., None], q2.shape)
     q = jnp.stack([q1, q2, q3s], axis=-1)
-    lo, hi = jnp.asarray(robot.lower, p.dtype), jnp.asarray(robot.upper, p.dtype)
+    shape = (1,) * (q.ndim - 1) + (3,)
+    lo, hi = jnp.asarray(robot.lower, p.dtype).reshape(shape), jnp.asarray(robot.upper, p.dtype).reshape(shape)
     inside = jnp.all((q > lo) & (q < hi), axis=-1)
     return q, inside & exists[..., None]
 

@@ -52,9 +52,10 @@ def ground_time(p0: jnp.ndarray, v0: jnp.ndarray, g: float) -> jnp.ndarray:
 
 def ball_position(p0: jnp.ndarray, v0: jnp.ndarray, t: jnp.ndarray, g: float) -> jnp.ndarray:
     """Ballistic position p0 + v0 t - g t^2/2 z; p0, v0 (..., 3), t (...) -> (..., 3)."""
-    t = t[..., None]
-    drop = jnp.zeros(p0.shape[-1:], p0.dtype).at[2].set(0.5 * g)
-    return p0 + v0 * t - drop * t * t
+    x = p0[..., 0] + v0[..., 0] * t
+    y = p0[..., 1] + v0[..., 1] * t
+    z = p0[..., 2] + (v0[..., 2] - 0.5 * g * t) * t
+    return jnp.stack([x, y, z], axis=-1)
 
 
 def _slab(c0, vc, lo, hi):

@@ -129,9 +129,7 @@ def _restore(data: bytes, what: str) -> Any:
         raise ValueError(f"{what} is not a valid msgpack payload (truncated or corrupt file?): {e}") from None
 
 
-def load_models(
-    path: str | os.PathLike, config: Config | None = None, memory: int | None = None
-) -> Trained:
+def load_models(path: str | os.PathLike, config: Config | None = None, memory: int | None = None) -> Trained:
     """Read a file written by :func:`save_models`.
 
     Args:

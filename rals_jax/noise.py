@@ -90,12 +90,12 @@ def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig) -> jnp.
 def flight_samples(p0, v0, z_b, sigma_b, static: StaticConfig, g) -> jnp.ndarray:
     """Noisy flight observations (H, 3) at k = 1..H."""
     t = jnp.arange(1, static.horizon_steps + 1, dtype=p0.dtype) * static.dt
-    return ball_position(p0, v0, t, g) + sigma_b * z_b
+    return ball_position(p0, v0, t, g) + sigma_b[None, :] * z_b
 
 
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:
     """Noisy phase-A observation (T, 6) of one throw from its unit draws."""
-    return throw + throw_sigma(throw, params, static) * z_a
+    return throw + throw_sigma(throw, params, static)[None, :] * z_a
 
 
 def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None) -> jnp.ndarray:

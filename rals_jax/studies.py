@@ -27,8 +27,15 @@ import numpy as np
 
 from rals_jax.anticipation import Scaler, Trained, make_predictor
 from rals_jax.config import Config, paper
-from rals_jax.datasets import PAPER_SPLITS, NOISE_TAG, Split, Splits, dataset_from_launches, split_dataset
-from rals_jax.datasets import training_launches
+from rals_jax.datasets import (
+    NOISE_TAG,
+    PAPER_SPLITS,
+    Split,
+    Splits,
+    dataset_from_launches,
+    split_dataset,
+    training_launches,
+)
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
 from rals_jax.noise import noisy_throws
 from rals_jax.training import train_models

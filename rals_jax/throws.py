@@ -79,10 +79,11 @@ def synthesize_throw(p0: jnp.ndarray, v0: jnp.ndarray, static: StaticConfig) -> 
     up = jnp.array([0.0, 0.0, 1.0], p0.dtype)
     speed_t = jnp.linalg.norm(vel_t[-1])
     k = jnp.linalg.norm(v0) / speed_t
-    pos = p0 + k * (pos_t[:, :1] * h + pos_t[:, 1:] * up)
+    h, up, p0r, v0r = h[None, :], up[None, :], p0[None, :], v0[None, :]
+    pos = p0r + k * (pos_t[:, :1] * h + pos_t[:, 1:] * up)
     vel = k * (vel_t[:, :1] * h + vel_t[:, 1:] * up)
-    dv = v0 - vel[-1]
-    pos = pos + dv * dur * tau**3 * (tau - 1.0)
+    dv = v0r - vel[-1:]
+    pos = pos + dv * (dur * tau**3 * (tau - 1.0))
     vel = vel + dv * (4 * tau**3 - 3 * tau**2)
     # Exact release state (the formulas give it up to rounding).
     pos = pos.at[-1].set(p0)

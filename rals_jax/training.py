@@ -328,9 +328,7 @@ def train_models(
     if not all(np.isfinite(snrs)):
         raise ValueError(f"snr_db must be finite, got {snr_db!r}")
     hs = _int_list(hidden, "hidden", 1)
-    seed_ids = list(range(_check_positive_int(seeds, "seeds"))) if np.ndim(seeds) == 0 else _int_list(
-        seeds, "seeds", 0
-    )
+    seed_ids = list(range(_check_positive_int(seeds, "seeds"))) if np.ndim(seeds) == 0 else _int_list(seeds, "seeds", 0)
     max_iter = _check_positive_int(max_iter, "max_iter")
     patience = _check_positive_int(patience, "patience")
     h_max = max(hs) if h_max is None else _check_positive_int(h_max, "h_max")

@@ -1,0 +1,112 @@
+"""Training: early stopping, convergence, vmapped == alone (float64), the paper-size accuracy bound."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rals_jax.config import paper
+from rals_jax.datasets import make_splits
+from rals_jax.training import early_stop_init, early_stop_update, train_models
+
+SIZES = (300, 200, 100)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return paper(memory=10)
+
+
+@pytest.fixture(scope="module")
+def splits40(cfg):
+    return make_splits(jax.random.key(0), cfg, [40.0, 30.0], SIZES)
+
+
+def test_early_stop_picks_best_iterate_of_a_contrived_curve():
+    # Validation curve: falls to its minimum at iteration 6, bumps, a near-tie
+    # (equal, not lower) at 9, then rises: the best is 6, the stop 6 + patience.
+    val = jnp.array([5.0, 4.0, 3.0, 2.5, 2.0, 1.5, 1.0, 1.2, 1.1, 1.0, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8])
+    patience = 4
+
+    def step(state, it):
+        new = early_stop_update(state, it, val[it], {"w": jnp.float32(it)}, patience)
+        # Once done the training loop stops: freeze the state like the while_loop does.
+        new = jax.tree.map(lambda n, o: jnp.where(state.done, o, n), new, state)
+        return new, new.done
+
+    s0 = early_stop_init(val[0], {"w": jnp.float32(0)})
+    final, done = jax.lax.scan(step, s0, jnp.arange(1, val.shape[0]))
+    assert int(final.best_iter) == 6 and float(final.best_val) == 1.0
+    assert float(final.best_params["w"]) == 6.0, "must return the weights of the best-validation iterate"
+    first_done = 1 + int(np.argmax(np.asarray(done)))
+    assert first_done == 6 + patience, f"must stop {patience} iterations after the best, stopped at {first_done}"
+    # A NaN loss never becomes the best.
+    s = early_stop_update(s0, 1, jnp.nan, {"w": jnp.float32(1)}, patience)
+    assert int(s.best_iter) == 0
+
+
+def test_training_beats_predict_the_mean(splits40, cfg):
+    tr = train_models(jax.random.key(0), cfg, 40.0, hidden=5, max_iter=250, patience=50, splits=splits40[:1])
+    val = splits40[0].val
+    mean_mse = float(np.mean((np.asarray(val.y) - np.asarray(splits40[0].train.y).mean(0)) ** 2))
+    got = float(tr.metrics["val_mse"][0, 0, 0, 0])
+    assert got < 0.05 * mean_mse, f"val MSE {got:.3g} not well below the predict-the-mean baseline {mean_mse:.3g}"
+    c = tr.curves
+    stop, best = int(c["stop_iter"].max()), c["best_iter"]
+    assert np.all(np.isnan(c["val_loss"][..., stop + 1 :])), "curves must be NaN-padded after the stop"
+    v = c["val_loss"][0, 0, 0]  # (heads, iters)
+    for h in range(v.shape[0]):
+        b = int(best[0, 0, 0, h])
+        assert np.isclose(np.nanmin(v[h]), v[h, b]) and np.isclose(c["best_val"][0, 0, 0, h], v[h, b])
+
+
+def test_vmapped_grid_equals_runs_alone(splits40, cfg):
+    """A grid cell and the same training run alone give the same weights.
+
+    In float64: L-BFGS amplifies rounding, and a batched matmul may sum in
+    another order than an unbatched one, so in float32 the two trajectories
+    drift apart at the 1e-3 level after some tens of iterations. In float64
+    the same drift stays far below the tolerance, which a real difference
+    (another key, another mask, data of another SNR) would exceed by orders
+    of magnitude.
+    """
+    kw = dict(max_iter=25, patience=10, h_max=6)
+    key = jax.random.key(4)
+    with jax.enable_x64(True):
+        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40]
+        grid = train_models(key, cfg, [40.0, 30.0], hidden=[3, 6], seeds=[0, 2], splits=sp, **kw)
+        for i, j, k in ((0, 0, 0), (1, 1, 1)):
+            alone = train_models(
+                key, cfg, float(grid.snr_db[i]), int(grid.hidden[j]), [int(grid.seeds[k])], splits=sp[i : i + 1], **kw
+            )
+            for a, b in zip(jax.tree.leaves(grid.params), jax.tree.leaves(alone.params), strict=True):
+                assert a.dtype == np.float64
+                np.testing.assert_allclose(
+                    a[i, j, k], b[0, 0, 0], rtol=1e-7, atol=1e-9, err_msg=f"grid cell {(i, j, k)} != alone"
+                )
+            np.testing.assert_array_equal(grid.curves["stop_iter"][i, j, k], alone.curves["stop_iter"][0, 0, 0])
+        # float64 works when the user enables it, and every output is finite.
+        assert all(np.all(np.isfinite(v)) for v in grid.metrics.values())
+    # Masked (padded) units stay exactly zero.
+    w1 = grid.params["params"]["hidden"]["kernel"]
+    assert np.all(w1[:, 0, :, :, :, 3:] == 0.0), "masked hidden units must stay exactly 0"
+
+
+def test_model2_paper_accuracy_at_40db():
+    """The real thing: paper data size (3000), L = 20, H = 5, L-BFGS, 5000/250.
+
+    Bounds (physical units): release position RMS error < 1.6 cm, i.e. MSE
+    < 2.5e-4 m^2, below the 2 cm catch radius, so the anticipated catch point
+    is useful; velocity RMS error < 0.1 m/s, MSE < 1e-2 (m/s)^2, which over the
+    ~0.3 s from release to a typical catch moves the predicted ball < 3 cm.
+    (Measured: about 7e-5 m^2 and 3e-3 (m/s)^2.) And both must beat
+    predict-the-mean by far.
+    """
+    c = paper()
+    tr = train_models(jax.random.key(0), c, 40.0)
+    _, pos, vel = tr.metrics["test_mse"][0, 0, 0]
+    assert pos < 2.5e-4, f"Model 2 test position MSE {pos:.3g} m^2 above bound 2.5e-4"
+    assert vel < 1e-2, f"Model 2 test velocity MSE {vel:.3g} (m/s)^2 above bound 1e-2"
+    assert int(tr.curves["stop_iter"].max()) <= 5000
