@@ -342,7 +342,7 @@ def simulate(
             raise ValueError("release_error is only used by method 'oracle'")
         release_error = np.asarray(release_error, dtype=np.float64)
         try:
-            np.broadcast_to(release_error, (n, 6))
+            release_error = np.broadcast_to(release_error, (n, 6))
         except ValueError:
             raise ValueError(f"release_error must broadcast to ({n}, 6), got shape {release_error.shape}") from None
         if not np.all(np.isfinite(release_error)):

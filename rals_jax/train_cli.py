@@ -26,7 +26,7 @@ from rals_jax.anticipation import MODELS
 from rals_jax.config import paper
 from rals_jax.datasets import PAPER_SPLITS, make_splits
 from rals_jax.model_io import save_models
-from rals_jax.training import OPTIMIZERS, train_models
+from rals_jax.training import OPTIMIZERS, check_train_args, train_models
 
 
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
@@ -59,6 +59,10 @@ def run_train(args: argparse.Namespace) -> int:
     snrs = args.snr or [40.0]
     hidden = args.hidden or [5]
     try:
+        # Validate everything before the (slow) dataset generation.
+        check_train_args(
+            snrs, hidden, args.seeds, args.model, args.optimizer, args.max_iter, args.patience, 1e-2, 10, None
+        )
         cfg = paper(memory=args.memory, noise=args.noise)
         key = jax.random.key(args.key)
         t0 = time.perf_counter()

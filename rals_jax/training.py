@@ -279,6 +279,33 @@ def _check_positive_int(v, name, lo=1) -> int:
     return int(v)
 
 
+def check_train_args(snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max):
+    """Validate :func:`train_models`' arguments (no tracing); returns them normalised.
+
+    Returns:
+      (snrs list[float], hidden list[int], seed indices list[int], max_iter, patience, h_max, memory_size).
+    """
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}; choose one of {MODELS}")
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {OPTIMIZERS}")
+    snrs = [float(s) for s in _as_list(snr_db, "snr_db")]
+    if not all(np.isfinite(snrs)):
+        raise ValueError(f"snr_db must be finite, got {snr_db!r}")
+    hs = _int_list(hidden, "hidden", 1)
+    seed_ids = list(range(_check_positive_int(seeds, "seeds"))) if np.ndim(seeds) == 0 else _int_list(seeds, "seeds", 0)
+    max_iter = _check_positive_int(max_iter, "max_iter")
+    patience = _check_positive_int(patience, "patience")
+    h_max = max(hs) if h_max is None else _check_positive_int(h_max, "h_max")
+    if h_max < max(hs):
+        raise ValueError(f"h_max ({h_max}) must be >= the largest hidden width ({max(hs)})")
+    if not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
+        raise ValueError(f"learning_rate must be > 0, got {learning_rate!r}")
+    memory_size = _check_positive_int(memory_size, "memory_size")
+
+    return snrs, hs, seed_ids, max_iter, patience, h_max, memory_size
+
+
 def train_models(
     key: jax.Array,
     config: Config,
@@ -320,24 +347,9 @@ def train_models(
     Returns:
       :class:`rals_jax.anticipation.Trained` with grid axes (SNR, H, seed).
     """
-    if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}; choose one of {MODELS}")
-    if optimizer not in OPTIMIZERS:
-        raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {OPTIMIZERS}")
-    snrs = [float(s) for s in _as_list(snr_db, "snr_db")]
-    if not all(np.isfinite(snrs)):
-        raise ValueError(f"snr_db must be finite, got {snr_db!r}")
-    hs = _int_list(hidden, "hidden", 1)
-    seed_ids = list(range(_check_positive_int(seeds, "seeds"))) if np.ndim(seeds) == 0 else _int_list(seeds, "seeds", 0)
-    max_iter = _check_positive_int(max_iter, "max_iter")
-    patience = _check_positive_int(patience, "patience")
-    h_max = max(hs) if h_max is None else _check_positive_int(h_max, "h_max")
-    if h_max < max(hs):
-        raise ValueError(f"h_max ({h_max}) must be >= the largest hidden width ({max(hs)})")
-    if not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
-        raise ValueError(f"learning_rate must be > 0, got {learning_rate!r}")
-    memory_size = _check_positive_int(memory_size, "memory_size")
-
+    snrs, hs, seed_ids, max_iter, patience, h_max, memory_size = check_train_args(
+        snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max
+    )
     if splits is None:
         splits = make_splits(key, config, snrs, sizes)
     elif len(splits) != len(snrs):
