@@ -60,7 +60,12 @@ class MLP(nn.Module):
         """(..., n_in) scaled features, (hidden,) 0/1 mask -> (..., out) scaled outputs."""
         h = nn.sigmoid(nn.Dense(self.hidden, name="hidden")(x))
         # Multiplying by the mask (not slicing) keeps shapes static under vmap over H.
-        return nn.Dense(self.out, name="out")(h * mask)
+        return nn.Dense(self.out, name="out")(h * _lead(mask, h))
+
+
+def _lead(a: jnp.ndarray, like: jnp.ndarray) -> jnp.ndarray:
+    """``a`` with leading unit axes to the rank of ``like`` (explicit broadcasting)."""
+    return a.reshape((1,) * (like.ndim - a.ndim) + a.shape)
 
 
 def hidden_mask(hidden, h_max: int, dtype=None) -> jnp.ndarray:
@@ -90,7 +95,7 @@ def init_mlp(key: jax.Array, n_in: int, h_max: int, n_out: int, hidden, dtype=No
     h = jnp.maximum(jnp.asarray(hidden, dtype), 1.0)
     return {
         "params": {
-            "hidden": {"kernel": w1 * mask / np.sqrt(n_in), "bias": jnp.zeros((h_max,), dtype)},
+            "hidden": {"kernel": w1 * mask[None, :] / np.sqrt(n_in), "bias": jnp.zeros((h_max,), dtype)},
             "out": {"kernel": w2 * mask[:, None] / jnp.sqrt(h), "bias": jnp.zeros((n_out,), dtype)},
         }
     }
@@ -141,11 +146,11 @@ def _gain(lo, hi):
 
 
 def _to_unit(v, lo, hi):
-    return (v - lo) * _gain(lo, hi) - 1.0
+    return (v - _lead(lo, v)) * _lead(_gain(lo, hi), v) - 1.0
 
 
 def _from_unit(u, lo, hi):
-    return (u + 1.0) / _gain(lo, hi) + lo
+    return (u + 1.0) / _lead(_gain(lo, hi), u) + _lead(lo, u)
 
 
 def predict_scaled(head_params: dict, x_scaled: jnp.ndarray, mask: jnp.ndarray, model: str) -> jnp.ndarray:

@@ -60,6 +60,26 @@ class Outcome:
 
 
 @struct.dataclass
+class Trace:
+    """Per-instant record of one episode (leading axis: control instants).
+
+    Attributes:
+      t: (K,) instant, s. q: (K, 3) joints after the step, rad.
+      target: (K, 3) target, m. has_target: (K,) bool.
+      p_hat, v_hat: (K, 3) estimate in use (release state of the predicted
+        parabola), m, m/s. has_estimate: (K,) bool.
+    """
+
+    t: jnp.ndarray
+    q: jnp.ndarray
+    target: jnp.ndarray
+    has_target: jnp.ndarray
+    p_hat: jnp.ndarray
+    v_hat: jnp.ndarray
+    has_estimate: jnp.ndarray
+
+
+@struct.dataclass
 class _Carry:
     # Everything a component tuple or scalar: under vmap each leaf is (episodes,).
     q: tuple
@@ -147,8 +167,8 @@ _NEVER = -(10**6)
 
 
 def simulate_episode(
-    p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig
-) -> Outcome:
+    p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig, record: bool = False
+):
     """One catching episode (docs/algorithm.md, "The control loop").
 
     Args:
@@ -158,9 +178,10 @@ def simulate_episode(
       release_est: (6,) release state used before the switch (rals/oracle), m, m/s.
       anticipate: () bool, move from the L-th throw sample on release_est.
       params, static: the configuration.
+      record: also return the per-instant :class:`Trace` (static).
 
     Returns:
-      :class:`Outcome` of this episode (scalars).
+      :class:`Outcome` of this episode (scalars), and the trace if recorded.
     """
     dt = static.dt
     dtype = p0.dtype
@@ -215,7 +236,13 @@ def simulate_episode(
             start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
         )
         # After the catch nothing changes.
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new), None
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new)
+        if not record:
+            return out, None
+        return out, Trace(
+            t=t, q=jnp.stack(out.q), target=jnp.stack(out.target), has_target=out.has_target,
+            p_hat=jnp.stack(p_hat), v_hat=jnp.stack(v_hat), has_estimate=has_est,
+        )
 
     q0 = tuple(jnp.asarray(robot.q0[i], dtype) for i in range(3))
     kin0 = arm_kin(q0, robot)
@@ -231,13 +258,13 @@ def simulate_episode(
         min_dist=jnp.array(jnp.inf, dtype),
         start_step=jnp.array(_NEVER, jnp.int32),
     )
-    c, _ = jax.lax.scan(step, init, (ks, zs))
+    c, trace = jax.lax.scan(step, init, (ks, zs))
     target = jnp.stack(c.target)
     err = distance_to_path(target, p0, v0, t_ground, g)
     bad = ~c.has_target | (err > params.catch_radius)
     cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
     moved = c.start_step != _NEVER
-    return Outcome(
+    outcome = Outcome(
         caught=c.done,
         cause=cause,
         catch_step=c.catch_step,
@@ -247,6 +274,7 @@ def simulate_episode(
         target_error_m=jnp.where(c.has_target, err, -1.0),
         has_target=c.has_target,
     )
+    return (outcome, trace) if record else outcome
 
 
 def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Predictor | None):
@@ -287,6 +315,38 @@ def _simulate_method(key, launches: Launches, release_error, params, static, met
 
 
 _simulate_jit = jax.jit(_simulate_method, static_argnames=("static", "method", "predictor"))
+
+
+def _trace_method(key, launches: Launches, params, static, method, predictor):
+    truth = jnp.concatenate([launches.p0, launches.v0], axis=-1)
+    if method == "rals":
+        est = release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
+    else:
+        est = truth
+    anticipate = jnp.array(method != "classical")
+
+    def one(p, v, tg, i, r):
+        _, z_b = unit_noise(key, i, static, p.dtype)
+        return simulate_episode(p, v, tg, z_b, r, anticipate, params, static, record=True)
+
+    return jax.vmap(one)(launches.p0, launches.v0, launches.t_ground, launches.index, est)
+
+
+_trace_jit = jax.jit(_trace_method, static_argnames=("static", "method", "predictor"))
+
+
+def trace_episodes(key, launches: Launches, config: Config, method: str = "classical", predictor=None):
+    """Like :func:`simulate`, also returning the per-instant :class:`Trace` (for plots).
+
+    Returns:
+      (Outcome (n,), Trace (n, K)).
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
+    _check_launches(launches)
+    if method == "rals" and predictor is None:
+        raise ValueError('method "rals" needs a predictor')
+    return _trace_jit(key, launches, config.params, config.static, method, predictor)
 
 
 def _check_launches(launches: Launches) -> None:
