@@ -7,7 +7,7 @@ rule), the earliest instant on ties.
 
 The literal search (``search="full"``) tests every lookahead instant, every
 step: 120 reachability tests per episode-step, which dominates the rollout.
-The default (``search="fast"``) tests ``coarse + fine`` = 29:
+The default (``search="fast"``) tests ``coarse + fine`` = 21:
 
 1. the analytic window where the parabola can be reachable at all (x and y
    within l2 + l3 of the shoulder, linear in t; z above shoulder - (l2 + l3),
@@ -19,8 +19,9 @@ The default (``search="fast"``) tests ``coarse + fine`` = 29:
 When the reachable instants form one interval at least s long and the
 distance to the end effector is unimodal on it (a parabola arc against a
 point: the normal case), the answer equals the full search whenever
-s - 1 <= (fine - 1)/2, i.e. N <= 72 with the defaults (N <= 24 is tested
-exhaustively). It can differ when the
+s - 1 <= (fine - 1)/2, i.e. N <= 48 with the defaults (N <= 16 is tested
+exhaustively). Measured: 3 of 3000 outcomes differ from the full search
+(0.1 %), for classical and for oracle. It can differ when the
 reachable set is thinner than the stride, or split in two (a ball through
 the hole of the reach shell); tests measure how often against the full
 search and the numpy reference.

@@ -56,7 +56,7 @@ class StaticConfig:
     noise: str = "gaussian"
     noise_mode: str = "snr"
     search: str = "fast"
-    coarse: int = 24
+    coarse: int = 16
     fine: int = 5
     attempts: int = 8
 

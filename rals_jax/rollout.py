@@ -166,6 +166,83 @@ def distance_to_path(point, p0, v0, t_ground, g):
 _NEVER = -(10**6)
 
 
+@struct.dataclass
+class _Episode:
+    """Per-episode constants of the control loop (components, scalars)."""
+
+    p0: tuple
+    v0: tuple
+    rel_p: tuple
+    rel_v: tuple
+    sigma_b: tuple
+    t_ground: jnp.ndarray
+    anticipate: jnp.ndarray
+    s_eff: jnp.ndarray
+
+
+def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
+    """One control instant k of one episode: steps 1-5 of docs/algorithm.md.
+
+    Returns:
+      (new carry, (p_hat, v_hat, has_est) the estimate in use).
+    """
+    dt, g = static.dt, params.g
+    t = k.astype(ep.t_ground.dtype) * dt
+    ball = _ball(ep.p0, ep.v0, t, g)
+    y = tuple(ball[i] + ep.sigma_b[i] * z[i] for i in range(3))
+    ls = jax.tree_util.tree_map(lambda a, b: jnp.where(k >= 1, a, b), ls_update(c.ls, k, y, dt, g), c.ls)
+    p_ls, v_ls, ls_ok = ls_estimate(ls, k, dt)
+    use_ls = ls_ok & (k >= ep.s_eff)
+    has_est = use_ls | ep.anticipate
+    p_hat = tuple(jnp.where(use_ls, p_ls[i], ep.rel_p[i]) for i in range(3))
+    v_hat = tuple(jnp.where(use_ls, v_ls[i], ep.rel_v[i]) for i in range(3))
+    cand, found, _ = select_catch_point_c(p_hat, v_hat, k, c.kin.ee, params, static)
+    found = found & has_est
+    target = tuple(jnp.where(found, cand[i], c.target[i]) for i in range(3))
+    has_target = c.has_target | found
+    qd = joint_velocity_c(c.kin, target, has_target, params, dt)
+    q_next = integrate(c.q, qd, params, dt)
+    kin_next = arm_kin(q_next, params.robot)
+    # The ball is in the hand before release and gone after landing.
+    check = (k >= 0) & (t < ep.t_ground) & ~c.done
+    ball_v = (ep.v0[0], ep.v0[1], ep.v0[2] - g * t)
+    dist, s = interval_min_distance_c(ball, ball_v, c.kin.ee, kin_next.ee, g, dt)
+    caught_now = check & (dist < params.catch_radius)
+    moving = (qd[0] != 0) | (qd[1] != 0) | (qd[2] != 0)
+    new = _Carry(
+        q=q_next,
+        kin=kin_next,
+        target=target,
+        has_target=has_target,
+        ls=ls,
+        done=c.done | caught_now,
+        catch_step=jnp.where(caught_now, k, c.catch_step),
+        catch_time=jnp.where(caught_now, t + s, c.catch_time),
+        min_dist=jnp.where(check, jnp.minimum(c.min_dist, dist), c.min_dist),
+        start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
+    )
+    # After the catch nothing changes.
+    out = jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new)
+    return out, (p_hat, v_hat, has_est)
+
+
+def _init_carry(robot, dtype) -> _Carry:
+    q0 = tuple(jnp.asarray(robot.q0[i], dtype) for i in range(3))
+    kin0 = arm_kin(q0, robot)
+    return _Carry(
+        q=q0,
+        kin=kin0,
+        target=kin0.ee,
+        has_target=jnp.array(False),
+        ls=ls_init(dtype),
+        done=jnp.array(False),
+        catch_step=jnp.array(-1, jnp.int32),
+        catch_time=jnp.array(-1.0, dtype),
+        min_dist=jnp.array(jnp.inf, dtype),
+        start_step=jnp.array(_NEVER, jnp.int32),
+    )
+
+
 def simulate_episode(
     p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig, record: bool = False
 ):
@@ -186,78 +263,33 @@ def simulate_episode(
     dt = static.dt
     dtype = p0.dtype
     g = params.g
-    robot = params.robot
     sigma_b = flight_sigma(p0, v0, t_ground, params, static)
-    s_eff = jnp.maximum(params.switch_samples, 2)
     first = static.first_step
     ks = jnp.arange(first, static.horizon_steps, dtype=jnp.int32)
     # Row for instant k is z_b[k - 1] (flight sample k); zeros before release.
     zs = jnp.concatenate([jnp.zeros((1 - first, 3), dtype), z_b[: static.horizon_steps - 1]], axis=0)
-    pc = (p0[0], p0[1], p0[2])
-    vc = (v0[0], v0[1], v0[2])
-    rel_p = (release_est[0], release_est[1], release_est[2])
-    rel_v = (release_est[3], release_est[4], release_est[5])
-    sig = (sigma_b[0], sigma_b[1], sigma_b[2])
+    ep = _Episode(
+        p0=(p0[0], p0[1], p0[2]),
+        v0=(v0[0], v0[1], v0[2]),
+        rel_p=(release_est[0], release_est[1], release_est[2]),
+        rel_v=(release_est[3], release_est[4], release_est[5]),
+        sigma_b=(sigma_b[0], sigma_b[1], sigma_b[2]),
+        t_ground=t_ground,
+        anticipate=jnp.asarray(anticipate),
+        s_eff=jnp.maximum(params.switch_samples, 2),
+    )
 
     def step(c: _Carry, x):
         k, z = x
-        t = k.astype(dtype) * dt
-        ball = _ball(pc, vc, t, g)
-        y = tuple(ball[i] + sig[i] * z[i] for i in range(3))
-        ls = jax.tree_util.tree_map(lambda a, b: jnp.where(k >= 1, a, b), ls_update(c.ls, k, y, dt, g), c.ls)
-        p_ls, v_ls, ls_ok = ls_estimate(ls, k, dt)
-        use_ls = ls_ok & (k >= s_eff)
-        has_est = use_ls | anticipate
-        p_hat = tuple(jnp.where(use_ls, p_ls[i], rel_p[i]) for i in range(3))
-        v_hat = tuple(jnp.where(use_ls, v_ls[i], rel_v[i]) for i in range(3))
-        cand, found, _ = select_catch_point_c(p_hat, v_hat, k, c.kin.ee, params, static)
-        found = found & has_est
-        target = tuple(jnp.where(found, cand[i], c.target[i]) for i in range(3))
-        has_target = c.has_target | found
-        qd = joint_velocity_c(c.kin, target, has_target, params, dt)
-        q_next = integrate(c.q, qd, params, dt)
-        kin_next = arm_kin(q_next, robot)
-        # The ball is in the hand before release and gone after landing.
-        check = (k >= 0) & (t < t_ground) & ~c.done
-        ball_v = (vc[0], vc[1], vc[2] - g * t)
-        dist, s = interval_min_distance_c(ball, ball_v, c.kin.ee, kin_next.ee, g, dt)
-        caught_now = check & (dist < params.catch_radius)
-        moving = (qd[0] != 0) | (qd[1] != 0) | (qd[2] != 0)
-        new = _Carry(
-            q=q_next,
-            kin=kin_next,
-            target=target,
-            has_target=has_target,
-            ls=ls,
-            done=c.done | caught_now,
-            catch_step=jnp.where(caught_now, k, c.catch_step),
-            catch_time=jnp.where(caught_now, t + s, c.catch_time),
-            min_dist=jnp.where(check, jnp.minimum(c.min_dist, dist), c.min_dist),
-            start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
-        )
-        # After the catch nothing changes.
-        out = jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new)
+        out, (p_hat, v_hat, has_est) = _step(ep, c, k, (z[0], z[1], z[2]), params, static)
         if not record:
             return out, None
         return out, Trace(
-            t=t, q=jnp.stack(out.q), target=jnp.stack(out.target), has_target=out.has_target,
+            t=k.astype(dtype) * dt, q=jnp.stack(out.q), target=jnp.stack(out.target), has_target=out.has_target,
             p_hat=jnp.stack(p_hat), v_hat=jnp.stack(v_hat), has_estimate=has_est,
         )
 
-    q0 = tuple(jnp.asarray(robot.q0[i], dtype) for i in range(3))
-    kin0 = arm_kin(q0, robot)
-    init = _Carry(
-        q=q0,
-        kin=kin0,
-        target=kin0.ee,
-        has_target=jnp.array(False),
-        ls=ls_init(dtype),
-        done=jnp.array(False),
-        catch_step=jnp.array(-1, jnp.int32),
-        catch_time=jnp.array(-1.0, dtype),
-        min_dist=jnp.array(jnp.inf, dtype),
-        start_step=jnp.array(_NEVER, jnp.int32),
-    )
+    init = _init_carry(params.robot, dtype)
     c, trace = jax.lax.scan(step, init, (ks, zs))
     target = jnp.stack(c.target)
     err = distance_to_path(target, p0, v0, t_ground, g)

@@ -94,6 +94,7 @@ def test_vmapped_grid_equals_runs_alone(splits40, cfg):
     assert np.all(w1[:, 0, :, :, :, 3:] == 0.0), "masked hidden units must stay exactly 0"
 
 
+@pytest.mark.slow
 def test_model2_paper_accuracy_at_40db():
     """The real thing: paper data size (3000), L = 20, H = 5, L-BFGS, 5000/250.
 

@@ -1,0 +1,165 @@
+"""Speed of the rollout: JAX vs the numpy reference, side by side in one run.
+
+``rals-jax bench`` (or ``python -m rals_jax.bench``) reports, at the paper's
+defaults: full episodes/s and episode-steps/s of the jitted rollout at each
+batch size (median of ``repeats`` timed runs after a warm-up), compile time,
+peak resident memory, XLA's flop and byte counts per episode-step, the same
+machine's measured elementwise ceiling, and the numpy reference's
+episodes/s on the same launches.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _tile(launches, n):
+    from rals_jax.launches import Launches
+
+    reps = -(-n // len(launches))
+    tiled = jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * reps)[:n], launches)
+    # Distinct indices, so every episode draws its own noise.
+    return Launches(p0=tiled.p0, v0=tiled.v0, tof=tiled.tof, t_ground=tiled.t_ground,
+                    index=jnp.arange(n, dtype=jnp.int32))
+
+
+def machine_ceiling(n: int = 1 << 22, repeats: int = 5) -> dict:
+    """Measured elementwise ceiling of this machine through XLA.
+
+    Returns:
+      dict with ``gflops`` (a fused chain of 64 multiply-adds per element,
+      compute bound) and ``gbytes_s`` (a streaming a*x + y, memory bound).
+    """
+    x = jnp.linspace(0.0, 1.0, n, dtype=jnp.float32)
+    y = jnp.ones(n, jnp.float32)
+
+    @jax.jit
+    def fma_chain(x):
+        acc = x
+        for _ in range(64):
+            acc = acc * 0.999 + 0.001
+        return acc
+
+    @jax.jit
+    def axpy(x, y):
+        return 1.0001 * x + y
+
+    def med(f, *a):
+        jax.block_until_ready(f(*a))
+        ts = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            jax.block_until_ready(f(*a))
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts))
+
+    return {"gflops": 128 * n / med(fma_chain, x) / 1e9, "gbytes_s": 12 * n / med(axpy, x, y) / 1e9}
+
+
+def cost_per_episode_step(config, method: str = "classical", n: int = 256) -> dict:
+    """XLA's flops and bytes accessed per episode-step, from the compiled rollout.
+
+    XLA counts a while-loop body once, so the whole program's cost is
+    compared at two horizons; the difference per extra step is the step cost.
+    """
+    from rals_jax import paper
+    from rals_jax.launches import sample_launches
+    from rals_jax.rollout import _simulate_jit
+
+    out = {}
+    for h in (60, 120):
+        cfg = paper(horizon_steps=h)
+        la = sample_launches(jax.random.key(0), n, cfg)
+        lowered = _simulate_jit.lower(jax.random.key(1), la, jnp.zeros((1, 6)), cfg.params, cfg.static, method, None)
+        ca = lowered.compile().cost_analysis()
+        ca = ca[0] if isinstance(ca, list) else ca
+        out[h] = (float(ca.get("flops", 0.0)), float(ca.get("bytes accessed", 0.0)))
+    steps = 60
+    flops = (out[120][0] - out[60][0]) / (n * steps)
+    byts = (out[120][1] - out[60][1]) / (n * steps)
+    if flops <= 0:  # the body was counted per trip: use the totals
+        flops, byts = out[120][0] / (n * (120 + 16)), out[120][1] / (n * (120 + 16))
+    return {"flops_per_episode_step": flops, "bytes_per_episode_step": byts}
+
+
+def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats: int = 3, ref_episodes: int = 10,
+              json_out: str | None = None) -> dict:
+    """Run the benchmark and print a table; returns the numbers."""
+    from rals_jax import paper, reference
+    from rals_jax.launches import sample_launches
+    from rals_jax.noise import unit_noise
+    from rals_jax.rollout import _simulate_jit, simulate
+
+    cfg = paper()
+    steps = cfg.static.n_steps
+    base = sample_launches(jax.random.key(0), 1000, cfg)
+    key = jax.random.key(1)
+    results = {"method": method, "device": str(jax.devices()[0]), "steps_per_episode": steps, "sizes": []}
+    print(f"rals-jax bench: method {method}, paper defaults, {steps} control instants per episode, "
+          f"device {jax.devices()[0]}, {jax.device_count()} device(s)")
+    print(f"{'batch':>8} {'compile s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
+    rss0 = _peak_rss_mib()
+    for n in sizes:
+        la = _tile(base, n)
+        err = jnp.zeros((1, 6))
+        t = time.perf_counter()
+        compiled = _simulate_jit.lower(key, la, err, cfg.params, cfg.static, method, None).compile()
+        t_compile = time.perf_counter() - t
+        jax.block_until_ready(compiled(key, la, err, cfg.params))
+        ts = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            jax.block_until_ready(simulate(key, la, cfg, method))
+            ts.append(time.perf_counter() - t)
+        run = float(np.median(ts))
+        row = {"batch": n, "compile_s": t_compile, "run_s": run, "runs_s": ts, "episodes_per_s": n / run,
+               "episode_steps_per_s": n * steps / run, "peak_rss_mib": _peak_rss_mib(),
+               "rss_growth_mib": _peak_rss_mib() - rss0}
+        results["sizes"].append(row)
+        print(f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * steps / run:>11.3g} "
+              f"{row['peak_rss_mib']:>12.0f}")
+    # The numpy reference on the same launches and noise draws.
+    z_b = np.asarray(jax.vmap(lambda i: unit_noise(key, i, cfg.static)[1])(base.index[:ref_episodes]))
+    p0, v0 = np.asarray(base.p0, np.float64), np.asarray(base.v0, np.float64)
+    t = time.perf_counter()
+    for i in range(ref_episodes):
+        est = None if method == "classical" else np.concatenate([p0[i], v0[i]])
+        reference.simulate_episode(p0[i], v0[i], method, z_b[i], 40.0, np.radians(135.0), 20, release_estimate=est)
+    ref_rate = ref_episodes / (time.perf_counter() - t)
+    results["reference_episodes_per_s"] = ref_rate
+    best = max(r["episodes_per_s"] for r in results["sizes"])
+    results["speedup_vs_reference"] = best / ref_rate
+    print(f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); "
+          f"JAX/reference = {best / ref_rate:,.0f}x")
+    cost = cost_per_episode_step(cfg, method)
+    ceil = machine_ceiling()
+    results.update(cost)
+    results["machine"] = ceil
+    top = max(results["sizes"], key=lambda r: r["episodes_per_s"])
+    achieved_flops = cost["flops_per_episode_step"] * top["episode_steps_per_s"] / 1e9
+    achieved_bw = cost["bytes_per_episode_step"] * top["episode_steps_per_s"] / 1e9
+    results["achieved_gflops"] = achieved_flops
+    results["achieved_gbytes_s"] = achieved_bw
+    print(f"XLA cost: {cost['flops_per_episode_step']:.0f} flops and {cost['bytes_per_episode_step']:.0f} bytes "
+          f"per episode-step")
+    print(f"machine ceiling (measured): {ceil['gflops']:.1f} GFLOP/s fused FMA, {ceil['gbytes_s']:.1f} GB/s stream; "
+          f"achieved {achieved_flops:.2f} GFLOP/s ({achieved_flops / ceil['gflops']:.0%}), "
+          f"{achieved_bw:.2f} GB/s ({achieved_bw / ceil['gbytes_s']:.0%})")
+    if json_out:
+        with open(json_out, "w") as f:
+            json.dump(results, f, indent=2)
+    return results
+
+
+if __name__ == "__main__":
+    run_bench()
