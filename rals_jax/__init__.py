@@ -14,6 +14,7 @@ The pipeline, one module per stage: :mod:`~rals_jax.config` ->
 (8,)
 """
 
+from rals_jax.anticipation import MLP, Scaler, Trained, make_predictor, predict_release
 from rals_jax.catchpoint import select_catch_point
 from rals_jax.config import (
     Config,
@@ -27,12 +28,23 @@ from rals_jax.config import (
     paper_robot,
 )
 from rals_jax.control import control_step, joint_velocity
+from rals_jax.datasets import features, make_dataset, make_splits, split_dataset
 from rals_jax.estimation import fit_parabola
 from rals_jax.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
 from rals_jax.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
+from rals_jax.model_io import load_models, save_models
 from rals_jax.noise import noisy_throws, unit_noise
-from rals_jax.rollout import CAUSES, METHODS, Outcome, simulate, simulate_episode
+from rals_jax.rollout import CAUSES, METHODS, Outcome, Trace, simulate, simulate_episode, trace_episodes
+from rals_jax.studies import (
+    compare_baselines,
+    extrapolate_release,
+    mse_vs_hidden,
+    mse_vs_memory,
+    noisy_copies_prediction,
+    ridge_baseline,
+)
 from rals_jax.throws import TEMPLATE, synthesize_throw, synthesize_throws
+from rals_jax.training import early_stop_update, train_models
 
 __version__ = "0.1.0"
 
@@ -40,6 +52,7 @@ __all__ = [
     "CAUSES",
     "LAUNCH_CLASSES",
     "METHODS",
+    "MLP",
     "TEMPLATE",
     "Config",
     "LaunchBox",
@@ -47,25 +60,45 @@ __all__ = [
     "Outcome",
     "Params",
     "RobotParams",
+    "Scaler",
     "StaticConfig",
+    "Trace",
+    "Trained",
     "classify_launches",
+    "compare_baselines",
     "control_step",
+    "early_stop_update",
+    "extrapolate_release",
+    "features",
     "fit_parabola",
     "forward_kinematics",
     "inverse_kinematics",
     "is_reachable",
     "jacobian",
     "joint_velocity",
+    "load_models",
+    "make_dataset",
     "make_launch_box",
+    "make_predictor",
     "make_robot",
+    "make_splits",
+    "mse_vs_hidden",
+    "mse_vs_memory",
+    "noisy_copies_prediction",
     "noisy_throws",
     "paper",
     "paper_robot",
+    "predict_release",
+    "ridge_baseline",
     "sample_launches",
+    "save_models",
     "select_catch_point",
     "simulate",
     "simulate_episode",
+    "split_dataset",
     "synthesize_throw",
     "synthesize_throws",
+    "trace_episodes",
+    "train_models",
     "unit_noise",
 ]

@@ -29,8 +29,9 @@ def _tile(launches, n):
     reps = -(-n // len(launches))
     tiled = jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * reps)[:n], launches)
     # Distinct indices, so every episode draws its own noise.
-    return Launches(p0=tiled.p0, v0=tiled.v0, tof=tiled.tof, t_ground=tiled.t_ground,
-                    index=jnp.arange(n, dtype=jnp.int32))
+    return Launches(
+        p0=tiled.p0, v0=tiled.v0, tof=tiled.tof, t_ground=tiled.t_ground, index=jnp.arange(n, dtype=jnp.int32)
+    )
 
 
 def machine_ceiling(n: int = 1 << 22, repeats: int = 5) -> dict:
@@ -92,8 +93,13 @@ def cost_per_episode_step(config, method: str = "classical", n: int = 256) -> di
     return {"flops_per_episode_step": flops, "bytes_per_episode_step": byts}
 
 
-def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats: int = 3, ref_episodes: int = 10,
-              json_out: str | None = None) -> dict:
+def run_bench(
+    sizes=(1000, 10_000, 100_000),
+    method: str = "classical",
+    repeats: int = 3,
+    ref_episodes: int = 10,
+    json_out: str | None = None,
+) -> dict:
     """Run the benchmark and print a table; returns the numbers."""
     from rals_jax import paper, reference
     from rals_jax.launches import sample_launches
@@ -105,8 +111,10 @@ def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats:
     base = sample_launches(jax.random.key(0), 1000, cfg)
     key = jax.random.key(1)
     results = {"method": method, "device": str(jax.devices()[0]), "steps_per_episode": steps, "sizes": []}
-    print(f"rals-jax bench: method {method}, paper defaults, {steps} control instants per episode, "
-          f"device {jax.devices()[0]}, {jax.device_count()} device(s)")
+    print(
+        f"rals-jax bench: method {method}, paper defaults, {steps} control instants per episode, "
+        f"device {jax.devices()[0]}, {jax.device_count()} device(s)"
+    )
     print(f"{'batch':>8} {'compile s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
     rss0 = _peak_rss_mib()
     for n in sizes:
@@ -122,12 +130,21 @@ def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats:
             jax.block_until_ready(simulate(key, la, cfg, method))
             ts.append(time.perf_counter() - t)
         run = float(np.median(ts))
-        row = {"batch": n, "compile_s": t_compile, "run_s": run, "runs_s": ts, "episodes_per_s": n / run,
-               "episode_steps_per_s": n * steps / run, "peak_rss_mib": _peak_rss_mib(),
-               "rss_growth_mib": _peak_rss_mib() - rss0}
+        row = {
+            "batch": n,
+            "compile_s": t_compile,
+            "run_s": run,
+            "runs_s": ts,
+            "episodes_per_s": n / run,
+            "episode_steps_per_s": n * steps / run,
+            "peak_rss_mib": _peak_rss_mib(),
+            "rss_growth_mib": _peak_rss_mib() - rss0,
+        }
         results["sizes"].append(row)
-        print(f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * steps / run:>11.3g} "
-              f"{row['peak_rss_mib']:>12.0f}")
+        print(
+            f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * steps / run:>11.3g} "
+            f"{row['peak_rss_mib']:>12.0f}"
+        )
     # The numpy reference on the same launches and noise draws.
     z_b = np.asarray(jax.vmap(lambda i: unit_noise(key, i, cfg.static)[1])(base.index[:ref_episodes]))
     p0, v0 = np.asarray(base.p0, np.float64), np.asarray(base.v0, np.float64)
@@ -139,8 +156,9 @@ def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats:
     results["reference_episodes_per_s"] = ref_rate
     best = max(r["episodes_per_s"] for r in results["sizes"])
     results["speedup_vs_reference"] = best / ref_rate
-    print(f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); "
-          f"JAX/reference = {best / ref_rate:,.0f}x")
+    print(
+        f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); JAX/reference = {best / ref_rate:,.0f}x"
+    )
     cost = cost_per_episode_step(cfg, method)
     ceil = machine_ceiling()
     results.update(cost)
@@ -150,11 +168,15 @@ def run_bench(sizes=(1000, 10_000, 100_000), method: str = "classical", repeats:
     achieved_bw = cost["bytes_per_episode_step"] * top["episode_steps_per_s"] / 1e9
     results["achieved_gflops"] = achieved_flops
     results["achieved_gbytes_s"] = achieved_bw
-    print(f"XLA cost: {cost['flops_per_episode_step']:.0f} flops and {cost['bytes_per_episode_step']:.0f} bytes "
-          f"per episode-step")
-    print(f"machine ceiling (measured): {ceil['gflops']:.1f} GFLOP/s fused FMA, {ceil['gbytes_s']:.1f} GB/s stream; "
-          f"achieved {achieved_flops:.2f} GFLOP/s ({achieved_flops / ceil['gflops']:.0%}), "
-          f"{achieved_bw:.2f} GB/s ({achieved_bw / ceil['gbytes_s']:.0%})")
+    print(
+        f"XLA cost: {cost['flops_per_episode_step']:.0f} flops and {cost['bytes_per_episode_step']:.0f} bytes "
+        f"per episode-step"
+    )
+    print(
+        f"machine ceiling (measured): {ceil['gflops']:.1f} GFLOP/s fused FMA, {ceil['gbytes_s']:.1f} GB/s stream; "
+        f"achieved {achieved_flops:.2f} GFLOP/s ({achieved_flops / ceil['gflops']:.0%}), "
+        f"{achieved_bw:.2f} GB/s ({achieved_bw / ceil['gbytes_s']:.0%})"
+    )
     if json_out:
         with open(json_out, "w") as f:
             json.dump(results, f, indent=2)

@@ -97,6 +97,7 @@ def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConf
       (target (3,) m, found bool, m_target int32).
     """
     split = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
-    target, found, m = select_catch_point_c(split(p_hat0), split(v_hat0), jnp.asarray(k, jnp.int32),
-                                            split(ee), params, static)
+    target, found, m = select_catch_point_c(
+        split(p_hat0), split(v_hat0), jnp.asarray(k, jnp.int32), split(ee), params, static
+    )
     return jnp.stack(target, axis=-1), found, m

@@ -30,8 +30,10 @@ def _demo(args: argparse.Namespace) -> int:
     cfg = rals_jax.paper(snr_db=args.snr, vmax_deg_s=args.vmax, switch_samples=args.switch)
     t0 = time.perf_counter()
     launches = rals_jax.sample_launches(jax.random.key(args.seed), args.launches, cfg)
-    print(f"{args.launches} valid launches drawn in {time.perf_counter() - t0:.1f} s "
-          f"(SNR {args.snr} dB, vmax {args.vmax} deg/s, S = {args.switch})")
+    print(
+        f"{args.launches} valid launches drawn in {time.perf_counter() - t0:.1f} s "
+        f"(SNR {args.snr} dB, vmax {args.vmax} deg/s, S = {args.switch})"
+    )
     key = jax.random.key(args.seed + 1)
     outs = {}
     for method in ("classical", "oracle"):
@@ -41,8 +43,10 @@ def _demo(args: argparse.Namespace) -> int:
         n, k = len(out.caught), int(out.caught.sum())
         lo, hi = wilson(k, n)
         causes = ", ".join(f"{c} {np.mean(out.cause == i):6.1%}" for i, c in enumerate(CAUSES) if i)
-        print(f"{method:>9}: success {k / n:6.1%} [95% CI {lo:.1%}-{hi:.1%}]  failures: {causes}  "
-              f"({time.perf_counter() - t0:.1f} s incl. compile)")
+        print(
+            f"{method:>9}: success {k / n:6.1%} [95% CI {lo:.1%}-{hi:.1%}]  failures: {causes}  "
+            f"({time.perf_counter() - t0:.1f} s incl. compile)"
+        )
     both = outs["oracle"].caught & ~outs["classical"].caught
     i = int(np.argmax(both)) if both.any() else 0
     traces, ep = {}, {}
@@ -51,8 +55,10 @@ def _demo(args: argparse.Namespace) -> int:
         o, tr = trace_episodes(key, one, cfg, method)
         traces[method] = jax.tree_util.tree_map(lambda a: np.asarray(a)[0], tr)
         ep[method] = jax.tree_util.tree_map(lambda a: np.asarray(a)[0], o)
-    title = (f"launch #{i}: classical {'caught' if ep['classical'].caught else 'missed'}, "
-             f"oracle {'caught' if ep['oracle'].caught else 'missed'} ({args.snr} dB, {args.vmax} deg/s, S={args.switch})")
+    title = (
+        f"launch #{i}: classical {'caught' if ep['classical'].caught else 'missed'}, "
+        f"oracle {'caught' if ep['oracle'].caught else 'missed'} ({args.snr} dB, {args.vmax} deg/s, S={args.switch})"
+    )
     plot_episode(args.out, cfg, np.asarray(one.p0[0]), np.asarray(one.v0[0]), float(one.t_ground[0]), traces, ep, title)
     print(f"wrote {args.out} (episode #{i})")
     return 0
@@ -61,8 +67,9 @@ def _demo(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from rals_jax.bench import run_bench
 
-    run_bench(sizes=args.sizes, method=args.method, repeats=args.repeats, ref_episodes=args.ref_episodes,
-              json_out=args.json)
+    run_bench(
+        sizes=args.sizes, method=args.method, repeats=args.repeats, ref_episodes=args.ref_episodes, json_out=args.json
+    )
     return 0
 
 

@@ -326,8 +326,10 @@ def make_params(
 ) -> Params:
     """Validated traced parameters for a given static configuration."""
     for name, v in (("snr_db", snr_db), ("vmax_deg_s", vmax_deg_s), ("g", g)):
-        _check(isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool),
-               f"{name} must be a number, got {v!r}")
+        _check(
+            isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool),
+            f"{name} must be a number, got {v!r}",
+        )
         _check(math.isfinite(float(v)), f"{name} must be finite, got {v}")
     _check(vmax_deg_s > 0, f"vmax_deg_s must be > 0 deg/s, got {vmax_deg_s}")
     _check(g > 0, f"g must be > 0 m/s^2, got {g}")

@@ -121,6 +121,4 @@ def _noisy_throw_one(key, p0, v0, index, params, static):
     return observe_throw(throw, z_a, params, static)
 
 
-_noisy_throws = jax.jit(
-    jax.vmap(_noisy_throw_one, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5
-)
+_noisy_throws = jax.jit(jax.vmap(_noisy_throw_one, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)

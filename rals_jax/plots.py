@@ -39,8 +39,11 @@ def plot_episode(path, config: Config, p0, v0, t_ground, traces: dict, outcomes:
     ts = np.linspace(0.0, float(t_ground), 300)
     ball = np.asarray(ball_position(np.asarray(p0, np.float64), np.asarray(v0, np.float64), ts, g))
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.0), gridspec_kw={"width_ratios": [1.6, 1, 1]})
-    views = [(0, 2, "z (m)", None, None), (0, 2, "z (m)", (-0.8, 1.0), (0.9, 2.1)),
-             (0, 1, "y (m)", (-0.8, 1.0), (-0.9, 0.9))]
+    views = [
+        (0, 2, "z (m)", None, None),
+        (0, 2, "z (m)", (-0.8, 1.0), (0.9, 2.1)),
+        (0, 1, "y (m)", (-0.8, 1.0), (-0.9, 0.9)),
+    ]
     colours = {"classical": "tab:orange", "oracle": "tab:green", "rals": "tab:blue"}
     for ax, (i, j, lab, xl, yl) in zip(axes, views, strict=True):
         ax.plot(ball[:, i], ball[:, j], "k-", lw=2, label="true ball path")
@@ -53,8 +56,14 @@ def plot_episode(path, config: Config, p0, v0, t_ground, traces: dict, outcomes:
                 k = has[-1] if not out.caught else int(np.searchsorted(tr.t, out.catch_time_s)) - 1
                 k = max(min(k, len(tr.t) - 1), has[0])
                 pred = np.asarray(ball_position(tr.p_hat[k], tr.v_hat[k], ts, g))
-                ax.plot(pred[:, i], pred[:, j], "--", color=col, lw=1,
-                        label=f"{method}: predicted path at t = {tr.t[k]:.2f} s")
+                ax.plot(
+                    pred[:, i],
+                    pred[:, j],
+                    "--",
+                    color=col,
+                    lw=1,
+                    label=f"{method}: predicted path at t = {tr.t[k]:.2f} s",
+                )
             for frac in (0.0, 0.33, 0.66, 1.0):
                 kk = int(frac * (len(tr.t) - 1))
                 if out.caught:
@@ -63,8 +72,15 @@ def plot_episode(path, config: Config, p0, v0, t_ground, traces: dict, outcomes:
                 ax.plot(pts[:, i], pts[:, j], "-o", color=col, ms=3, alpha=0.25 + 0.6 * frac)
             if tr.has_target.any():
                 tgt = tr.target[-1]
-                ax.plot(tgt[i], tgt[j], "x", color=col, ms=10, mew=2,
-                        label=f"{method}: {'caught' if out.caught else 'missed'} (last target)")
+                ax.plot(
+                    tgt[i],
+                    tgt[j],
+                    "x",
+                    color=col,
+                    ms=10,
+                    mew=2,
+                    label=f"{method}: {'caught' if out.caught else 'missed'} (last target)",
+                )
         ax.set_xlabel("x (m), toward the thrower")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)

@@ -50,11 +50,11 @@ PAPER = {
 
 # Throw template of docs/algorithm.md (a pendulum arc in the throw's plane).
 TEMPLATE = {
-    "R": 0.65,                      # arc radius, m
-    "phi_s": np.deg2rad(-25.0),     # start angle from the downward vertical
-    "phi_r": np.deg2rad(40.0),      # release angle
-    "alpha": 0.1,                   # linear share of the angle profile
-    "duration": 0.35,               # (T - 1) * dt, s
+    "R": 0.65,  # arc radius, m
+    "phi_s": np.deg2rad(-25.0),  # start angle from the downward vertical
+    "phi_r": np.deg2rad(40.0),  # release angle
+    "alpha": 0.1,  # linear share of the angle profile
+    "duration": 0.35,  # (T - 1) * dt, s
 }
 
 # Method names accepted by simulate_episode.
@@ -94,6 +94,7 @@ def _wrap_pi(angle):
 # Ballistics
 # ---------------------------------------------------------------------------
 
+
 def ball_position(p0, v0, t):
     """True ball position at time t (scalar) of the parabola through (p0, v0) at t = 0."""
     g = PAPER["g"]
@@ -119,6 +120,7 @@ def t_ground(p0, v0):
 # ---------------------------------------------------------------------------
 # Kinematics
 # ---------------------------------------------------------------------------
+
 
 def fk(q, robot=None):
     """Forward kinematics: joint angles q (3,) -> end-effector position (3,)."""
@@ -225,6 +227,7 @@ def reachable(p, robot=None):
 # Launches (SPEC section 3)
 # ---------------------------------------------------------------------------
 
+
 def sample_uniform_launch(u):
     """Map uniforms u (>= 6 numbers in [0, 1)) to a launch (p0, v0, t_f).
 
@@ -290,6 +293,7 @@ def classify_launch(p0, v0, robot=None, dt_check=1e-3):
 # Throw synthesis (SPEC section 4)
 # ---------------------------------------------------------------------------
 
+
 def _template(tau):
     """Template hand position (u, w) relative to release and its time derivative."""
     R = TEMPLATE["R"]
@@ -297,8 +301,8 @@ def _template(tau):
     phi_r = TEMPLATE["phi_r"]
     alpha = TEMPLATE["alpha"]
     dur = TEMPLATE["duration"]
-    phi = phi_s + (phi_r - phi_s) * (alpha * tau + (1.0 - alpha) * tau ** 3)
-    dphi_dt = (phi_r - phi_s) * (alpha + 3.0 * (1.0 - alpha) * tau ** 2) / dur
+    phi = phi_s + (phi_r - phi_s) * (alpha * tau + (1.0 - alpha) * tau**3)
+    dphi_dt = (phi_r - phi_s) * (alpha + 3.0 * (1.0 - alpha) * tau**2) / dur
     u = R * (math.sin(phi) - math.sin(phi_r))
     w = R * (-math.cos(phi) + math.cos(phi_r))
     du = R * math.cos(phi) * dphi_dt
@@ -319,11 +323,9 @@ def synthesize_throw(p0, v0):
 
     psi = math.atan2(v0[1], v0[0])
     _, _, du_r, dw_r = _template(1.0)
-    speed_template = math.sqrt(du_r ** 2 + dw_r ** 2)
+    speed_template = math.sqrt(du_r**2 + dw_r**2)
     k_scale = float(np.linalg.norm(v0)) / speed_template
-    v_template_release = k_scale * np.array(
-        [du_r * math.cos(psi), du_r * math.sin(psi), dw_r]
-    )
+    v_template_release = k_scale * np.array([du_r * math.cos(psi), du_r * math.sin(psi), dw_r])
     dv = v0 - v_template_release
 
     out = np.zeros((T, 6))
@@ -334,8 +336,8 @@ def synthesize_throw(p0, v0):
         pos = p0 + k_scale * np.array([u * math.cos(psi), u * math.sin(psi), w])
         vel = k_scale * np.array([du * math.cos(psi), du * math.sin(psi), dw])
         # polynomial correction c(tau) = dv * dur * tau^3 (tau - 1)
-        pos = pos + dv * dur * tau ** 3 * (tau - 1.0)
-        vel = vel + dv * (4.0 * tau ** 3 - 3.0 * tau ** 2)
+        pos = pos + dv * dur * tau**3 * (tau - 1.0)
+        vel = vel + dv * (4.0 * tau**3 - 3.0 * tau**2)
         out[a, 0:3] = pos
         out[a, 3:6] = vel
     return out
@@ -344,6 +346,7 @@ def synthesize_throw(p0, v0):
 # ---------------------------------------------------------------------------
 # Noise (SPEC section 5)
 # ---------------------------------------------------------------------------
+
 
 def _rms(x):
     x = np.asarray(x, dtype=np.float64)
@@ -378,6 +381,7 @@ def noise_sigmas(p0, v0, snr_db):
 # Estimation (SPEC section 7)
 # ---------------------------------------------------------------------------
 
+
 def fit_parabola(times, positions):
     """Known-g least-squares parabola through (times, positions); returns (p0, v0) at t = 0.
 
@@ -406,6 +410,7 @@ def fit_parabola(times, positions):
 # ---------------------------------------------------------------------------
 # Catch point and control (SPEC section 8)
 # ---------------------------------------------------------------------------
+
 
 def select_target(p_hat0, v_hat0, k, ee, robot=None):
     """Closest reachable predicted ball position among m in [max(k+1, 1), k+lookahead].
@@ -452,7 +457,7 @@ def controller_step(q, target, vmax, robot=None):
     J = jacobian(q, rb)
     w = abs(float(np.linalg.det(J)))
     if w < w0:
-        lam2 = lam0 ** 2 * (1.0 - (w / w0) ** 2)
+        lam2 = lam0**2 * (1.0 - (w / w0) ** 2)
     else:
         lam2 = 0.0
     J_pinv = J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(3))
@@ -476,6 +481,7 @@ def controller_step(q, target, vmax, robot=None):
 # ---------------------------------------------------------------------------
 # Closest approach helpers
 # ---------------------------------------------------------------------------
+
 
 def _golden_min(f, a, b, tol=1e-13, max_iter=200):
     """Golden-section search for a minimum of f on [a, b]; returns (x, f(x))."""
@@ -547,8 +553,8 @@ def distance_to_trajectory(point, p0, v0, t0, t1, n_dense=2001):
 # Episode (the control loop of docs/algorithm.md)
 # ---------------------------------------------------------------------------
 
-def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples,
-                     release_estimate=None, robot=None):
+
+def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_estimate=None, robot=None):
     """Run one episode and return its outcome dict.
 
     Keys: caught, catch_time_s, catch_step, min_distance_m, start_time_s,
@@ -638,9 +644,7 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples,
         # a catch and cannot set min_distance_m.
         if k >= 0 and t_k < tg:
             ee_next = fk(q_next, rb)
-            d, s = interval_min_distance(
-                ball_position(p0, v0, t_k), ball_velocity(v0, t_k), ee_k, ee_next
-            )
+            d, s = interval_min_distance(ball_position(p0, v0, t_k), ball_velocity(v0, t_k), ee_k, ee_next)
             if d < min_distance:
                 min_distance = d
             if d < PAPER["catch_radius"]:

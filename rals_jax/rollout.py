@@ -285,8 +285,13 @@ def simulate_episode(
         if not record:
             return out, None
         return out, Trace(
-            t=k.astype(dtype) * dt, q=jnp.stack(out.q), target=jnp.stack(out.target), has_target=out.has_target,
-            p_hat=jnp.stack(p_hat), v_hat=jnp.stack(v_hat), has_estimate=has_est,
+            t=k.astype(dtype) * dt,
+            q=jnp.stack(out.q),
+            target=jnp.stack(out.target),
+            has_target=out.has_target,
+            p_hat=jnp.stack(p_hat),
+            v_hat=jnp.stack(v_hat),
+            has_estimate=has_est,
         )
 
     init = _init_carry(params.robot, dtype)
@@ -343,7 +348,9 @@ def _simulate_method(key, launches: Launches, release_error, params, static, met
     else:
         est = truth + release_error
     anticipate = jnp.array(method != "classical")
-    return _simulate_core(key, launches.p0, launches.v0, launches.t_ground, launches.index, est, anticipate, params, static)
+    return _simulate_core(
+        key, launches.p0, launches.v0, launches.t_ground, launches.index, est, anticipate, params, static
+    )
 
 
 _simulate_jit = jax.jit(_simulate_method, static_argnames=("static", "method", "predictor"))

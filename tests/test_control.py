@@ -25,7 +25,7 @@ def test_speed_limit_direction_and_no_overshoot():
     q, target, p = _poses_targets(5000)
     for vmax_deg in (45.0, 135.0, 2000.0):
         params = P.replace(vmax=np.radians(vmax_deg))
-        qd = jax.vmap(lambda a, b: rals_jax.joint_velocity(a, b, True, params, DT))(q, target)
+        qd = jax.vmap(lambda a, b, pr=params: rals_jax.joint_velocity(a, b, True, pr, DT))(q, target)
         qd = np.asarray(qd)
         assert np.all(np.isfinite(qd))
         assert np.all(np.abs(qd) <= np.radians(vmax_deg) * (1 + 1e-5)), "joint speed above vmax"

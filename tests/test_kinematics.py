@@ -42,8 +42,9 @@ def test_fk_of_ik_is_identity_over_reachable_points():
 
 
 def test_ik_solutions_respect_limits():
-    pts = jax.random.uniform(jax.random.key(0), (5000, 3), minval=jnp.array([-0.7, -0.7, 0.9]),
-                             maxval=jnp.array([0.7, 0.7, 2.3]))
+    pts = jax.random.uniform(
+        jax.random.key(0), (5000, 3), minval=jnp.array([-0.7, -0.7, 0.9]), maxval=jnp.array([0.7, 0.7, 2.3])
+    )
     qs, valid = rals_jax.inverse_kinematics(pts)
     lo, hi = jnp.asarray(ROBOT.lower), jnp.asarray(ROBOT.upper)
     inside = jnp.all((qs > lo[None, None, :]) & (qs < hi[None, None, :]), -1)
@@ -56,8 +57,11 @@ def test_jacobian_matches_finite_differences():
         jac = rals_jax.jacobian(q)
         eps = 1e-6
         fd = jnp.stack(
-            [(rals_jax.forward_kinematics(q + eps * e[None]) - rals_jax.forward_kinematics(q - eps * e[None])) / (2 * eps)
-             for e in jnp.eye(3, dtype=jnp.float64)],
+            [
+                (rals_jax.forward_kinematics(q + eps * e[None]) - rals_jax.forward_kinematics(q - eps * e[None]))
+                / (2 * eps)
+                for e in jnp.eye(3, dtype=jnp.float64)
+            ],
             axis=-1,
         )
         np.testing.assert_allclose(np.asarray(jac), np.asarray(fd), atol=1e-8, err_msg="analytic J vs central FD")
@@ -73,8 +77,9 @@ def test_manipulability_closed_form():
 
 
 def test_is_reachable_equals_ik_validity_and_reference():
-    pts = jax.random.uniform(jax.random.key(1), (100_000, 3), minval=jnp.array([-0.7, -0.7, 0.9]),
-                             maxval=jnp.array([0.7, 0.7, 2.3]))
+    pts = jax.random.uniform(
+        jax.random.key(1), (100_000, 3), minval=jnp.array([-0.7, -0.7, 0.9]), maxval=jnp.array([0.7, 0.7, 2.3])
+    )
     fast = rals_jax.is_reachable(pts)
     slow = jnp.any(rals_jax.inverse_kinematics(pts)[1], -1)
     assert int(jnp.sum(fast != slow)) == 0, "trig-free reachability differs from IK"
@@ -86,8 +91,9 @@ def test_is_reachable_equals_ik_validity_and_reference():
 
 def test_reachability_with_other_limits():
     robot = rals_jax.make_robot(lower_deg=(-60.0, -30.0, 10.0), upper_deg=(90.0, 80.0, 120.0), q0_deg=(0, 30, 60))
-    pts = jax.random.uniform(jax.random.key(2), (50_000, 3), minval=jnp.array([-0.7, -0.7, 0.9]),
-                             maxval=jnp.array([0.7, 0.7, 2.3]))
+    pts = jax.random.uniform(
+        jax.random.key(2), (50_000, 3), minval=jnp.array([-0.7, -0.7, 0.9]), maxval=jnp.array([0.7, 0.7, 2.3])
+    )
     fast = rals_jax.is_reachable(pts, robot)
     slow = jnp.any(rals_jax.inverse_kinematics(pts, robot)[1], -1)
     assert int(jnp.sum(fast != slow)) == 0

@@ -43,7 +43,7 @@ def test_classification_matches_dense_reference(draws):
     # A difference is only allowed where a grid decides: a time of flight at a
     # boundary, or a reachable stretch shorter than the reference's 1 ms grid
     # (then the point JAX found must be reachable for the reference too).
-    for i, c_jax, c_ref, t_j, t_r in bad:
+    for i, _c_jax, c_ref, t_j, t_r in bad:
         if c_ref == rals_jax.LAUNCH_CLASSES.index("out_of_reach"):
             pt = ref.ball_position(p0[i], v0[i], t_j)
             near = [ref.ball_position(p0[i], v0[i], t_j + d) for d in np.linspace(-1e-3, 1e-3, 201)]

@@ -32,6 +32,7 @@ def _launch_through(p0, point, t):
 # Kinematics
 # --------------------------------------------------------------------------
 
+
 def test_q0_end_effector():
     ee = R.fk(R.PAPER_ROBOT["q0"])
     np.testing.assert_allclose(ee, [0.424, 0.0, 1.60], atol=1e-3)
@@ -68,9 +69,9 @@ def test_fk_ik_identity_random_reachable():
 
 
 def test_ik_unreachable_points():
-    assert not R.reachable(np.array([0.0, 0.0, 0.5]))   # too far below
-    assert not R.reachable(np.array([2.0, 0.0, 1.6]))   # too far sideways
-    assert not R.reachable(np.array([0.0, 0.0, 2.0]))   # above the shoulder
+    assert not R.reachable(np.array([0.0, 0.0, 0.5]))  # too far below
+    assert not R.reachable(np.array([2.0, 0.0, 1.6]))  # too far sideways
+    assert not R.reachable(np.array([0.0, 0.0, 2.0]))  # above the shoulder
     qs, valid = R.ik(np.array([2.0, 0.0, 1.6]))
     assert np.all(np.isfinite(qs)) and not valid.any()
 
@@ -110,6 +111,7 @@ def test_manipulability_closed_form():
 # --------------------------------------------------------------------------
 # Ballistics, throws, noise, LS
 # --------------------------------------------------------------------------
+
 
 def test_t_ground_and_sampler():
     rng = np.random.default_rng(2)
@@ -151,11 +153,11 @@ def test_noise_sigmas_closed_form():
     sA, sB = R.noise_sigmas(p0, v0, 40.0)
     assert sA.shape == (6,) and sB.shape == (3,)
     throw = R.synthesize_throw(p0, v0)
-    np.testing.assert_allclose(sA, np.sqrt(np.mean(throw ** 2, axis=0)) * 1e-2, rtol=1e-12)
+    np.testing.assert_allclose(sA, np.sqrt(np.mean(throw**2, axis=0)) * 1e-2, rtol=1e-12)
     n = int(math.floor(R.t_ground(p0, v0) / DT))
     ks = np.arange(n + 1) * DT
     pos = np.array([R.ball_position(p0, v0, t) for t in ks])
-    np.testing.assert_allclose(sB, np.sqrt(np.mean(pos ** 2, axis=0)) * 1e-2, rtol=1e-12)
+    np.testing.assert_allclose(sB, np.sqrt(np.mean(pos**2, axis=0)) * 1e-2, rtol=1e-12)
     # y stays 0 in this launch: no noise in y
     assert sB[1] == 0.0
     # SNR only scales
@@ -178,6 +180,7 @@ def test_noiseless_ls_fit_recovers_parabola():
 # --------------------------------------------------------------------------
 # Launch classification
 # --------------------------------------------------------------------------
+
 
 def test_classify_hand_made_launches():
     p0 = np.array([3.6, 0.0, 1.1])
@@ -207,6 +210,7 @@ def test_classify_hand_made_launches():
 # --------------------------------------------------------------------------
 # Target selection and controller
 # --------------------------------------------------------------------------
+
 
 def test_select_target_is_closest_reachable_candidate():
     p0 = np.array([3.6, 0.0, 1.1])
@@ -266,6 +270,7 @@ def test_controller_moves_toward_target_and_singularity_is_finite():
 # Closest approach and catches
 # --------------------------------------------------------------------------
 
+
 def _pass_by_launch(offset_y=0.01, t_pass=0.505):
     ee = R.fk(R.PAPER_ROBOT["q0"])
     p0 = np.array([3.6, 0.0, 1.1])
@@ -295,7 +300,7 @@ def test_interval_min_distance_moving_ee_closed_form():
     # no gravity effect on relative motion along x if ee moves with the ball in x
     bp = np.array([0.0, 0.0, 1.5])
     bv = np.array([1.0, 0.0, 0.0])
-    ee0 = np.array([0.0, 0.03, 1.5 - 0.5 * G * DT ** 2])
+    ee0 = np.array([0.0, 0.03, 1.5 - 0.5 * G * DT**2])
     ee1 = ee0 + np.array([DT * 1.0, 0.0, 0.0])
     d, s = R.interval_min_distance(bp, bv, ee0, ee1)
     # ball z drops by g s^2/2 (<= 0.49 mm); the ee sits at the dropped height
@@ -305,8 +310,7 @@ def test_interval_min_distance_moving_ee_closed_form():
 
 def test_episode_static_arm_catches_ball_passing_within_1cm():
     ee, p0, v0 = _pass_by_launch()
-    out = R.simulate_episode(p0, v0, "classical", np.zeros((150, 3)), 40.0, VMAX,
-                             switch_samples=10_000)
+    out = R.simulate_episode(p0, v0, "classical", np.zeros((150, 3)), 40.0, VMAX, switch_samples=10_000)
     assert out["caught"] is True
     assert out["catch_step"] == 50
     assert out["catch_time_s"] == pytest.approx(0.505, abs=2e-4)
@@ -318,8 +322,7 @@ def test_episode_static_arm_catches_ball_passing_within_1cm():
 
 def test_episode_static_arm_misses_ball_3cm_away_bad_prediction():
     ee, p0, v0 = _pass_by_launch(offset_y=0.03)
-    out = R.simulate_episode(p0, v0, "classical", np.zeros((150, 3)), 40.0, VMAX,
-                             switch_samples=10_000)
+    out = R.simulate_episode(p0, v0, "classical", np.zeros((150, 3)), 40.0, VMAX, switch_samples=10_000)
     assert out["caught"] is False
     assert out["catch_time_s"] == -1.0 and out["catch_step"] == -1
     assert out["min_distance_m"] == pytest.approx(0.03, abs=5e-4)
@@ -334,8 +337,15 @@ def test_episode_methods_noiseless_valid_launch():
     cl = R.simulate_episode(p0, v0, "classical", zB, 40.0, VMAX, 20)
     orc = R.simulate_episode(p0, v0, "oracle", zB, 40.0, VMAX, 20, release_estimate=truth)
     for out in (cl, orc):
-        assert set(out) == {"caught", "catch_time_s", "catch_step", "min_distance_m",
-                            "start_time_s", "cause", "last_target"}
+        assert set(out) == {
+            "caught",
+            "catch_time_s",
+            "catch_step",
+            "min_distance_m",
+            "start_time_s",
+            "cause",
+            "last_target",
+        }
     # classical cannot move before S samples were seen
     assert cl["start_time_s"] == pytest.approx(0.20, abs=1e-12)
     # the oracle starts at the L-th throw sample, t = (L - T) dt = -0.16 s
@@ -361,6 +371,5 @@ def test_episode_bad_release_estimate_vs_no_time():
     assert not out["caught"] and out["cause"] == 1
     # a good target but an arm far too slow -> no time
     truth = np.concatenate([p0, v0])
-    out = R.simulate_episode(p0, v0, "oracle", zB, 40.0, np.deg2rad(1.0), 10_000,
-                             release_estimate=truth)
+    out = R.simulate_episode(p0, v0, "oracle", zB, 40.0, np.deg2rad(1.0), 10_000, release_estimate=truth)
     assert not out["caught"] and out["cause"] == 2

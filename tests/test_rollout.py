@@ -95,8 +95,9 @@ def test_fast_search_agrees_with_full_search(launches):
     for method in ("classical", "oracle"):
         fast = rals_jax.simulate(key, launches, rals_jax.paper(), method)
         full = rals_jax.simulate(key, launches, rals_jax.paper(search="full"), method)
-        same = np.mean((np.asarray(fast.caught) == np.asarray(full.caught))
-                       & (np.asarray(fast.cause) == np.asarray(full.cause)))
+        same = np.mean(
+            (np.asarray(fast.caught) == np.asarray(full.caught)) & (np.asarray(fast.cause) == np.asarray(full.cause))
+        )
         print(f"{method}: fast and full candidate search agree on {same:.4f} of {N}")
         assert same >= 0.995
 
@@ -107,8 +108,11 @@ def _through(point, t, p0=(3.6, 0.0, 1.1)):
     v0[2] += 0.5 * 9.81 * t
     tg = float((v0[2] + np.sqrt(v0[2] ** 2 + 2 * 9.81 * p0[2])) / 9.81)
     return rals_jax.Launches(
-        p0=jnp.asarray(p0[None], jnp.float32), v0=jnp.asarray(v0[None], jnp.float32),
-        tof=jnp.array([t], jnp.float32), t_ground=jnp.array([tg], jnp.float32), index=jnp.array([0], jnp.int32),
+        p0=jnp.asarray(p0[None], jnp.float32),
+        v0=jnp.asarray(v0[None], jnp.float32),
+        tof=jnp.array([t], jnp.float32),
+        t_ground=jnp.array([tg], jnp.float32),
+        index=jnp.array([0], jnp.int32),
     )
 
 
@@ -129,8 +133,9 @@ def test_one_compile_serves_traced_parameters(launches):
     rals_jax.simulate(jax.random.key(0), small, rals_jax.paper(), "classical")
     before = rollout._simulate_jit._cache_size()
     for snr, v, s in ((30.0, 90.0, 5), (55.0, 225.0, 40), (40.0, 45.0, 1)):
-        rals_jax.simulate(jax.random.key(0), small, rals_jax.paper(snr_db=snr, vmax_deg_s=v, switch_samples=s),
-                          "classical")
+        rals_jax.simulate(
+            jax.random.key(0), small, rals_jax.paper(snr_db=snr, vmax_deg_s=v, switch_samples=s), "classical"
+        )
     assert rollout._simulate_jit._cache_size() == before, "changing a traced parameter recompiled"
 
 
@@ -138,7 +143,8 @@ def test_float64_works(launches):
     f32 = rals_jax.simulate(jax.random.key(0), launches.take(slice(0, 200)), rals_jax.paper(), "oracle")
     with jax.enable_x64(True):
         la64 = jax.tree_util.tree_map(
-            lambda a: jnp.asarray(a, jnp.float64) if a.dtype == jnp.float32 else a, launches.take(slice(0, 200)))
+            lambda a: jnp.asarray(a, jnp.float64) if a.dtype == jnp.float32 else a, launches.take(slice(0, 200))
+        )
         o = rals_jax.simulate(jax.random.key(0), la64, rals_jax.paper(), "oracle")
         assert o.min_distance_m.dtype == jnp.float64
         assert np.all(np.isfinite(np.asarray(o.min_distance_m)))

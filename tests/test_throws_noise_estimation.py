@@ -34,8 +34,11 @@ def test_throw_velocity_is_the_derivative_and_smooth():
     la = _launches(20)
     with jax.enable_x64(True):
         fine = ST.__class__(dt=0.0005, throw_samples=701, memory=20)  # same throw, 0.5 ms samples
-        th = np.asarray(jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, fine))(
-            jnp.asarray(la.p0, jnp.float64), jnp.asarray(la.v0, jnp.float64)))
+        th = np.asarray(
+            jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, fine))(
+                jnp.asarray(la.p0, jnp.float64), jnp.asarray(la.v0, jnp.float64)
+            )
+        )
     fd = (th[:, 2:, :3] - th[:, :-2, :3]) / (2 * 0.0005)
     np.testing.assert_allclose(fd, th[:, 1:-1, 3:], atol=2e-3, err_msg="velocity is not d(position)/dt")
     acc = np.diff(th[:, :, 3:], axis=1) / 0.0005
@@ -71,14 +74,14 @@ def test_measured_snr_within_half_db():
     for snr in (30.0, 40.0, 55.0):
         params = CFG.params.replace(snr_db=snr)
         z_a = jax.vmap(lambda i: rals_jax.unit_noise(key, i, ST)[0])(la.index)
-        obs = jax.vmap(lambda t, z: observe_throw(t, z, params, ST))(th, z_a)
+        obs = jax.vmap(lambda t, z, pr=params: observe_throw(t, z, pr, ST))(th, z_a)
         # Pooled over episodes, per channel: signal power over noise power.
         sig_pow = jnp.sum(th**2, axis=(0, 1))
         noise_pow = jnp.sum((obs - th) ** 2, axis=(0, 1))
         measured = 10 * np.log10(np.asarray(sig_pow / noise_pow))
         assert np.all(np.abs(measured - snr) < 0.5), f"phase A SNR {measured} for requested {snr} dB"
         # Phase B: against the reference's sigma (rms over the flight samples).
-        sig_b = jax.vmap(lambda p, v, tg: flight_sigma(p, v, tg, params, ST))(la.p0, la.v0, la.t_ground)
+        sig_b = jax.vmap(lambda p, v, tg, pr=params: flight_sigma(p, v, tg, pr, ST))(la.p0, la.v0, la.t_ground)
         for i in range(0, 500, 97):
             _, rs = ref.noise_sigmas(np.asarray(la.p0[i], np.float64), np.asarray(la.v0[i], np.float64), snr)
             np.testing.assert_allclose(np.asarray(sig_b[i]), rs, rtol=2e-3)
