@@ -45,6 +45,9 @@ class StaticConfig:
       coarse: candidates of the coarse pass of the fast search.
       fine: candidates of the refinement pass (odd).
       attempts: rejection-sampling attempts per launch and round.
+      chunk: episodes simulated together; larger batches are sorted by the
+        time their ball leaves reach and run chunk by chunk (bounded memory,
+        early stop per chunk). Outcomes do not depend on it.
     """
 
     dt: float = 0.01
@@ -59,6 +62,7 @@ class StaticConfig:
     coarse: int = 16
     fine: int = 5
     attempts: int = 8
+    chunk: int = 8192
 
     def __post_init__(self) -> None:
         _check(self.dt > 0 and math.isfinite(self.dt), f"dt must be > 0 s, got {self.dt}")
@@ -76,6 +80,7 @@ class StaticConfig:
         _check(self.coarse >= 2, f"coarse must be >= 2, got {self.coarse}")
         _check(self.fine >= 1 and self.fine % 2 == 1, f"fine must be odd and >= 1, got {self.fine}")
         _check(self.attempts >= 1, f"attempts must be >= 1, got {self.attempts}")
+        _check(self.chunk >= 1, f"chunk must be >= 1, got {self.chunk}")
 
     @property
     def first_step(self) -> int:

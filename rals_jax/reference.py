@@ -554,6 +554,35 @@ def distance_to_trajectory(point, p0, v0, t0, t1, n_dense=2001):
 # ---------------------------------------------------------------------------
 
 
+def exit_time(p0, v0, robot=None):
+    """Time after which the ball can never again be within the catch radius of
+    any reachable point (docs/algorithm.md, "Episode end").
+
+    Every reachable point is within R = l2 + l3 of the shoulder, so the ball
+    can only be caught while |x - sx| <= R + c, |y - sy| <= R + c and
+    z >= sz - (R + c) (c the catch radius). Returns the end of that time
+    interval, capped at the landing time.
+    """
+    rb = _robot(robot)
+    sh = _shoulder(rb)
+    big_r = rb["l2"] + rb["l3"] + PAPER["catch_radius"]
+    g = PAPER["g"]
+    t_end = t_ground(p0, v0)
+    for axis in (0, 1):
+        if abs(v0[axis]) > 1e-9:
+            t_a = (sh[axis] - big_r - p0[axis]) / v0[axis]
+            t_b = (sh[axis] + big_r - p0[axis]) / v0[axis]
+            t_end = min(t_end, max(t_a, t_b))
+        elif abs(p0[axis] - sh[axis]) > big_r:
+            return -math.inf
+    # z(t) >= sz - R: between the roots of g/2 t^2 - v0z t + (sz - R - z0) = 0.
+    disc = v0[2] ** 2 - 2 * g * (sh[2] - big_r - p0[2])
+    if disc < 0:
+        return -math.inf
+    t_end = min(t_end, (v0[2] + math.sqrt(disc)) / g)
+    return t_end
+
+
 def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_estimate=None, robot=None):
     """Run one episode and return its outcome dict.
 
@@ -594,12 +623,13 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_
     start_time = -1.0
     started = False  # start times can be negative (rals), so keep a flag
 
-    # AMBIGUOUS: SPEC section 8 also ends an episode "when the ball can no
-    # longer reach the workspace"; algorithm.md runs the loop to H - 1 and
-    # only stops at the catch. We follow algorithm.md (run to H - 1); this can
-    # only matter for last_target (and hence cause), not for the catch.
+    # SPEC section 8: the episode also ends "when the ball can no longer reach
+    # the workspace" (docs/algorithm.md, "Episode end").
+    t_out = exit_time(p0, v0, robot)
     for k in range(L - T, H):
         t_k = k * dt
+        if k >= 0 and t_k >= t_out:
+            break
 
         # 1. observe flight sample k
         if k >= 1:

@@ -22,7 +22,7 @@ from rals_jax.catchpoint import select_catch_point_c
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.control import ArmKin, arm_kin, integrate, joint_velocity_c
 from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
-from rals_jax.launches import Launches, ball_position
+from rals_jax.launches import Launches, ball_position, reach_window
 from rals_jax.noise import flight_sigma, observe_throw, unit_noise
 from rals_jax.throws import synthesize_throw
 
@@ -176,8 +176,31 @@ class _Episode:
     rel_v: tuple
     sigma_b: tuple
     t_ground: jnp.ndarray
+    t_exit: jnp.ndarray
     anticipate: jnp.ndarray
     s_eff: jnp.ndarray
+
+
+def exit_time(p0, v0, t_ground, params: Params):
+    """Time after which the true ball can no longer be caught, s.
+
+    The end effector never leaves the ball of radius l2 + l3 about the
+    shoulder, so a ball outside that ball grown by the catch radius (tested
+    on its bounding box: x, y slabs and a floor in z, see
+    :func:`rals_jax.launches.reach_window_c`) is out of reach for good: x and
+    y move linearly and z only falls once below the floor. Capped at
+    t_ground. Arrays (..., 3) -> (...).
+    """
+    grown = params.replace(
+        robot=params.robot.replace(links=params.robot.links + jnp.array([0.0, 0.0, 1.0]) * params.catch_radius)
+    )
+    _, t_hi = reach_window(p0, v0, grown)
+    return jnp.minimum(t_hi, t_ground)
+
+
+def _active(ep: _Episode, k, dt: float):
+    """The episode runs at instant k: before release always, after it until the ball is out of reach."""
+    return (k < 0) | (k.astype(ep.t_exit.dtype) * dt < ep.t_exit)
 
 
 def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
@@ -196,7 +219,18 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
     has_est = use_ls | ep.anticipate
     p_hat = tuple(jnp.where(use_ls, p_ls[i], ep.rel_p[i]) for i in range(3))
     v_hat = tuple(jnp.where(use_ls, v_ls[i], ep.rel_v[i]) for i in range(3))
-    cand, found, _ = select_catch_point_c(p_hat, v_hat, k, c.kin.ee, params, static)
+
+    def search(args):
+        cand, found, _ = select_catch_point_c(*args, params, static)
+        return cand, found
+
+    def skip(args):
+        return args[3], jnp.zeros_like(has_est)
+
+    # Classical before S has no estimate: skip the search. The predicate is
+    # uniform over a batch (k, method, S), so under vmap this stays a branch.
+    maybe = ep.anticipate | (k >= ep.s_eff)
+    cand, found = jax.lax.cond(jnp.any(maybe), search, skip, (p_hat, v_hat, k, c.kin.ee))
     found = found & has_est
     target = tuple(jnp.where(found, cand[i], c.target[i]) for i in range(3))
     has_target = c.has_target | found
@@ -204,7 +238,7 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
     q_next = integrate(c.q, qd, params, dt)
     kin_next = arm_kin(q_next, params.robot)
     # The ball is in the hand before release and gone after landing.
-    check = (k >= 0) & (t < ep.t_ground) & ~c.done
+    check = (k >= 0) & (t < ep.t_ground) & ~c.done & _active(ep, k, dt)
     ball_v = (ep.v0[0], ep.v0[1], ep.v0[2] - g * t)
     dist, s = interval_min_distance_c(ball, ball_v, c.kin.ee, kin_next.ee, g, dt)
     caught_now = check & (dist < params.catch_radius)
@@ -221,8 +255,9 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
         min_dist=jnp.where(check, jnp.minimum(c.min_dist, dist), c.min_dist),
         start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
     )
-    # After the catch nothing changes.
-    out = jax.tree_util.tree_map(lambda a, b: jnp.where(c.done, a, b), c, new)
+    # After the catch, and once the ball is out of reach, nothing changes.
+    frozen = c.done | ~_active(ep, k, dt)
+    out = jax.tree_util.tree_map(lambda a, b: jnp.where(frozen, a, b), c, new)
     return out, (p_hat, v_hat, has_est)
 
 
@@ -243,10 +278,55 @@ def _init_carry(robot, dtype) -> _Carry:
     )
 
 
+def _make_episode(p0, v0, t_ground, release_est, anticipate, params: Params, static: StaticConfig) -> _Episode:
+    sigma_b = flight_sigma(p0, v0, t_ground, params, static)
+    return _Episode(
+        p0=(p0[0], p0[1], p0[2]),
+        v0=(v0[0], v0[1], v0[2]),
+        rel_p=(release_est[0], release_est[1], release_est[2]),
+        rel_v=(release_est[3], release_est[4], release_est[5]),
+        sigma_b=(sigma_b[0], sigma_b[1], sigma_b[2]),
+        t_ground=t_ground,
+        t_exit=exit_time(p0, v0, t_ground, params),
+        anticipate=jnp.asarray(anticipate),
+        s_eff=jnp.maximum(params.switch_samples, 2),
+    )
+
+
+def _noise_at(z_b, k):
+    """Unit noise of flight sample k (z_b[k - 1]); zeros before the flight."""
+    row = jax.lax.dynamic_index_in_dim(z_b, jnp.clip(k - 1, 0, z_b.shape[-2] - 1), axis=-2, keepdims=False)
+    row = jnp.where(k >= 1, row, 0.0)
+    return (row[..., 0], row[..., 1], row[..., 2])
+
+
+def _finish(ep: _Episode, c: _Carry, p0, v0, params: Params, static: StaticConfig) -> Outcome:
+    dt = static.dt
+    target = jnp.stack(c.target)
+    err = distance_to_path(target, p0, v0, ep.t_ground, params.g)
+    bad = ~c.has_target | (err > params.catch_radius)
+    cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
+    moved = c.start_step != _NEVER
+    return Outcome(
+        caught=c.done,
+        cause=cause,
+        catch_step=c.catch_step,
+        catch_time_s=c.catch_time,
+        min_distance_m=jnp.where(jnp.isfinite(c.min_dist), c.min_dist, -1.0),
+        start_time_s=jnp.where(moved, c.start_step.astype(p0.dtype) * dt, -1.0),
+        target_error_m=jnp.where(c.has_target, err, -1.0),
+        has_target=c.has_target,
+    )
+
+
 def simulate_episode(
     p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig, record: bool = False
 ):
     """One catching episode (docs/algorithm.md, "The control loop").
+
+    A fixed-length scan over every control instant; the state is frozen
+    after the catch and once the ball is out of reach. (The batched path of
+    :func:`simulate` runs the same step with an early stop.)
 
     Args:
       p0, v0: (3,) true release state, m, m/s.
@@ -261,31 +341,15 @@ def simulate_episode(
       :class:`Outcome` of this episode (scalars), and the trace if recorded.
     """
     dt = static.dt
-    dtype = p0.dtype
-    g = params.g
-    sigma_b = flight_sigma(p0, v0, t_ground, params, static)
-    first = static.first_step
-    ks = jnp.arange(first, static.horizon_steps, dtype=jnp.int32)
-    # Row for instant k is z_b[k - 1] (flight sample k); zeros before release.
-    zs = jnp.concatenate([jnp.zeros((1 - first, 3), dtype), z_b[: static.horizon_steps - 1]], axis=0)
-    ep = _Episode(
-        p0=(p0[0], p0[1], p0[2]),
-        v0=(v0[0], v0[1], v0[2]),
-        rel_p=(release_est[0], release_est[1], release_est[2]),
-        rel_v=(release_est[3], release_est[4], release_est[5]),
-        sigma_b=(sigma_b[0], sigma_b[1], sigma_b[2]),
-        t_ground=t_ground,
-        anticipate=jnp.asarray(anticipate),
-        s_eff=jnp.maximum(params.switch_samples, 2),
-    )
+    ep = _make_episode(p0, v0, t_ground, release_est, anticipate, params, static)
+    ks = jnp.arange(static.first_step, static.horizon_steps, dtype=jnp.int32)
 
-    def step(c: _Carry, x):
-        k, z = x
-        out, (p_hat, v_hat, has_est) = _step(ep, c, k, (z[0], z[1], z[2]), params, static)
+    def step(c: _Carry, k):
+        out, (p_hat, v_hat, has_est) = _step(ep, c, k, _noise_at(z_b, k), params, static)
         if not record:
             return out, None
         return out, Trace(
-            t=k.astype(dtype) * dt,
+            t=k.astype(p0.dtype) * dt,
             q=jnp.stack(out.q),
             target=jnp.stack(out.target),
             has_target=out.has_target,
@@ -294,24 +358,36 @@ def simulate_episode(
             has_estimate=has_est,
         )
 
-    init = _init_carry(params.robot, dtype)
-    c, trace = jax.lax.scan(step, init, (ks, zs))
-    target = jnp.stack(c.target)
-    err = distance_to_path(target, p0, v0, t_ground, g)
-    bad = ~c.has_target | (err > params.catch_radius)
-    cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
-    moved = c.start_step != _NEVER
-    outcome = Outcome(
-        caught=c.done,
-        cause=cause,
-        catch_step=c.catch_step,
-        catch_time_s=c.catch_time,
-        min_distance_m=jnp.where(jnp.isfinite(c.min_dist), c.min_dist, -1.0),
-        start_time_s=jnp.where(moved, c.start_step.astype(dtype) * dt, -1.0),
-        target_error_m=jnp.where(c.has_target, err, -1.0),
-        has_target=c.has_target,
-    )
+    c, trace = jax.lax.scan(step, _init_carry(params.robot, p0.dtype), ks)
+    outcome = _finish(ep, c, p0, v0, params, static)
     return (outcome, trace) if record else outcome
+
+
+def _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig) -> Outcome:
+    """A batch of episodes with one shared clock and an early stop.
+
+    The loop over control instants is outside the vmap, so the instant k is
+    one scalar for the batch: the search skip in :func:`_step` stays a real
+    branch, and the loop stops as soon as every episode of the batch is over.
+    """
+    dt = static.dt
+    eps = jax.vmap(_make_episode, in_axes=(0, 0, 0, 0, None, None, None))(
+        p0, v0, t_ground, release_est, anticipate, params, static
+    )
+    n = p0.shape[0]
+    init = jax.vmap(lambda _: _init_carry(params.robot, p0.dtype))(jnp.arange(n))
+    step = jax.vmap(lambda ep, c, z, k: _step(ep, c, k, z, params, static)[0], in_axes=(0, 0, 0, None))
+
+    def cond(state):
+        k, c = state
+        return (k < static.horizon_steps) & jnp.any(~c.done & jax.vmap(_active, in_axes=(0, None, None))(eps, k, dt))
+
+    def body(state):
+        k, c = state
+        return k + 1, step(eps, c, _noise_at(z_b, k), k)
+
+    _, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
+    return jax.vmap(_finish, in_axes=(0, 0, 0, 0, None, None))(eps, c, p0, v0, params, static)
 
 
 def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Predictor | None):
@@ -334,11 +410,23 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
 
 
 def _simulate_core(key, p0, v0, t_ground, index, release_est, anticipate, params, static):
-    def one(p, v, tg, i, r):
-        _, z_b = unit_noise(key, i, static, p.dtype)
-        return simulate_episode(p, v, tg, z_b, r, anticipate, params, static)
-
-    return jax.vmap(one)(p0, v0, t_ground, index, release_est)
+    z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
+    n, size = p0.shape[0], static.chunk
+    if n <= size:
+        return _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params, static)
+    # Episodes that end at about the same time share a chunk, so each chunk's
+    # loop stops early; chunks bound the memory. Every episode's outcome is
+    # independent of the others, so the order changes nothing but the speed.
+    n_chunks = -(-n // size)
+    order = jnp.argsort(exit_time(p0, v0, t_ground, params))
+    order = jnp.concatenate([order, jnp.full((n_chunks * size - n,), order[-1], order.dtype)])
+    xs = jax.tree_util.tree_map(
+        lambda a: a[order].reshape((n_chunks, size) + a.shape[1:]), (p0, v0, t_ground, z_b, release_est)
+    )
+    out = jax.lax.map(lambda x: _simulate_batch(*x, anticipate, params, static), xs)
+    out = jax.tree_util.tree_map(lambda a: a.reshape((n_chunks * size,) + a.shape[2:]), out)
+    inverse = jnp.zeros((n,), order.dtype).at[order[:n]].set(jnp.arange(n, dtype=order.dtype))
+    return jax.tree_util.tree_map(lambda a: a[inverse], out)
 
 
 def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
