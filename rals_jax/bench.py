@@ -67,30 +67,42 @@ def machine_ceiling(n: int = 1 << 22, repeats: int = 5) -> dict:
     return {"gflops": 128 * n / med(fma_chain, x) / 1e9, "gbytes_s": 12 * n / med(axpy, x, y) / 1e9}
 
 
-def cost_per_episode_step(config, method: str = "classical", n: int = 256) -> dict:
-    """XLA's flops and bytes accessed per episode-step, from the compiled rollout.
+def cost_per_episode_step(config, n: int = 4096) -> dict:
+    """XLA's flops and bytes accessed per episode-step, from one compiled batched step.
 
-    XLA counts a while-loop body once, so the whole program's cost is
-    compared at two horizons; the difference per extra step is the step cost.
+    (A while loop's body is counted once by XLA's cost analysis, so the
+    whole rollout's count says little; one step of the batch is exact.)
     """
-    from rals_jax import paper
+    from rals_jax import rollout as R
     from rals_jax.launches import sample_launches
-    from rals_jax.rollout import _simulate_jit
 
-    out = {}
-    for h in (60, 120):
-        cfg = paper(horizon_steps=h)
-        la = sample_launches(jax.random.key(0), n, cfg)
-        lowered = _simulate_jit.lower(jax.random.key(1), la, jnp.zeros((1, 6)), cfg.params, cfg.static, method, None)
-        ca = lowered.compile().cost_analysis()
-        ca = ca[0] if isinstance(ca, list) else ca
-        out[h] = (float(ca.get("flops", 0.0)), float(ca.get("bytes accessed", 0.0)))
-    steps = 60
-    flops = (out[120][0] - out[60][0]) / (n * steps)
-    byts = (out[120][1] - out[60][1]) / (n * steps)
-    if flops <= 0:  # the body was counted per trip: use the totals
-        flops, byts = out[120][0] / (n * (120 + 16)), out[120][1] / (n * (120 + 16))
-    return {"flops_per_episode_step": flops, "bytes_per_episode_step": byts}
+    la = sample_launches(jax.random.key(0), 256, config)
+    reps = -(-n // 256)
+    p0, v0 = jnp.tile(la.p0, (reps, 1))[:n], jnp.tile(la.v0, (reps, 1))[:n]
+    tg = jnp.tile(la.t_ground, reps)[:n]
+    est = jnp.concatenate([p0, v0], axis=-1)
+    params, static = config.params, config.static
+    eps = jax.vmap(R._make_episode, in_axes=(0, 0, 0, 0, None, None, None))(p0, v0, tg, est, True, params, static)
+    carry = jax.vmap(lambda _: R._init_carry(params.robot, p0.dtype))(jnp.arange(n))
+    z = (jnp.zeros(n), jnp.zeros(n), jnp.zeros(n))
+
+    def step(eps, carry, z):
+        return jax.vmap(lambda e, c, zz: R._step(e, c, jnp.int32(30), zz, params, static)[0])(eps, carry, z)
+
+    ca = jax.jit(step).lower(eps, carry, z).compile().cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    return {"flops_per_episode_step": float(ca["flops"]) / n, "bytes_per_episode_step": float(ca["bytes accessed"]) / n}
+
+
+def _useful_steps(out, launches, config) -> float:
+    """Mean control instants an episode needs: to its catch or until the ball is out of reach."""
+    from rals_jax.rollout import exit_time
+
+    static = config.static
+    t_exit = np.asarray(exit_time(launches.p0, launches.v0, launches.t_ground, config.params))
+    last = np.minimum(np.ceil(t_exit / static.dt) - 1, static.horizon_steps - 1)
+    last = np.where(np.asarray(out.caught), np.asarray(out.catch_step), last)
+    return float(np.mean(last - static.first_step + 1))
 
 
 def run_bench(
@@ -107,7 +119,7 @@ def run_bench(
     from rals_jax.rollout import _simulate_jit, simulate
 
     cfg = paper()
-    steps = cfg.static.n_steps
+    steps = cfg.static.n_steps  # the most an episode can take
     base = sample_launches(jax.random.key(0), 1000, cfg)
     key = jax.random.key(1)
     results = {"method": method, "device": str(jax.devices()[0]), "steps_per_episode": steps, "sizes": []}
@@ -123,7 +135,9 @@ def run_bench(
         t = time.perf_counter()
         compiled = _simulate_jit.lower(key, la, err, cfg.params, cfg.static, method, None).compile()
         t_compile = time.perf_counter() - t
-        jax.block_until_ready(compiled(key, la, err, cfg.params))
+        out = compiled(key, la, err, cfg.params)
+        jax.block_until_ready(out)
+        mean_steps = _useful_steps(out, la, cfg)
         ts = []
         for _ in range(repeats):
             t = time.perf_counter()
@@ -136,13 +150,14 @@ def run_bench(
             "run_s": run,
             "runs_s": ts,
             "episodes_per_s": n / run,
-            "episode_steps_per_s": n * steps / run,
+            "mean_steps": mean_steps,
+            "episode_steps_per_s": n * mean_steps / run,
             "peak_rss_mib": _peak_rss_mib(),
             "rss_growth_mib": _peak_rss_mib() - rss0,
         }
         results["sizes"].append(row)
         print(
-            f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * steps / run:>11.3g} "
+            f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * mean_steps / run:>11.3g} "
             f"{row['peak_rss_mib']:>12.0f}"
         )
     # The numpy reference on the same launches and noise draws.
@@ -159,18 +174,19 @@ def run_bench(
     print(
         f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); JAX/reference = {best / ref_rate:,.0f}x"
     )
-    cost = cost_per_episode_step(cfg, method)
+    cost = cost_per_episode_step(cfg)
     ceil = machine_ceiling()
     results.update(cost)
     results["machine"] = ceil
     top = max(results["sizes"], key=lambda r: r["episodes_per_s"])
+    top_steps = top["mean_steps"]
     achieved_flops = cost["flops_per_episode_step"] * top["episode_steps_per_s"] / 1e9
     achieved_bw = cost["bytes_per_episode_step"] * top["episode_steps_per_s"] / 1e9
     results["achieved_gflops"] = achieved_flops
     results["achieved_gbytes_s"] = achieved_bw
     print(
         f"XLA cost: {cost['flops_per_episode_step']:.0f} flops and {cost['bytes_per_episode_step']:.0f} bytes "
-        f"per episode-step"
+        f"per episode-step; an episode needs {top_steps:.0f} control instants on average"
     )
     print(
         f"machine ceiling (measured): {ceil['gflops']:.1f} GFLOP/s fused FMA, {ceil['gbytes_s']:.1f} GB/s stream; "
