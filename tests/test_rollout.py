@@ -53,6 +53,11 @@ def test_batch_size_invariance(launches):
         np.testing.assert_array_equal(a[300:307], np.asarray(getattr(seven, name)), err_msg=name)
         np.testing.assert_array_equal(a[303:304], np.asarray(getattr(alone, name)), err_msg=name)
     np.testing.assert_allclose(np.asarray(full.min_distance_m)[300:307], np.asarray(seven.min_distance_m), atol=1e-6)
+    # Chunked (episodes sorted by exit time, 8 chunks of 128) equals one batch.
+    chunked = rals_jax.simulate(key, launches, rals_jax.paper(chunk=128), "oracle")
+    for name in ("caught", "cause", "catch_step", "start_time_s"):
+        np.testing.assert_array_equal(np.asarray(getattr(full, name)), np.asarray(getattr(chunked, name)), err_msg=name)
+    np.testing.assert_allclose(np.asarray(full.min_distance_m), np.asarray(chunked.min_distance_m), atol=1e-6)
 
 
 def test_same_noise_for_every_method_and_deterministic(launches):

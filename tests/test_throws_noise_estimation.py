@@ -117,9 +117,9 @@ def test_noiseless_ls_recovers_parabola():
         t = np.arange(1, n + 1) * 0.01
         y = p0 + v0 * t[:, None] - 0.5 * 9.81 * np.outer(t**2, [0, 0, 1])
         p_hat, v_hat = rals_jax.fit_parabola(jnp.asarray(y, jnp.float32))
-        tol = 1e-5 if n >= 20 else 1e-3 / n  # fewer samples: the 2x2 system amplifies float32 rounding
-        pos_err = np.abs(np.asarray(p_hat) + np.asarray(v_hat) * t[:, None] - (p0 + v0 * t[:, None])).max()
-        assert pos_err < max(tol, 1e-5), f"n={n}: fitted path off by {pos_err} m"
+        fitted = np.asarray(p_hat) + np.asarray(v_hat) * t[:, None]
+        pos_err = max(np.abs(fitted - (p0 + v0 * t[:, None])).max(), np.abs(np.asarray(p_hat) - p0).max())
+        assert pos_err < 1e-5, f"n={n}: float32 fit off by {pos_err} m"
         with jax.enable_x64(True):
             p64, v64 = rals_jax.fit_parabola(jnp.asarray(y, jnp.float64))
             np.testing.assert_allclose(np.asarray(p64), p0, atol=1e-9)
