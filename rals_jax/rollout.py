@@ -411,22 +411,10 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
 
 def _simulate_core(key, p0, v0, t_ground, index, release_est, anticipate, params, static):
     z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
-    n, size = p0.shape[0], static.chunk
-    if n <= size:
-        return _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params, static)
-    # Episodes that end at about the same time share a chunk, so each chunk's
-    # loop stops early; chunks bound the memory. Every episode's outcome is
-    # independent of the others, so the order changes nothing but the speed.
-    n_chunks = -(-n // size)
-    order = jnp.argsort(exit_time(p0, v0, t_ground, params))
-    order = jnp.concatenate([order, jnp.full((n_chunks * size - n,), order[-1], order.dtype)])
-    xs = jax.tree_util.tree_map(
-        lambda a: a[order].reshape((n_chunks, size) + a.shape[1:]), (p0, v0, t_ground, z_b, release_est)
-    )
-    out = jax.lax.map(lambda x: _simulate_batch(*x, anticipate, params, static), xs)
-    out = jax.tree_util.tree_map(lambda a: a.reshape((n_chunks * size,) + a.shape[2:]), out)
-    inverse = jnp.zeros((n,), order.dtype).at[order[:n]].set(jnp.arange(n, dtype=order.dtype))
-    return jax.tree_util.tree_map(lambda a: a[inverse], out)
+    return _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params, static)
+
+
+_exit_times = jax.jit(jax.vmap(exit_time, in_axes=(0, 0, 0, None)))
 
 
 def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
@@ -535,6 +523,25 @@ def simulate(
         if not np.all(np.isfinite(release_error)):
             raise ValueError("release_error must be finite")
     dtype = launches.p0.dtype
-    return _simulate_jit(
-        key, launches, jnp.asarray(release_error, dtype), config.params, config.static, method, predictor
-    )
+    release_error = jnp.asarray(release_error, dtype)
+    size = config.static.chunk
+    if n <= size:
+        return _simulate_jit(key, launches, release_error, config.params, config.static, method, predictor)
+    # Host-side chunks bound the memory. Episodes that end at about the same
+    # time share a chunk, so each chunk's loop stops early. Every episode's
+    # outcome is independent of the others (its noise comes from its launch
+    # index), so the order changes nothing but the speed.
+    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, config.params))
+    order = np.argsort(t_exit, kind="stable")
+    n_chunks = -(-n // size)
+    padded = np.concatenate([order, np.full(n_chunks * size - n, order[-1])])
+    per_episode_error = release_error.shape[0] == n
+    parts = []
+    for j in range(n_chunks):
+        idx = padded[j * size : (j + 1) * size]
+        err = release_error[idx] if per_episode_error else release_error
+        parts.append(_simulate_jit(key, launches.take(idx), err, config.params, config.static, method, predictor))
+    out = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[: n_chunks * size], *parts)
+    inverse = np.empty(n, np.int64)
+    inverse[order] = np.arange(n)
+    return jax.tree_util.tree_map(lambda a: a[inverse], out)
