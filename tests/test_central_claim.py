@@ -1,0 +1,25 @@
+"""The paper's central claim: anticipation (RALS, trained Model 2) catches more than the classical method."""
+
+import jax
+import numpy as np
+
+import rals_jax
+
+
+def test_rals_beats_classical_with_a_trained_model():
+    cfg = rals_jax.paper(snr_db=40.0, switch_samples=20)
+    trained = rals_jax.train_models(jax.random.key(0), cfg, snr_db=40.0, hidden=5, seeds=1, model="model2")
+    predictor = rals_jax.make_predictor(trained)
+    launches = rals_jax.sample_launches(jax.random.key(0), 1000, cfg)
+    key = jax.random.key(1)
+    for vmax in (90.0, 135.0):
+        c = rals_jax.paper(snr_db=40.0, vmax_deg_s=vmax, switch_samples=20)
+        rate = {
+            m: float(np.mean(np.asarray(rals_jax.simulate(key, launches, c, m, predictor=p).caught)))
+            for m, p in (("classical", None), ("rals", predictor), ("oracle", None))
+        }
+        print(f"vmax {vmax} deg/s: classical {rate['classical']:.3f} rals {rate['rals']:.3f} oracle {rate['oracle']:.3f}")
+        # 1000 paired launches: a 10-point gap is far beyond sampling noise (se of a rate ~ 0.016).
+        assert rate["rals"] > rate["classical"] + 0.10, f"RALS does not beat classical at {vmax} deg/s: {rate}"
+        # The net cannot do better than the truth by more than noise.
+        assert rate["rals"] <= rate["oracle"] + 0.03
