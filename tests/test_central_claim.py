@@ -18,7 +18,7 @@ def test_rals_beats_classical_with_a_trained_model():
             m: float(np.mean(np.asarray(rals_jax.simulate(key, launches, c, m, predictor=p).caught)))
             for m, p in (("classical", None), ("rals", predictor), ("oracle", None))
         }
-        print(f"vmax {vmax} deg/s: classical {rate['classical']:.3f} rals {rate['rals']:.3f} oracle {rate['oracle']:.3f}")
+        print(f"vmax {vmax} deg/s: " + ", ".join(f"{m} {r:.3f}" for m, r in rate.items()))
         # 1000 paired launches: a 10-point gap is far beyond sampling noise (se of a rate ~ 0.016).
         assert rate["rals"] > rate["classical"] + 0.10, f"RALS does not beat classical at {vmax} deg/s: {rate}"
         # The net cannot do better than the truth by more than noise.
