@@ -128,32 +128,24 @@ def reach_c(x, y, z, robot: RobotParams):
     rx, ry, d = x - sh[0], y - sh[1], sh[2] - z
     rho2 = rx * rx + ry * ry
     big_d2 = rho2 + d * d
-    c3 = (big_d2 - l2 * l2 - l3 * l3) / (2 * l2 * l3)
+    c3 = (big_d2 - l2 * l2 - l3 * l3) * (0.5 / (l2 * l3))
     # q3 = arccos(c3) in (lo3, hi3), with 0 <= lo3 < hi3 <= pi (make_robot checks it).
     ok3 = (c3 < jnp.cos(lo[2])) & (c3 > jnp.cos(hi[2]))
-    s3 = jnp.sqrt(jnp.maximum(1.0 - c3 * c3, 0.0))
-    inv_d = lax_rsqrt(jnp.maximum(big_d2, 1e-30))
-    cb, sb = (l2 + l3 * c3) * inv_d, l3 * s3 * inv_d
+    # beta = atan2(b, a) is the shoulder-to-end-effector angle off link 2;
+    # theta = atan2(rho, d) the target's angle off the downward vertical.
+    a = l2 + l3 * c3
+    b = l3 * jnp.sqrt(jnp.maximum(1.0 - c3 * c3, 0.0))
     rho = jnp.sqrt(rho2)
-    ct, st = d * inv_d, rho * inv_d
-    # Branch +: q2 = theta - beta; branch -: q2 = -theta - beta.
-    c2p, s2p = ct * cb + st * sb, st * cb - ct * sb
-    c2m, s2m = ct * cb - st * sb, -(st * cb + ct * sb)
-    ok2p = c2p * cm[1] + s2p * sm[1] > ch[1]
-    ok2m = c2m * cm[1] + s2m * sm[1] > ch[1]
+    # cos/sin of q2 = +-theta - beta, times D^2 > 0 (so no division):
+    # branch +: (d a + rho b, rho a - d b); branch -: (d a - rho b, -(rho a + d b)).
+    lim2 = ch[1] * big_d2
+    ok2p = (d * a + rho * b) * cm[1] + (rho * a - d * b) * sm[1] > lim2
+    ok2m = (d * a - rho * b) * cm[1] - (rho * a + d * b) * sm[1] > lim2
+    # cos(q1 - mid1) times rho; straight below the shoulder q1 = 0 (or pi).
     has_rho = rho > 1e-12
-    inv_rho = 1.0 / jnp.where(has_rho, rho, 1.0)
-    cphi = jnp.where(has_rho, rx * inv_rho, 1.0)
-    sphi = jnp.where(has_rho, ry * inv_rho, 0.0)
-    cos1 = cphi * cm[0] + sphi * sm[0]
-    return ok3 & (((cos1 > ch[0]) & ok2p) | ((-cos1 > ch[0]) & ok2m))
-
-
-def lax_rsqrt(x):
-    """1/sqrt(x) (one XLA op)."""
-    import jax.lax
-
-    return jax.lax.rsqrt(x)
+    cos1 = jnp.where(has_rho, rx * cm[0] + ry * sm[0], cm[0])
+    lim1 = ch[0] * jnp.where(has_rho, rho, 1.0)
+    return ok3 & (((cos1 > lim1) & ok2p) | ((-cos1 > lim1) & ok2m))
 
 
 def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
