@@ -92,6 +92,8 @@ class _Carry:
     catch_time: jnp.ndarray
     min_dist: jnp.ndarray
     start_step: jnp.ndarray
+    ee_prev: tuple
+    pending: jnp.ndarray
 
 
 def _ball(p0, v0, t, g):
@@ -203,13 +205,41 @@ def _active(ep: _Episode, k, dt: float):
     return (k < 0) | (k.astype(ep.t_exit.dtype) * dt < ep.t_exit)
 
 
+def _check_pending(ep: _Episode, c: _Carry, k, params: Params, static: StaticConfig) -> _Carry:
+    """Step 5 of instant k - 1: the catch check over [(k-1) dt, k dt].
+
+    It runs at the start of instant k (and once after the loop) rather than
+    at the end of k - 1: the end pose then comes out of the loop carry, a
+    materialised buffer, where XLA CPU would otherwise recompute its sines in
+    every fusion that reads it. The outcome is the same.
+    """
+    dt, g = static.dt, params.g
+    kp = k - 1
+    tp = kp.astype(ep.t_ground.dtype) * dt
+    ball = _ball(ep.p0, ep.v0, tp, g)
+    ball_v = (ep.v0[0], ep.v0[1], ep.v0[2] - g * tp)
+    dist, s = interval_min_distance_c(ball, ball_v, c.ee_prev, c.kin.ee, g, dt)
+    caught = c.pending & (dist < params.catch_radius)
+    return c.replace(
+        done=c.done | caught,
+        catch_step=jnp.where(caught, kp, c.catch_step),
+        catch_time=jnp.where(caught, tp + s, c.catch_time),
+        min_dist=jnp.where(c.pending, jnp.minimum(c.min_dist, dist), c.min_dist),
+        pending=jnp.zeros_like(c.pending),
+    )
+
+
 def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
     """One control instant k of one episode: steps 1-5 of docs/algorithm.md.
+
+    Step 5 (the catch check of this instant's interval) is left pending and
+    done by :func:`_check_pending` at the next instant.
 
     Returns:
       (new carry, (p_hat, v_hat, has_est) the estimate in use).
     """
     dt, g = static.dt, params.g
+    c = _check_pending(ep, c, k, params, static)
     t = k.astype(ep.t_ground.dtype) * dt
     ball = _ball(ep.p0, ep.v0, t, g)
     y = tuple(ball[i] + ep.sigma_b[i] * z[i] for i in range(3))
@@ -239,9 +269,6 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
     kin_next = arm_kin(q_next, params.robot)
     # The ball is in the hand before release and gone after landing.
     check = (k >= 0) & (t < ep.t_ground) & ~c.done & _active(ep, k, dt)
-    ball_v = (ep.v0[0], ep.v0[1], ep.v0[2] - g * t)
-    dist, s = interval_min_distance_c(ball, ball_v, c.kin.ee, kin_next.ee, g, dt)
-    caught_now = check & (dist < params.catch_radius)
     moving = (qd[0] != 0) | (qd[1] != 0) | (qd[2] != 0)
     new = _Carry(
         q=q_next,
@@ -249,11 +276,13 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
         target=target,
         has_target=has_target,
         ls=ls,
-        done=c.done | caught_now,
-        catch_step=jnp.where(caught_now, k, c.catch_step),
-        catch_time=jnp.where(caught_now, t + s, c.catch_time),
-        min_dist=jnp.where(check, jnp.minimum(c.min_dist, dist), c.min_dist),
+        done=c.done,
+        catch_step=c.catch_step,
+        catch_time=c.catch_time,
+        min_dist=c.min_dist,
         start_step=jnp.where(moving & (c.start_step == _NEVER), k, c.start_step),
+        ee_prev=c.kin.ee,
+        pending=check,
     )
     # After the catch, and once the ball is out of reach, nothing changes.
     frozen = c.done | ~_active(ep, k, dt)
@@ -275,6 +304,8 @@ def _init_carry(robot, dtype) -> _Carry:
         catch_time=jnp.array(-1.0, dtype),
         min_dist=jnp.array(jnp.inf, dtype),
         start_step=jnp.array(_NEVER, jnp.int32),
+        ee_prev=kin0.ee,
+        pending=jnp.array(False),
     )
 
 
@@ -359,6 +390,7 @@ def simulate_episode(
         )
 
     c, trace = jax.lax.scan(step, _init_carry(params.robot, p0.dtype), ks)
+    c = _check_pending(ep, c, jnp.array(static.horizon_steps, jnp.int32), params, static)
     outcome = _finish(ep, c, p0, v0, params, static)
     return (outcome, trace) if record else outcome
 
@@ -386,7 +418,8 @@ def _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params: Para
         k, c = state
         return k + 1, step(eps, c, _noise_at(z_b, k), k)
 
-    _, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
+    k, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
+    c = jax.vmap(_check_pending, in_axes=(0, 0, None, None, None))(eps, c, k, params, static)
     return jax.vmap(_finish, in_axes=(0, 0, 0, 0, None, None))(eps, c, p0, v0, params, static)
 
 
