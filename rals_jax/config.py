@@ -62,7 +62,7 @@ class StaticConfig:
     coarse: int = 16
     fine: int = 5
     attempts: int = 8
-    chunk: int = 8192
+    chunk: int = 4096
 
     def __post_init__(self) -> None:
         _check(self.dt > 0 and math.isfinite(self.dt), f"dt must be > 0 s, got {self.dt}")
