@@ -73,8 +73,25 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _use_every_core() -> None:
+    """One XLA host device per core, so independent chunks run concurrently.
+
+    XLA's CPU backend parallelises one small fusion poorly across cores;
+    separate devices running separate chunks use them all. Only the command
+    line does this (before JAX starts its backend): a library must not change
+    global configuration on import. An explicit XLA_FLAGS setting wins.
+    """
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(cores, 1)}".strip()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rals-jax`` console script."""
+    _use_every_core()
     parser = argparse.ArgumentParser(prog="rals-jax", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="classical vs oracle on the paper's defaults, plus one episode as a PNG")

@@ -569,12 +569,20 @@ def simulate(
     n_chunks = -(-n // size)
     padded = np.concatenate([order, np.full(n_chunks * size - n, order[-1])])
     per_episode_error = release_error.shape[0] == n
+    # With several local devices (e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
+    # on a 2-core CPU) the chunks run concurrently, one per device.
+    devices = jax.local_devices()
     parts = []
     for j in range(n_chunks):
         idx = padded[j * size : (j + 1) * size]
         err = release_error[idx] if per_episode_error else release_error
-        parts.append(_simulate_jit(key, launches.take(idx), err, config.params, config.static, method, predictor))
-    out = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[: n_chunks * size], *parts)
+        dev = devices[j % len(devices)]
+        args = (
+            jax.device_put((key, launches.take(idx), err), dev) if len(devices) > 1 else (key, launches.take(idx), err)
+        )
+        parts.append(_simulate_jit(*args, config.params, config.static, method, predictor))
+    parts = jax.device_get(parts)
+    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a)[: n_chunks * size], *parts)
     inverse = np.empty(n, np.int64)
     inverse[order] = np.arange(n)
-    return jax.tree_util.tree_map(lambda a: a[inverse], out)
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a[inverse]), out)
