@@ -16,7 +16,8 @@ assert jax.device_count() == 2, jax.devices()
 cfg = rals_jax.paper(chunk=128)
 la = rals_jax.sample_launches(jax.random.key(21), 600, cfg)
 out = rals_jax.simulate(jax.random.key(22), la, cfg, "oracle")
-print(json.dumps({k: np.asarray(getattr(out, k)).tolist() for k in ("caught", "cause", "catch_step", "min_distance_m")}))
+keys = ("caught", "cause", "catch_step", "min_distance_m")
+print(json.dumps({k: np.asarray(getattr(out, k)).tolist() for k in keys}))
 """
 
 
