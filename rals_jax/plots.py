@@ -53,7 +53,12 @@ def plot_episode(path, config: Config, p0, v0, t_ground, traces: dict, outcomes:
             # The estimate in use when the arm was last re-targeted.
             has = np.nonzero(tr.has_estimate)[0]
             if has.size:
-                k = has[-1] if not out.caught else int(np.searchsorted(tr.t, out.catch_time_s)) - 1
+                # The estimate in use when the last target was chosen (the
+                # trace goes on past the episode's end with a frozen state).
+                moved_target = np.nonzero(np.any(np.diff(tr.target, axis=0) != 0, axis=1))[0]
+                k = moved_target[-1] + 1 if moved_target.size else has[0]
+                if out.caught:
+                    k = min(k, int(np.searchsorted(tr.t, out.catch_time_s)) - 1)
                 k = max(min(k, len(tr.t) - 1), has[0])
                 pred = np.asarray(ball_position(tr.p_hat[k], tr.v_hat[k], ts, g))
                 ax.plot(
