@@ -76,10 +76,8 @@ def cost_per_episode_step(config, n: int = 4096) -> dict:
     from rals_jax import rollout as R
     from rals_jax.launches import sample_launches
 
-    la = sample_launches(jax.random.key(0), 256, config)
-    reps = -(-n // 256)
-    p0, v0 = jnp.tile(la.p0, (reps, 1))[:n], jnp.tile(la.v0, (reps, 1))[:n]
-    tg = jnp.tile(la.t_ground, reps)[:n]
+    la = _tile(sample_launches(jax.random.key(0), 256, config), n)
+    p0, v0, tg = la.p0, la.v0, la.t_ground
     est = jnp.concatenate([p0, v0], axis=-1)
     params, static = config.params, config.static
     eps = jax.vmap(R._make_episode, in_axes=(0, 0, 0, 0, None, None, None))(p0, v0, tg, est, True, params, static)

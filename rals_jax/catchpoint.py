@@ -35,7 +35,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from rals_jax.config import Params, StaticConfig
-from rals_jax.kinematics import reach_c
+from rals_jax.kinematics import components, reach_c
 from rals_jax.launches import reach_window_c
 
 
@@ -96,8 +96,7 @@ def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConf
     Returns:
       (target (3,) m, found bool, m_target int32).
     """
-    split = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
     target, found, m = select_catch_point_c(
-        split(p_hat0), split(v_hat0), jnp.asarray(k, jnp.int32), split(ee), params, static
+        components(p_hat0), components(v_hat0), jnp.asarray(k, jnp.int32), components(ee), params, static
     )
     return jnp.stack(target, axis=-1), found, m

@@ -8,49 +8,9 @@ views of one episode.
 from __future__ import annotations
 
 import jax.numpy as jnp
-from flax import struct
 
 from rals_jax.config import Params
-
-
-@struct.dataclass
-class ArmKin:
-    """Trigonometry of one pose, shared by FK and the Jacobian.
-
-    Attributes: s1, c1 (sin/cos q1), s23, c23 (sin/cos(q2+q3)), r (radial
-    reach, m), d (drop below the shoulder, m), ee (end effector components, m).
-    """
-
-    s1: jnp.ndarray
-    c1: jnp.ndarray
-    s23: jnp.ndarray
-    c23: jnp.ndarray
-    r: jnp.ndarray
-    d: jnp.ndarray
-    ee: tuple
-
-
-def arm_kin(q: tuple, robot) -> ArmKin:
-    """Pose trigonometry and end effector of joint angles q (components, rad)."""
-    l1, l2, l3 = robot.links[0], robot.links[1], robot.links[2]
-    s1, c1 = jnp.sin(q[0]), jnp.cos(q[0])
-    s2, c2 = jnp.sin(q[1]), jnp.cos(q[1])
-    q23 = q[1] + q[2]
-    s23, c23 = jnp.sin(q23), jnp.cos(q23)
-    r = l2 * s2 + l3 * s23
-    d = l2 * c2 + l3 * c23
-    b = robot.base
-    ee = (b[0] + r * c1, b[1] + r * s1, b[2] - (l1 + d))
-    return ArmKin(s1=s1, c1=c1, s23=s23, c23=c23, r=r, d=d, ee=ee)
-
-
-def _jac(kin: ArmKin, l3):
-    """Rows of the analytic Jacobian (SPEC §2): J[i][j] = dp_i/dq_j."""
-    return (
-        (-kin.r * kin.s1, kin.d * kin.c1, l3 * kin.c23 * kin.c1),
-        (kin.r * kin.c1, kin.d * kin.s1, l3 * kin.c23 * kin.s1),
-        (0.0 * kin.r, kin.r, l3 * kin.s23),
-    )
+from rals_jax.kinematics import ArmKin, arm_kin, components, jacobian_c
 
 
 def _det(a):
@@ -74,7 +34,7 @@ def joint_velocity_c(kin: ArmKin, target: tuple, has_target, params: Params, dt:
     written out (adjugate): a LAPACK call per episode would dominate.
     """
     robot = params.robot
-    jac = _jac(kin, robot.links[2])
+    jac = jacobian_c(kin, robot)
     e = tuple(target[i] - kin.ee[i] for i in range(3))
     dist = jnp.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
     move = has_target & (dist >= params.hold_tol)
@@ -112,14 +72,10 @@ def integrate(q: tuple, qd: tuple, params: Params, dt: float) -> tuple:
     return tuple(jnp.clip(q[i] + qd[i] * dt, lo[i], hi[i]) for i in range(3))
 
 
-def _split(a):
-    return (a[..., 0], a[..., 1], a[..., 2])
-
-
 def joint_velocity(q, target, has_target, params: Params, dt: float) -> jnp.ndarray:
     """Array view of :func:`joint_velocity_c` for one episode: q (3,) rad, target (3,) m -> (3,) rad/s."""
-    kin = arm_kin(_split(jnp.asarray(q)), params.robot)
-    return jnp.stack(joint_velocity_c(kin, _split(jnp.asarray(target)), has_target, params, dt), axis=-1)
+    kin = arm_kin(components(jnp.asarray(q)), params.robot)
+    return jnp.stack(joint_velocity_c(kin, components(jnp.asarray(target)), has_target, params, dt), axis=-1)
 
 
 def control_step(q, target, has_target, params: Params, dt: float):
@@ -129,5 +85,5 @@ def control_step(q, target, has_target, params: Params, dt: float):
       (q_next (3,) rad, qd (3,) rad/s).
     """
     qd = joint_velocity(q, target, has_target, params, dt)
-    q_next = integrate(_split(jnp.asarray(q)), _split(qd), params, dt)
+    q_next = integrate(components(jnp.asarray(q)), components(qd), params, dt)
     return jnp.stack(q_next, axis=-1), qd

@@ -9,12 +9,67 @@ Every function broadcasts over leading axes and defaults to the paper's arm.
 from __future__ import annotations
 
 import jax.numpy as jnp
+from flax import struct
 
 from rals_jax.config import RobotParams, paper_robot
 
 
 def _robot(robot: RobotParams | None) -> RobotParams:
     return paper_robot() if robot is None else robot
+
+
+def components(a: jnp.ndarray) -> tuple:
+    """(..., 3) array -> (x, y, z) tuple of (...) arrays.
+
+    The hot path works on components so that under ``vmap`` the episode axis
+    is the only array axis, which XLA's CPU code vectorises well (a trailing
+    axis of 3 does not).
+    """
+    return a[..., 0], a[..., 1], a[..., 2]
+
+
+@struct.dataclass
+class ArmKin:
+    """Trigonometry of one pose, shared by FK and the Jacobian.
+
+    Attributes: s1, c1 (sin/cos q1), s23, c23 (sin/cos(q2+q3)), r (radial
+    reach, m), d (drop below the shoulder, m), ee (end effector components, m).
+    """
+
+    s1: jnp.ndarray
+    c1: jnp.ndarray
+    s23: jnp.ndarray
+    c23: jnp.ndarray
+    r: jnp.ndarray
+    d: jnp.ndarray
+    ee: tuple
+
+
+def arm_kin(q: tuple, robot: RobotParams) -> ArmKin:
+    """Pose trigonometry and end effector of joint angles q (components, rad)."""
+    l1, l2, l3 = robot.links[0], robot.links[1], robot.links[2]
+    s1, c1 = jnp.sin(q[0]), jnp.cos(q[0])
+    s2, c2 = jnp.sin(q[1]), jnp.cos(q[1])
+    q23 = q[1] + q[2]
+    s23, c23 = jnp.sin(q23), jnp.cos(q23)
+    r = l2 * s2 + l3 * s23
+    d = l2 * c2 + l3 * c23
+    b = robot.base
+    ee = (b[0] + r * c1, b[1] + r * s1, b[2] - (l1 + d))
+    return ArmKin(s1=s1, c1=c1, s23=s23, c23=c23, r=r, d=d, ee=ee)
+
+
+def jacobian_c(kin: ArmKin, robot: RobotParams) -> tuple:
+    """Rows of the analytic Jacobian, J[i][j] = dp_i/dq_j (m/rad).
+
+    dr/dq2 = d, dd/dq2 = -r; dr/dq3 = l3 c23, dd/dq3 = -l3 s23; p_z = -(l1 + d).
+    """
+    l3 = robot.links[2]
+    return (
+        (-kin.r * kin.s1, kin.d * kin.c1, l3 * kin.c23 * kin.c1),
+        (kin.r * kin.c1, kin.d * kin.s1, l3 * kin.c23 * kin.s1),
+        (jnp.zeros_like(kin.r), kin.r, l3 * kin.s23),
+    )
 
 
 def forward_kinematics(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
@@ -31,14 +86,7 @@ def forward_kinematics(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.
     >>> np.round(np.asarray(forward_kinematics(jnp.deg2rad(jnp.array([0.0, 45.0, 90.0])))), 3)
     array([0.424, 0.   , 1.6  ], dtype=float32)
     """
-    robot = _robot(robot)
-    q = jnp.asarray(q)
-    l1, l2, l3 = robot.links[0], robot.links[1], robot.links[2]
-    q1, q2, q23 = q[..., 0], q[..., 1], q[..., 1] + q[..., 2]
-    r = l2 * jnp.sin(q2) + l3 * jnp.sin(q23)
-    d = l2 * jnp.cos(q2) + l3 * jnp.cos(q23)
-    local = jnp.stack([r * jnp.cos(q1), r * jnp.sin(q1), -(l1 + d)], axis=-1)
-    return jnp.asarray(robot.base, local.dtype).reshape((1,) * (local.ndim - 1) + (3,)) + local
+    return jnp.stack(arm_kin(components(jnp.asarray(q)), _robot(robot)).ee, axis=-1)
 
 
 def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
@@ -51,19 +99,8 @@ def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
       (..., 3, 3) with J[..., i, j] = d p_i / d q_j, m/rad.
     """
     robot = _robot(robot)
-    q = jnp.asarray(q)
-    l2, l3 = robot.links[1], robot.links[2]
-    q1, q2, q23 = q[..., 0], q[..., 1], q[..., 1] + q[..., 2]
-    s23, c23 = jnp.sin(q23), jnp.cos(q23)
-    r = l2 * jnp.sin(q2) + l3 * s23
-    d = l2 * jnp.cos(q2) + l3 * c23
-    c1, s1 = jnp.cos(q1), jnp.sin(q1)
-    zero = jnp.zeros_like(r)
-    # dr/dq2 = d, dd/dq2 = -r; dr/dq3 = l3 c23, dd/dq3 = -l3 s23; p_z = -(l1 + d).
-    col1 = jnp.stack([-r * s1, r * c1, zero], axis=-1)
-    col2 = jnp.stack([d * c1, d * s1, r], axis=-1)
-    col3 = jnp.stack([l3 * c23 * c1, l3 * c23 * s1, l3 * s23], axis=-1)
-    return jnp.stack([col1, col2, col3], axis=-1)
+    rows = jacobian_c(arm_kin(components(jnp.asarray(q)), robot), robot)
+    return jnp.stack([jnp.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def _wrap(a: jnp.ndarray) -> jnp.ndarray:
@@ -161,6 +198,4 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
     Returns:
       (...) bool.
     """
-    robot = _robot(robot)
-    p = jnp.asarray(p)
-    return reach_c(p[..., 0], p[..., 1], p[..., 2], robot)
+    return reach_c(*components(jnp.asarray(p)), _robot(robot))

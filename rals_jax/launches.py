@@ -8,7 +8,7 @@ import numpy as np
 from flax import struct
 
 from rals_jax.config import Config, LaunchBox, Params, StaticConfig
-from rals_jax.kinematics import is_reachable
+from rals_jax.kinematics import components, is_reachable
 
 LAUNCH_CLASSES = ("valid", "too_high", "out_of_reach", "too_short", "too_long")
 VALID, TOO_HIGH, OUT_OF_REACH, TOO_SHORT, TOO_LONG = range(5)
@@ -99,7 +99,7 @@ def reach_window_c(p, v, params: Params):
 
 def reach_window(p0, v0, params: Params):
     """:func:`reach_window_c` for (..., 3) arrays."""
-    return reach_window_c((p0[..., 0], p0[..., 1], p0[..., 2]), (v0[..., 0], v0[..., 1], v0[..., 2]), params)
+    return reach_window_c(components(p0), components(v0), params)
 
 
 def _classify_one(p0, v0, params: Params, static: StaticConfig):

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.launches import Launches, ball_position
+from rals_jax.throws import synthesize_throw
 
 PHASE_A, PHASE_B = 0, 1
 _SQRT3 = math.sqrt(3.0)
@@ -87,12 +88,6 @@ def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig) -> jnp.
     return _rms(pts, mask[:, None]) * snr_scale(params.snr_db)
 
 
-def flight_samples(p0, v0, z_b, sigma_b, static: StaticConfig, g) -> jnp.ndarray:
-    """Noisy flight observations (H, 3) at k = 1..H."""
-    t = jnp.arange(1, static.horizon_steps + 1, dtype=p0.dtype) * static.dt
-    return ball_position(p0, v0, t, g) + sigma_b[None, :] * z_b
-
-
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:
     """Noisy phase-A observation (T, 6) of one throw from its unit draws."""
     return throw + throw_sigma(throw, params, static)[None, :] * z_a
@@ -113,12 +108,11 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
     return _noisy_throws(key, launches.p0, launches.v0, launches.index, params, config.static)
 
 
-def _noisy_throw_one(key, p0, v0, index, params, static):
-    from rals_jax.throws import synthesize_throw
-
+def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig) -> jnp.ndarray:
+    """One synthesized throw as the camera sees it, (T, 6); p0, v0 (3,), index () int."""
     throw = synthesize_throw(p0, v0, static)
     z_a, _ = unit_noise(key, index, static, p0.dtype)
     return observe_throw(throw, z_a, params, static)
 
 
-_noisy_throws = jax.jit(jax.vmap(_noisy_throw_one, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)
+_noisy_throws = jax.jit(jax.vmap(noisy_throw, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)

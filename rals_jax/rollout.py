@@ -20,11 +20,11 @@ from flax import struct
 
 from rals_jax.catchpoint import select_catch_point_c
 from rals_jax.config import Config, Params, StaticConfig
-from rals_jax.control import ArmKin, arm_kin, integrate, joint_velocity_c
+from rals_jax.control import integrate, joint_velocity_c
 from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
+from rals_jax.kinematics import ArmKin, arm_kin
 from rals_jax.launches import Launches, ball_position, reach_window
-from rals_jax.noise import flight_sigma, observe_throw, unit_noise
-from rals_jax.throws import synthesize_throw
+from rals_jax.noise import flight_sigma, noisy_throw, unit_noise
 
 METHODS = ("classical", "rals", "oracle")
 CAUSES = ("none", "bad_prediction", "no_time")
@@ -135,12 +135,6 @@ def interval_min_distance_c(ball_p, ball_v, ee0, ee1, g, dt):
             better = d2 < best
             best, best_s = jnp.where(better, d2, best), jnp.where(better, s, best_s)
     return jnp.sqrt(best), best_s
-
-
-def interval_min_distance(ball_p, ball_v, ee0, ee1, g, dt):
-    """Array view of :func:`interval_min_distance_c`: (3,) inputs -> (distance m, s)."""
-    sp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
-    return interval_min_distance_c(sp(ball_p), sp(ball_v), sp(ee0), sp(ee1), g, dt)
 
 
 def distance_to_path(point, p0, v0, t_ground, g):
@@ -434,10 +428,7 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
     """
 
     def one(p, v, i):
-        throw = synthesize_throw(p, v, static)
-        z_a, _ = unit_noise(key, i, static, p.dtype)
-        obs = observe_throw(throw, z_a, params, static)
-        return predictor(obs[: static.memory])
+        return predictor(noisy_throw(key, p, v, i, params, static)[: static.memory])
 
     return jax.vmap(one)(p0, v0, index)
 
@@ -450,12 +441,15 @@ def _simulate_core(key, p0, v0, t_ground, index, release_est, anticipate, params
 _exit_times = jax.jit(jax.vmap(exit_time, in_axes=(0, 0, 0, None)))
 
 
-def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
-    truth = jnp.concatenate([launches.p0, launches.v0], axis=-1)
+def _release_states(key, launches: Launches, release_error, params, static, method, predictor):
+    """The release state each episode uses before the switch (n, 6): net for rals, truth (+ error) else."""
     if method == "rals":
-        est = release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
-    else:
-        est = truth + release_error
+        return release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
+    return jnp.concatenate([launches.p0, launches.v0], axis=-1) + release_error
+
+
+def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
+    est = _release_states(key, launches, release_error, params, static, method, predictor)
     anticipate = jnp.array(method != "classical")
     return _simulate_core(
         key, launches.p0, launches.v0, launches.t_ground, launches.index, est, anticipate, params, static
@@ -466,11 +460,7 @@ _simulate_jit = jax.jit(_simulate_method, static_argnames=("static", "method", "
 
 
 def _trace_method(key, launches: Launches, params, static, method, predictor):
-    truth = jnp.concatenate([launches.p0, launches.v0], axis=-1)
-    if method == "rals":
-        est = release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
-    else:
-        est = truth
+    est = _release_states(key, launches, 0.0, params, static, method, predictor)
     anticipate = jnp.array(method != "classical")
 
     def one(p, v, tg, i, r):
@@ -489,12 +479,19 @@ def trace_episodes(key, launches: Launches, config: Config, method: str = "class
     Returns:
       (Outcome (n,), Trace (n, K)).
     """
+    _check_call(launches, method, predictor)
+    return _trace_jit(key, launches, config.params, config.static, method, predictor)
+
+
+def _check_call(launches: Launches, method: str, predictor) -> None:
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
     _check_launches(launches)
-    if method == "rals" and predictor is None:
-        raise ValueError('method "rals" needs a predictor')
-    return _trace_jit(key, launches, config.params, config.static, method, predictor)
+    if method == "rals":
+        if predictor is None or not callable(predictor):
+            raise ValueError('method "rals" needs a predictor: fn((L, 6) noisy samples) -> (6,) release state')
+    elif predictor is not None:
+        raise ValueError(f"a predictor is only used by method 'rals', not {method!r}")
 
 
 def _check_launches(launches: Launches) -> None:
@@ -534,14 +531,7 @@ def simulate(
     Returns:
       :class:`Outcome` with leading axis n.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
-    _check_launches(launches)
-    if method == "rals":
-        if predictor is None or not callable(predictor):
-            raise ValueError('method "rals" needs a predictor: fn((L, 6) noisy samples) -> (6,) release state')
-    elif predictor is not None:
-        raise ValueError(f"a predictor is only used by method 'rals', not {method!r}")
+    _check_call(launches, method, predictor)
     n = launches.index.shape[0]
     if release_error is None:
         release_error = np.zeros((1, 6))
