@@ -194,6 +194,11 @@ def exit_time(p0, v0, t_ground, params: Params):
     return jnp.minimum(t_hi, t_ground)
 
 
+def _may_search(ep: _Episode, k):
+    """Episode(s) that may have a release estimate at instant k: anticipating, or past the switch."""
+    return ep.anticipate | (k >= ep.s_eff)
+
+
 def _active(ep: _Episode, k, dt: float):
     """The episode runs at instant k: before release always, after it until the ball is out of reach."""
     return (k < 0) | (k.astype(ep.t_exit.dtype) * dt < ep.t_exit)
@@ -223,11 +228,14 @@ def _check_pending(ep: _Episode, c: _Carry, k, params: Params, static: StaticCon
     )
 
 
-def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
+def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig, need_search=None):
     """One control instant k of one episode: steps 1-5 of docs/algorithm.md.
 
     Step 5 (the catch check of this instant's interval) is left pending and
-    done by :func:`_check_pending` at the next instant.
+    done by :func:`_check_pending` at the next instant. ``need_search``: ()
+    bool, whether any episode of the batch may select a catch point at k
+    (default: this one may); computed outside the vmap it keeps the search
+    skip a real branch.
 
     Returns:
       (new carry, (p_hat, v_hat, has_est) the estimate in use).
@@ -251,10 +259,12 @@ def _step(ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
     def skip(args):
         return args[3], jnp.zeros_like(has_est)
 
-    # Classical before S has no estimate: skip the search. The predicate is
-    # uniform over a batch (k, method, S), so under vmap this stays a branch.
-    maybe = ep.anticipate | (k >= ep.s_eff)
-    cand, found = jax.lax.cond(jnp.any(maybe), search, skip, (p_hat, v_hat, k, c.kin.ee))
+    # Classical before S has no estimate: skip the search. An episode that
+    # searches without an estimate drops the result (found & has_est below),
+    # so searching for the whole batch when any member needs it changes nothing.
+    if need_search is None:
+        need_search = _may_search(ep, k)
+    cand, found = jax.lax.cond(need_search, search, skip, (p_hat, v_hat, k, c.kin.ee))
     found = found & has_est
     target = tuple(jnp.where(found, cand[i], c.target[i]) for i in range(3))
     has_target = c.has_target | found
@@ -389,20 +399,57 @@ def simulate_episode(
     return (outcome, trace) if record else outcome
 
 
-def _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params: Params, static: StaticConfig) -> Outcome:
+@struct.dataclass
+class CellParams:
+    """The traced parameters a grid varies, one value per episode (leading axis: episodes).
+
+    Attributes:
+      snr_db: (n,) dB. vmax: (n,) rad/s. switch_samples: (n,) int32 S.
+      anticipate: (n,) bool, the method moves on a release estimate before
+        the switch (rals, oracle).
+    """
+
+    snr_db: jnp.ndarray
+    vmax: jnp.ndarray
+    switch_samples: jnp.ndarray
+    anticipate: jnp.ndarray
+
+    def apply(self, params: Params) -> Params:
+        """``params`` with this episode's swept values (use under vmap)."""
+        return params.replace(snr_db=self.snr_db, vmax=self.vmax, switch_samples=self.switch_samples)
+
+
+def uniform_cells(n: int, params: Params, anticipate, dtype) -> CellParams:
+    """The same cell for all n episodes (what :func:`simulate` runs)."""
+    return CellParams(
+        snr_db=jnp.full((n,), params.snr_db, dtype),
+        vmax=jnp.full((n,), params.vmax, dtype),
+        switch_samples=jnp.full((n,), params.switch_samples, jnp.int32),
+        anticipate=jnp.full((n,), anticipate, bool),
+    )
+
+
+def _simulate_batch(p0, v0, t_ground, z_b, release_est, cells: CellParams, params: Params, static: StaticConfig):
     """A batch of episodes with one shared clock and an early stop.
 
     The loop over control instants is outside the vmap, so the instant k is
     one scalar for the batch: the search skip in :func:`_step` stays a real
     branch, and the loop stops as soon as every episode of the batch is over.
+    Each episode has its own swept parameters (``cells``), so one compiled
+    program serves every cell of a grid.
     """
     dt = static.dt
-    eps = jax.vmap(_make_episode, in_axes=(0, 0, 0, 0, None, None, None))(
-        p0, v0, t_ground, release_est, anticipate, params, static
-    )
+
+    def make(p, v, tg, r, cell):
+        return _make_episode(p, v, tg, r, cell.anticipate, cell.apply(params), static)
+
+    eps = jax.vmap(make)(p0, v0, t_ground, release_est, cells)
     n = p0.shape[0]
     init = jax.vmap(lambda _: _init_carry(params.robot, p0.dtype))(jnp.arange(n))
-    step = jax.vmap(lambda ep, c, z, k: _step(ep, c, k, z, params, static)[0], in_axes=(0, 0, 0, None))
+    step = jax.vmap(
+        lambda ep, c, z, cell, k, need: _step(ep, c, k, z, cell.apply(params), static, need)[0],
+        in_axes=(0, 0, 0, 0, None, None),
+    )
 
     def cond(state):
         k, c = state
@@ -410,11 +457,14 @@ def _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params: Para
 
     def body(state):
         k, c = state
-        return k + 1, step(eps, c, _noise_at(z_b, k), k)
+        need = jnp.any(_may_search(eps, k))
+        return k + 1, step(eps, c, _noise_at(z_b, k), cells, k, need)
 
     k, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
-    c = jax.vmap(_check_pending, in_axes=(0, 0, None, None, None))(eps, c, k, params, static)
-    return jax.vmap(_finish, in_axes=(0, 0, 0, 0, None, None))(eps, c, p0, v0, params, static)
+    final = jax.vmap(lambda ep, c, cell: _check_pending(ep, c, k, cell.apply(params), static))(eps, c, cells)
+    return jax.vmap(lambda ep, c, p, v, cell: _finish(ep, c, p, v, cell.apply(params), static))(
+        eps, final, p0, v0, cells
+    )
 
 
 def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Predictor | None):
@@ -433,9 +483,20 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
     return jax.vmap(one)(p0, v0, index)
 
 
-def _simulate_core(key, p0, v0, t_ground, index, release_est, anticipate, params, static):
+def simulate_core(key, p0, v0, t_ground, index, release_est, cells: CellParams, params: Params, static: StaticConfig):
+    """The batched rollout on per-episode arrays (the grid engine's kernel; jit it).
+
+    Args:
+      key: noise key; index: (n,) stable launch indices (the noise draws).
+      p0, v0: (n, 3) true release state, m, m/s. t_ground: (n,) s.
+      release_est: (n, 6) release state used before the switch, m, m/s.
+      cells: per-episode swept parameters.
+
+    Returns:
+      :class:`Outcome` (n,).
+    """
     z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
-    return _simulate_batch(p0, v0, t_ground, z_b, release_est, anticipate, params, static)
+    return _simulate_batch(p0, v0, t_ground, z_b, release_est, cells, params, static)
 
 
 _exit_times = jax.jit(jax.vmap(exit_time, in_axes=(0, 0, 0, None)))
@@ -450,10 +511,8 @@ def _release_states(key, launches: Launches, release_error, params, static, meth
 
 def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
     est = _release_states(key, launches, release_error, params, static, method, predictor)
-    anticipate = jnp.array(method != "classical")
-    return _simulate_core(
-        key, launches.p0, launches.v0, launches.t_ground, launches.index, est, anticipate, params, static
-    )
+    cells = uniform_cells(launches.index.shape[0], params, method != "classical", launches.p0.dtype)
+    return simulate_core(key, launches.p0, launches.v0, launches.t_ground, launches.index, est, cells, params, static)
 
 
 _simulate_jit = jax.jit(_simulate_method, static_argnames=("static", "method", "predictor"))

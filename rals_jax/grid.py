@@ -1,0 +1,623 @@
+"""The grid engine (SPEC §10): method x SNR x vmax x S x launch in one batched call.
+
+Every episode of a grid is one (cell, launch) pair. All episodes run through
+one compiled program (:func:`rals_jax.rollout.simulate_core`): the swept
+values (SNR, vmax, S, whether the method anticipates) are per-episode traced
+inputs, so a grid of any size compiles once per (chunk size, device count,
+static configuration). The launches and the unit noise draws are the same in
+every cell (common random numbers: the noise of an episode comes from its
+launch index), so cells are paired and their differences are not noise.
+
+Episodes run in host-side chunks of ``static.chunk`` episodes per device,
+ordered by the time their ball leaves reach (each chunk's loop stops early),
+the chunk's episode axis sharded over the local devices with
+``jax.sharding`` (a ``Mesh`` over the devices, ``NamedSharding`` inputs and a
+``shard_map`` so every device runs its shard's loop with its own early stop).
+An episode's outcome depends only on (key, launch index, cell), so neither
+chunking nor device count change it.
+
+With ``out_dir`` the sweep is resumable: every finished chunk is written
+(atomically) to ``out_dir/chunks``; a restarted sweep reads them, runs only
+the episodes still missing and writes ``out_dir/results.nc``.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import functools
+import glob
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from rals_jax.anticipation import Trained, make_predictor
+from rals_jax.config import Config, StaticConfig
+from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
+from rals_jax.noise import noisy_throw
+from rals_jax.rollout import CAUSES, METHODS, CellParams, Outcome, _check_launches, _exit_times, simulate_core
+
+#: Cell axes of a grid, in the order of the result's dimensions (then "launch").
+GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
+#: Per-episode outcome variables of a result dataset.
+OUTCOME_VARS = (
+    "caught",
+    "cause",
+    "catch_step",
+    "catch_time_s",
+    "min_distance_m",
+    "start_time_s",
+    "target_error_m",
+    "has_target",
+)
+#: fold_in tags of the grid key: launches and noise.
+LAUNCH_TAG, NOISE_TAG = 0, 1
+
+#: How often the grid kernel has been traced (a test counts compilations).
+TRACES: collections.Counter = collections.Counter()
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _axis(name: str, values, kind: str) -> tuple:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray):
+        values = [values]
+    values = list(values.tolist() if isinstance(values, np.ndarray) else values)
+    if not values:
+        raise ValueError(f"grid axis {name!r} is empty")
+    out = []
+    for v in values:
+        if kind == "method":
+            if not isinstance(v, str) or v not in METHODS:
+                raise ValueError(f"unknown method {v!r} in the grid; choose from {METHODS}")
+            out.append(v)
+        elif kind == "int":
+            if not _is_number(v) or float(v) != int(v):
+                raise ValueError(f"grid axis {name!r} needs integers, got {v!r}")
+            out.append(int(v))
+        else:
+            if not _is_number(v) or not math.isfinite(float(v)):
+                raise ValueError(f"grid axis {name!r} needs finite numbers, got {v!r}")
+            out.append(float(v))
+    if len(set(out)) != len(out):
+        raise ValueError(f"grid axis {name!r} has repeated values: {out}")
+    return tuple(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """A Cartesian grid of cells, each simulated on the same ``n_launches`` launches.
+
+    Attributes:
+      method: methods, from :data:`rals_jax.METHODS`.
+      snr_db: SNRs, dB.
+      vmax_deg_s: joint-velocity limits, deg/s (> 0).
+      switch_samples: S, flight samples before the switch (1..horizon).
+      n_launches: launches per cell (the same launches in every cell).
+    """
+
+    method: tuple = ("classical", "rals")
+    snr_db: tuple = (40.0,)
+    vmax_deg_s: tuple = (135.0,)
+    switch_samples: tuple = (20,)
+    n_launches: int = 1000
+
+    def __post_init__(self) -> None:
+        set_ = functools.partial(object.__setattr__, self)
+        set_("method", _axis("method", self.method, "method"))
+        set_("snr_db", _axis("snr_db", self.snr_db, "float"))
+        set_("vmax_deg_s", _axis("vmax_deg_s", self.vmax_deg_s, "float"))
+        set_("switch_samples", _axis("switch_samples", self.switch_samples, "int"))
+        if any(v <= 0 for v in self.vmax_deg_s):
+            raise ValueError(f"vmax_deg_s must be > 0 deg/s, got {self.vmax_deg_s}")
+        if any(s < 1 for s in self.switch_samples):
+            raise ValueError(f"switch_samples S must be >= 1, got {self.switch_samples}")
+        n = self.n_launches
+        if not _is_number(n) or float(n) != int(n) or int(n) < 1:
+            raise ValueError(f"n_launches must be a positive integer, got {n!r}")
+        set_("n_launches", int(n))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Cells per axis, in :data:`GRID_AXES` order."""
+        return tuple(len(getattr(self, a)) for a in GRID_AXES)
+
+    @property
+    def n_cells(self) -> int:
+        return math.prod(self.shape)
+
+    @property
+    def n_episodes(self) -> int:
+        return self.n_cells * self.n_launches
+
+    def check(self, static: StaticConfig) -> None:
+        """Checks that need the static configuration (S within the horizon)."""
+        bad = [s for s in self.switch_samples if s > static.horizon_steps]
+        if bad:
+            raise ValueError(f"switch_samples {bad} are beyond the horizon H = {static.horizon_steps} samples")
+
+    def to_dict(self) -> dict:
+        return {a: list(getattr(self, a)) for a in GRID_AXES} | {"n_launches": self.n_launches}
+
+    @staticmethod
+    def from_dict(d: dict) -> Grid:
+        unknown = set(d) - set(GRID_AXES) - {"n_launches"}
+        if unknown:
+            raise ValueError(f"unknown grid field(s): {sorted(unknown)}")
+        return Grid(**d)
+
+    def cells(self) -> dict[str, np.ndarray]:
+        """Every cell's axis values (and ``<axis>_index`` positions), flattened in C order: (n_cells,) arrays."""
+        mesh = np.meshgrid(*(np.arange(n) for n in self.shape), indexing="ij")
+        idx = [m.ravel() for m in mesh]
+        values = {a: np.asarray(getattr(self, a))[i] for a, i in zip(GRID_AXES, idx, strict=True)}
+        return values | {f"{a}_index": i for a, i in zip(GRID_AXES, idx, strict=True)}
+
+
+# --------------------------------------------------------------------------- models
+
+
+def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
+    """(predictor fn(obs, j), model index per grid SNR) for the rals cells, validated."""
+    if "rals" not in grid.method:
+        if models is not None and not isinstance(models, Trained) and not callable(models):
+            raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
+        return None, None
+    if models is None:
+        raise ValueError('the grid has method "rals": pass models= (a rals_jax.Trained, or a predictor function)')
+    if isinstance(models, Trained):
+        for f in ("dt", "throw_samples", "memory"):
+            if getattr(models.config.static, f) != getattr(config.static, f):
+                raise ValueError(
+                    f"the models were trained for {f} = {getattr(models.config.static, f)}, "
+                    f"the grid's configuration has {f} = {getattr(config.static, f)}"
+                )
+        if model_snr_db is not None:
+            fixed = models.snr_index(model_snr_db)
+            rows = [fixed] * len(grid.snr_db)
+        else:
+            missing = [s for s in grid.snr_db if not np.isclose(models.snr_db, s, rtol=0, atol=1e-6).any()]
+            if missing:
+                raise ValueError(
+                    f"no model trained at SNR {missing} dB (trained: {np.asarray(models.snr_db).tolist()}); "
+                    "train them, or pass model_snr_db= to use one model for every cell"
+                )
+            rows = [models.snr_index(s) for s in grid.snr_db]
+        if len(models.snr_db) == 1:
+            fn1 = make_predictor(models)
+            return (lambda obs, j: fn1(obs)), np.asarray(rows, np.int32)
+        return make_predictor(models), np.asarray(rows, np.int32)
+    if callable(models):
+        if model_snr_db is not None:
+            raise ValueError("model_snr_db only applies to a rals_jax.Trained")
+        return (lambda obs, j: models(obs)), np.zeros(len(grid.snr_db), np.int32)
+    raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
+
+
+@functools.partial(jax.jit, static_argnames=("static", "predict"))
+def _rals_table(key, launches: Launches, snrs, rows, params, static: StaticConfig, predict):
+    """(n_snr, n_launch, 6) predicted release states, the net fed that SNR's noisy throw."""
+
+    def one(snr, row, p, v, i):
+        obs = noisy_throw(key, p, v, i, params.replace(snr_db=snr), static)[: static.memory]
+        return predict(obs, row)
+
+    per_launch = jax.vmap(one, in_axes=(None, None, 0, 0, 0))
+    return jax.vmap(per_launch, in_axes=(0, 0, None, None, None))(snrs, rows, launches.p0, launches.v0, launches.index)
+
+
+# --------------------------------------------------------------------------- kernel
+
+
+@functools.cache
+def _kernel(devices: tuple, static: StaticConfig):
+    """The jitted chunk program, its episode axis sharded over ``devices``."""
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(key_data, p0, v0, t_ground, index, release_est, cells, params):
+        TRACES["grid"] += 1
+        key = jax.random.wrap_key_data(key_data)
+        return simulate_core(key, p0, v0, t_ground, index, release_est, cells, params, static)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
+
+
+@dataclasses.dataclass
+class _Plan:
+    """Everything a grid run needs, on the host."""
+
+    grid: Grid
+    config: Config
+    key_data: np.ndarray  # the grid's key
+    noise_key_data: np.ndarray  # fold_in(key, NOISE_TAG): the episodes' noise draws
+    launches: Launches  # numpy leaves
+    cells: dict
+    cell_row: np.ndarray  # (n_cells,) row of ``release`` each cell uses
+    release: np.ndarray  # (1 + n_snr, n_launch, 6): row 0 the truth, row 1 + j rals at snr_db[j]
+    order: np.ndarray  # (n_episodes,) flat episode ids (cell * n_launch + launch) in run order
+    dtype: Any
+
+    def fingerprint(self) -> str:
+        """Hash of what determines the outcomes (grid, config, key, launches, release states)."""
+        from rals_jax.model_io import config_hash, config_to_dict
+
+        h = hashlib.sha256()
+        h.update(json.dumps(self.grid.to_dict(), sort_keys=True).encode())
+        h.update(config_hash(config_to_dict(self.config)).encode())
+        for a in (self.key_data, self.launches.p0, self.launches.v0, self.launches.index, self.release):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
+
+def _key_data(key) -> np.ndarray:
+    if _is_number(key):
+        if int(key) != key or key < 0:
+            raise ValueError(f"a seed must be a non-negative integer, got {key!r}")
+        key = jax.random.key(int(key))
+    if not (isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key) and key.shape == ()):
+        raise TypeError("key must be an int seed or a scalar typed PRNG key (jax.random.key)")
+    return np.asarray(jax.random.key_data(key))
+
+
+def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
+    if not isinstance(grid, Grid):
+        raise TypeError(f"grid must be a rals_jax.Grid, got {type(grid).__name__}")
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config, got {type(config).__name__}")
+    grid.check(config.static)
+    key_data = _key_data(key)
+    predict, rows = _rals_predictor(grid, config, models, model_snr_db)
+    if launches is not None:
+        _check_launches(launches)
+        if len(launches) != grid.n_launches:
+            raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
+    # Everything above is validation: nothing has been compiled yet.
+    key = jax.random.wrap_key_data(jnp.asarray(key_data))
+    if launches is None:
+        launches = sample_launches(jax.random.fold_in(key, LAUNCH_TAG), grid.n_launches, config, stream=EVAL_STREAM)
+    k_noise = jax.random.fold_in(key, NOISE_TAG)
+    host = jax.tree_util.tree_map(np.asarray, launches)
+    dtype = host.p0.dtype
+    truth = np.concatenate([host.p0, host.v0], axis=-1)[None]
+    cells = grid.cells()
+    if predict is None:
+        release, cell_row = truth, np.zeros(grid.n_cells, np.int32)
+    else:
+        snrs = jnp.asarray(grid.snr_db, dtype)
+        table = _rals_table(k_noise, launches, snrs, jnp.asarray(rows), config.params, config.static, predict)
+        release = np.concatenate([truth, np.asarray(table, dtype)], axis=0)
+        if not np.all(np.isfinite(release)):
+            raise ValueError("the model predicted a non-finite release state")
+        cell_row = np.where(cells["method"] == "rals", 1 + cells["snr_db_index"], 0).astype(np.int32)
+    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, config.params))
+    # Launch by launch in order of exit time (each chunk's loop stops early);
+    # within a launch, the cells that search earliest first.
+    search_start = np.where(cells["method"] == "classical", cells["switch_samples"], config.static.first_step - 1)
+    cell_order = np.argsort(search_start, kind="stable")
+    launch_order = np.argsort(t_exit, kind="stable")
+    n_l = grid.n_launches
+    order = (cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel()
+    noise_key_data = np.asarray(jax.random.key_data(k_noise))
+    return _Plan(grid, config, key_data, noise_key_data, host, cells, cell_row, release, order, dtype)
+
+
+def _chunk_inputs(plan: _Plan, idx: np.ndarray):
+    n_l = plan.grid.n_launches
+    cell, li = np.divmod(idx, n_l)
+    c, L = plan.cells, plan.launches
+    cells = CellParams(
+        snr_db=c["snr_db"][cell].astype(plan.dtype),
+        vmax=np.radians(c["vmax_deg_s"][cell]).astype(plan.dtype),
+        switch_samples=c["switch_samples"][cell].astype(np.int32),
+        anticipate=c["method"][cell] != "classical",
+    )
+    rel = plan.release[plan.cell_row[cell], li]
+    return L.p0[li], L.v0[li], L.t_ground[li], L.index[li], rel, cells
+
+
+def _run_chunks(plan: _Plan, todo: np.ndarray, devices: Sequence | None = None):
+    """Yields (episode ids, {var: numpy (m,)}) chunk by chunk, two chunks in flight."""
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    kernel, sharding = _kernel(devices, plan.config.static)
+    size = plan.config.static.chunk * len(devices)
+    key_data = jnp.asarray(plan.noise_key_data)
+    params = plan.config.params
+    inflight: collections.deque = collections.deque()
+
+    def fetch():
+        idx, m, out = inflight.popleft()
+        host = jax.device_get(out)
+        return idx, {v: np.asarray(getattr(host, v))[:m] for v in OUTCOME_VARS}
+
+    for start in range(0, todo.size, size):
+        idx = todo[start : start + size]
+        m = idx.size
+        padded = np.concatenate([idx, np.full(size - m, idx[-1])]) if m < size else idx
+        args = jax.device_put(_chunk_inputs(plan, padded), sharding)
+        inflight.append((idx, m, kernel(key_data, *args, params)))
+        if len(inflight) > 1:
+            yield fetch()
+    while inflight:
+        yield fetch()
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _empty_outcomes(n: int, dtype) -> dict[str, np.ndarray]:
+    return {
+        "caught": np.zeros(n, bool),
+        "cause": np.zeros(n, np.int8),
+        "catch_step": np.full(n, -1, np.int16),
+        "catch_time_s": np.full(n, np.nan, dtype),
+        "min_distance_m": np.full(n, np.nan, dtype),
+        "start_time_s": np.full(n, np.nan, dtype),
+        "target_error_m": np.full(n, np.nan, dtype),
+        "has_target": np.zeros(n, bool),
+    }
+
+
+def _store(flat: dict, idx: np.ndarray, out: dict) -> None:
+    for v in OUTCOME_VARS:
+        flat[v][idx] = out[v]
+
+
+def _dataset(plan: _Plan, flat: dict, models_note: str):
+    import xarray as xr
+
+    import rals_jax
+    from rals_jax.model_io import config_hash, config_to_dict
+
+    g = plan.grid
+    shape = (*g.shape, g.n_launches)
+    dims = (*GRID_AXES, "launch")
+    attrs_of = {
+        "caught": {"long_name": "ball caught"},
+        "cause": {
+            "long_name": "failure cause",
+            "flag_values": np.arange(len(CAUSES), dtype=np.int8),
+            "flag_meanings": " ".join(CAUSES),
+        },
+        "catch_step": {"long_name": "control instant k of the catching interval (-1: not caught)"},
+        "catch_time_s": {"long_name": "time of the catch (-1: not caught)", "units": "s"},
+        "min_distance_m": {"long_name": "closest ball to end-effector distance in flight", "units": "m"},
+        "start_time_s": {"long_name": "first instant the arm moved (-1: never)", "units": "s"},
+        "target_error_m": {"long_name": "last target to the true path (-1: no target)", "units": "m"},
+        "has_target": {"long_name": "a catch point was ever selected"},
+    }
+    data = {v: (dims, flat[v].reshape(shape), attrs_of[v]) for v in OUTCOME_VARS}
+    L = plan.launches
+    data |= {
+        "p0": (("launch", "xyz"), L.p0, {"long_name": "true release position", "units": "m"}),
+        "v0": (("launch", "xyz"), L.v0, {"long_name": "true release velocity", "units": "m/s"}),
+        "t_ground": (("launch",), L.t_ground, {"long_name": "landing time", "units": "s"}),
+    }
+    cfg = config_to_dict(plan.config)
+    coords = {
+        "method": np.asarray(g.method, dtype=object),
+        "snr_db": ("snr_db", np.asarray(g.snr_db), {"units": "dB"}),
+        "vmax_deg_s": ("vmax_deg_s", np.asarray(g.vmax_deg_s), {"units": "deg/s"}),
+        "switch_samples": ("switch_samples", np.asarray(g.switch_samples), {"units": "samples"}),
+        "launch": ("launch", L.index.astype(np.int64), {"long_name": "stable launch index"}),
+        "xyz": np.asarray(["x", "y", "z"], dtype=object),
+    }
+    attrs = {
+        "title": "rals_jax grid evaluation",
+        "rals_jax_version": rals_jax.__version__,
+        "jax_version": jax.__version__,
+        "grid": json.dumps(g.to_dict(), sort_keys=True),
+        "config": json.dumps(cfg, sort_keys=True),
+        "config_hash": config_hash(cfg),
+        "key_data": np.asarray(plan.key_data, np.int64),
+        "seed": int(plan.key_data[-1]) if plan.key_data.size and not plan.key_data[:-1].any() else -1,
+        "models": models_note,
+        "fingerprint": plan.fingerprint(),
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _models_note(models, model_snr_db) -> str:
+    if models is None:
+        return "none"
+    if isinstance(models, Trained):
+        fixed = "" if model_snr_db is None else f", fixed model of {model_snr_db} dB"
+        return (
+            f"{models.model}, hidden {np.asarray(models.hidden).tolist()}, "
+            f"trained at {np.asarray(models.snr_db).tolist()} dB{fixed}"
+        )
+    return f"predictor function {getattr(models, '__name__', type(models).__name__)}"
+
+
+def _atomic_write(path: str, write: Callable[[str], None], suffix: str) -> None:
+    """``write(tmp)`` then rename over ``path``: a killed write never replaces a good file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def evaluate_grid(
+    grid: Grid,
+    config: Config,
+    key: jax.Array | int,
+    models: Trained | Callable | None = None,
+    *,
+    launches: Launches | None = None,
+    model_snr_db: float | None = None,
+    out_dir: str | os.PathLike | None = None,
+    progress: bool = False,
+    on_chunk: Callable[[int, int], None] | None = None,
+    devices: Sequence | None = None,
+):
+    """Evaluate every cell of a grid on the same launches and noise draws.
+
+    Args:
+      grid: the :class:`Grid` (methods, SNRs dB, vmax deg/s, S samples, launches per cell).
+      config: the configuration of everything not swept (:func:`rals_jax.paper`);
+        its own snr/vmax/S are ignored.
+      key: an int seed or a PRNG key. Launches come from
+        ``sample_launches(fold_in(key, 0), n_launches)`` (evaluation stream),
+        the noise draws from ``fold_in(key, 1)``.
+      models: for rals cells, a :class:`rals_jax.Trained` (each cell uses the
+        model trained at its SNR) or a predictor ``fn((L, 6) obs) -> (6,)``
+        (one fixed model).
+      launches: use these launches instead of sampling them (``n_launches`` of them).
+      model_snr_db: with a ``Trained``, use its model of this SNR for every cell.
+      out_dir: resumable sweep: finished chunks go to ``out_dir/chunks``, the
+        result to ``out_dir/results.nc``; a rerun continues where it stopped.
+      progress: show a tqdm bar over episodes (its rate is episodes/s).
+      on_chunk: called ``on_chunk(done, total)`` (episodes) after each chunk.
+      devices: devices to shard over (default ``jax.local_devices()``).
+
+    Returns:
+      ``xarray.Dataset`` with dims (method, snr_db, vmax_deg_s,
+      switch_samples, launch): per-episode :data:`OUTCOME_VARS`, launch
+      variables p0, v0 (m, m/s), t_ground (s), and the grid, configuration,
+      key and package version as attributes. Reduce it with
+      :func:`rals_jax.results.summarize` and :func:`rals_jax.results.paired_split`.
+    """
+    from tqdm.auto import tqdm
+
+    if on_chunk is not None and not callable(on_chunk):
+        raise TypeError("on_chunk must be callable")
+    plan = _plan(grid, config, key, models, launches, model_snr_db)
+    note = _models_note(models, model_snr_db)
+    n = grid.n_episodes
+    flat = _empty_outcomes(n, plan.dtype)
+    done = np.zeros(n, bool)
+    store = None if out_dir is None else _SweepDir(os.fspath(out_dir), plan)
+    if store is not None:
+        final = store.finished()
+        if final is not None:
+            return final
+        for idx, out in store.chunks():
+            _store(flat, idx, out)
+            done[idx] = True
+    todo = plan.order[~done[plan.order]]
+    bar = tqdm(total=n, initial=int(done.sum()), unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
+    try:
+        for idx, out in _run_chunks(plan, todo, devices):
+            if store is not None:
+                store.write_chunk(idx, out)
+            _store(flat, idx, out)
+            done[idx] = True
+            bar.update(idx.size)
+            if on_chunk is not None:
+                on_chunk(int(done.sum()), n)
+    finally:
+        bar.close()
+    if not done.all():  # pragma: no cover - every planned episode runs
+        raise RuntimeError(f"{int((~done).sum())} episodes were not simulated")
+    ds = _dataset(plan, flat, note)
+    if store is not None:
+        store.finish(ds)
+    return ds
+
+
+class _SweepDir:
+    """A results directory: manifest.json, chunks/*.npz while running, results.nc at the end."""
+
+    MANIFEST = "manifest.json"
+    RESULTS = "results.nc"
+
+    def __init__(self, path: str, plan: _Plan):
+        self.path, self.plan = path, plan
+        self.fingerprint = plan.fingerprint()
+        os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
+        manifest = os.path.join(path, self.MANIFEST)
+        want = {"format": "rals_jax.sweep", "version": 1, "fingerprint": self.fingerprint}
+        want |= {"grid": plan.grid.to_dict(), "n_episodes": plan.grid.n_episodes}
+        if os.path.exists(manifest):
+            with open(manifest) as f:
+                try:
+                    have = json.load(f)
+                except json.JSONDecodeError:
+                    raise ValueError(f"{manifest} is corrupt (not JSON)") from None
+            if have.get("fingerprint") != self.fingerprint:
+                raise ValueError(
+                    f"{path} holds another sweep (different grid, configuration, key, launches or models); "
+                    "use a new --out directory or delete it"
+                )
+        else:
+            _atomic_write(manifest, lambda tmp: _write_text(tmp, json.dumps(want, indent=1)), ".json")
+        self._next = 1 + max((self._number(p) for p in self._chunk_files()), default=-1)
+
+    def _chunk_files(self) -> list[str]:
+        return sorted(glob.glob(os.path.join(self.path, "chunks", "c*.npz")))
+
+    @staticmethod
+    def _number(p: str) -> int:
+        return int(os.path.basename(p)[1:-4])
+
+    def finished(self):
+        path = os.path.join(self.path, self.RESULTS)
+        if not os.path.exists(path):
+            return None
+        from rals_jax.results import load_results
+
+        ds = load_results(path)
+        if ds.attrs.get("fingerprint") != self.fingerprint:
+            raise ValueError(f"{path} is the result of another sweep")
+        return ds
+
+    def chunks(self):
+        n = self.plan.grid.n_episodes
+        for p in self._chunk_files():
+            with np.load(p, allow_pickle=False) as z:
+                if str(z["fingerprint"]) != self.fingerprint:
+                    raise ValueError(f"{p} belongs to another sweep")
+                idx = z["idx"]
+                if idx.ndim != 1 or (idx.size and (idx.min() < 0 or idx.max() >= n)):
+                    raise ValueError(f"{p} is corrupt (episode ids out of range)")
+                yield idx, {v: z[v] for v in OUTCOME_VARS}
+
+    def write_chunk(self, idx: np.ndarray, out: dict) -> None:
+        path = os.path.join(self.path, "chunks", f"c{self._next:06d}.npz")
+        self._next += 1
+
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, idx=idx, fingerprint=np.asarray(self.fingerprint), **out)
+
+        _atomic_write(path, write, ".npz")
+
+    def finish(self, ds) -> None:
+        from rals_jax.results import save_results
+
+        save_results(ds, os.path.join(self.path, self.RESULTS))
+        for p in self._chunk_files():
+            os.unlink(p)
+
+
+def _write_text(path: str, text: str) -> None:
+    with open(path, "w") as f:
+        f.write(text)
+
+
+__all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "Outcome", "evaluate_grid"]

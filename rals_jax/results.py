@@ -1,0 +1,178 @@
+"""Reductions, tables and files of grid results (``xarray.Dataset`` from :func:`rals_jax.evaluate_grid`).
+
+Rates are over the launches of a cell; intervals are 95 % Wilson score
+intervals (good coverage near 0 and 1, unlike the normal approximation).
+The paired split compares two methods launch by launch: with common random
+numbers, "only A caught it" and "only B caught it" are the informative counts
+(paper Fig. 15b).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from rals_jax.rollout import BAD_PREDICTION, NO_TIME
+
+FORMAT = "rals_jax.grid"
+FORMAT_VERSION = 1
+
+
+def wilson_interval(k, n, z: float = 1.96):
+    """Wilson score interval of the proportion k/n (elementwise).
+
+    Args:
+      k: successes, array-like of ints. n: trials (> 0), broadcastable to k.
+      z: normal quantile (1.96 for 95 %).
+
+    Returns:
+      (low, high) arrays in [0, 1].
+
+    >>> lo, hi = wilson_interval(50, 100)
+    >>> round(float(lo), 4), round(float(hi), 4)
+    (0.4038, 0.5962)
+    """
+    k = np.asarray(k, np.float64)
+    n = np.asarray(n, np.float64)
+    if np.any(n <= 0):
+        raise ValueError("n must be > 0")
+    if np.any((k < 0) | (k > n)):
+        raise ValueError("k must satisfy 0 <= k <= n")
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+
+
+def summarize(ds, z: float = 1.96):
+    """Per-cell rates of a grid result.
+
+    Returns:
+      Dataset over the cell dims with ``n`` (launches), ``successes``,
+      ``success_rate`` and its Wilson ``success_low`` / ``success_high``,
+      ``bad_prediction_rate``, ``no_time_rate`` (fractions in [0, 1]).
+    """
+    import xarray as xr
+
+    caught = ds["caught"].astype(bool)
+    n = caught.sizes["launch"]
+    k = caught.sum("launch")
+    lo, hi = wilson_interval(k.values, n, z)
+    out = xr.Dataset(
+        {
+            "n": ((), n),
+            "successes": k,
+            "success_rate": k / n,
+            "success_low": (k.dims, lo),
+            "success_high": (k.dims, hi),
+            "bad_prediction_rate": (ds["cause"] == BAD_PREDICTION).mean("launch"),
+            "no_time_rate": (ds["cause"] == NO_TIME).mean("launch"),
+        },
+        coords=k.coords,
+    )
+    out.attrs = {"interval": f"Wilson score, z = {z}"}
+    return out
+
+
+def paired_split(ds, a: str = "rals", b: str = "classical"):
+    """Launch-by-launch comparison of methods ``a`` and ``b`` (paper Fig. 15b).
+
+    Returns:
+      Dataset over the other cell dims with counts ``only_<a>``, ``only_<b>``,
+      ``both``, ``neither`` (they sum to the launches per cell) and ``n``.
+    """
+    methods = list(ds["method"].values)
+    for m in (a, b):
+        if m not in methods:
+            raise ValueError(f"method {m!r} is not in the result (methods: {methods})")
+    if a == b:
+        raise ValueError("compare two different methods")
+    # A dict, not keywords: ``sel(method=...)`` is xarray's fill-method argument.
+    ca = ds["caught"].sel({"method": a}).astype(bool)
+    cb = ds["caught"].sel({"method": b}).astype(bool)
+    out = (ca & ~cb).sum("launch").to_dataset(name=f"only_{a}")
+    out[f"only_{b}"] = (~ca & cb).sum("launch")
+    out["both"] = (ca & cb).sum("launch")
+    out["neither"] = (~ca & ~cb).sum("launch")
+    out["n"] = ca.sizes["launch"]
+    return out
+
+
+def save_results(ds, path: str | os.PathLike) -> None:
+    """Write a grid result to netCDF (``.nc``) atomically.
+
+    The file is written under a temporary name in the same folder and then
+    renamed, so an interrupted save never replaces a good file.
+    """
+    from rals_jax.grid import _atomic_write
+
+    path = os.fspath(path)
+    if not path.endswith(".nc"):
+        raise ValueError(f"results are saved as netCDF: the path must end in .nc, got {path!r}")
+    out = ds.copy()
+    out.attrs = dict(ds.attrs) | {"format": FORMAT, "format_version": FORMAT_VERSION}
+    encoding = {v: {"zlib": True, "complevel": 1} for v in out.data_vars}
+    _atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="netcdf4", encoding=encoding), ".nc")
+
+
+def load_results(path: str | os.PathLike):
+    """Read a file written by :func:`save_results` (fully loaded, file closed).
+
+    Raises:
+      ValueError: not a rals_jax grid result, or an unreadable file.
+    """
+    import xarray as xr
+
+    path = os.fspath(path)
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as f:
+            ds = f.load()
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path!r} is not a readable netCDF file: {e}") from None
+    if ds.attrs.get("format") != FORMAT:
+        raise ValueError(f"{path!r} is not a rals_jax grid result")
+    if int(ds.attrs.get("format_version", -1)) != FORMAT_VERSION:
+        raise ValueError(f"{path!r} has format version {ds.attrs.get('format_version')}; expected {FORMAT_VERSION}")
+    for v in ("caught", "has_target"):
+        ds[v] = ds[v].astype(bool)
+    return ds
+
+
+def format_summary(ds, max_rows: int = 60) -> str:
+    """A plain-text table of per-cell success (with interval) and failure causes.
+
+    Grids with more than ``max_rows`` cells are averaged over S and SNR
+    (rows: method x vmax), said in the header.
+    """
+    s = summarize(ds)
+    n_cells = int(np.prod([s.sizes[d] for d in s["successes"].dims]))
+    header = f"{'method':>9} {'SNR dB':>7} {'vmax deg/s':>10} {'S':>4}  {'success':>7} {'95% CI':>15} "
+    header += f"{'bad pred':>8} {'no time':>8}"
+    lines = []
+    if n_cells <= max_rows:
+        lines.append(f"{int(s['n'])} launches per cell")
+        lines.append(header)
+        for m in s["method"].values:
+            for snr in s["snr_db"].values:
+                for vm in s["vmax_deg_s"].values:
+                    for S in s["switch_samples"].values:
+                        c = s.sel({"method": m, "snr_db": snr, "vmax_deg_s": vm, "switch_samples": S})
+                        lines.append(
+                            f"{m:>9} {snr:7.1f} {vm:10.1f} {int(S):4d}  {float(c.success_rate):7.1%} "
+                            f"[{float(c.success_low):5.1%}, {float(c.success_high):5.1%}] "
+                            f"{float(c.bad_prediction_rate):8.1%} {float(c.no_time_rate):8.1%}"
+                        )
+        return "\n".join(lines)
+    mean = s.mean(("snr_db", "switch_samples"))
+    lines.append(f"{n_cells} cells, {int(s['n'])} launches each: success averaged over SNR and S")
+    lines.append(f"{'method':>9} {'vmax deg/s':>10}  {'success':>7} {'bad pred':>8} {'no time':>8}")
+    for m in mean["method"].values:
+        for vm in mean["vmax_deg_s"].values:
+            c = mean.sel({"method": m, "vmax_deg_s": vm})
+            lines.append(
+                f"{m:>9} {vm:10.1f}  {float(c.success_rate):7.1%} "
+                f"{float(c.bad_prediction_rate):8.1%} {float(c.no_time_rate):8.1%}"
+            )
+    return "\n".join(lines)
