@@ -1,8 +1,9 @@
-"""Command line: ``rals-jax demo | bench | train``."""
+"""Command line: ``rals-jax demo | bench | train | sweep``."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
@@ -65,11 +66,42 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    if args.grid:
+        from rals_jax.bench_grid import run_grid_bench
+
+        run_grid_bench(
+            launches=args.launches, repeats=args.repeats, full=args.full, models=args.models, json_out=args.json
+        )
+        return 0
     from rals_jax.bench import run_bench
 
     run_bench(
         sizes=args.sizes, method=args.method, repeats=args.repeats, ref_episodes=args.ref_episodes, json_out=args.json
     )
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    import jax
+
+    from rals_jax.results import format_summary
+    from rals_jax.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep_file)
+    if args.launches is not None:
+        sweep = sweep.with_launches(args.launches)
+    if args.models is not None:
+        sweep = dataclasses.replace(sweep, model=sweep.model | {"file": args.models})
+    g = sweep.grid
+    print(
+        f"sweep {sweep.name!r}: {' x '.join(map(str, g.shape))} cells (method x SNR x vmax x S) x {g.n_launches} "
+        f"launches = {g.n_episodes:,} episodes on {jax.local_device_count()} device(s) -> {args.out}",
+        flush=True,
+    )
+    t = time.perf_counter()
+    ds = run_sweep(sweep, args.out, progress=not args.quiet)
+    print(format_summary(ds))
+    print(f"wrote {args.out}/results.nc and {args.out}/summary.csv ({time.perf_counter() - t:.1f} s)")
     return 0
 
 
@@ -108,7 +140,18 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--repeats", type=int, default=3)
     b.add_argument("--ref-episodes", type=int, default=10)
     b.add_argument("--json", default=None, help="also write the results as JSON")
+    b.add_argument("--grid", action="store_true", help="time the paper's figure slices through the grid engine")
+    b.add_argument("--full", action="store_true", help="with --grid: also run the full Cartesian grid once")
+    b.add_argument("--launches", type=int, default=1000, help="with --grid: launches per cell")
+    b.add_argument("--models", default=None, help="with --grid: model file (default: train them first)")
     b.set_defaults(func=_bench)
+    w = sub.add_parser("sweep", help="evaluate a sweep file's grid into a (resumable) results directory")
+    w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/)")
+    w.add_argument("--out", required=True, help="results directory (rerun to resume)")
+    w.add_argument("--launches", type=int, default=None, help="override the launches per cell")
+    w.add_argument("--models", default=None, help="model file to load instead of training")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=_sweep)
     try:
         from rals_jax.train_cli import add_train_parser
 

@@ -31,7 +31,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -41,6 +40,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained, make_predictor
 from rals_jax.config import Config, StaticConfig
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
@@ -195,15 +195,33 @@ def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
                     "train them, or pass model_snr_db= to use one model for every cell"
                 )
             rows = [models.snr_index(s) for s in grid.snr_db]
-        if len(models.snr_db) == 1:
-            fn1 = make_predictor(models)
-            return (lambda obs, j: fn1(obs)), np.asarray(rows, np.int32)
-        return make_predictor(models), np.asarray(rows, np.int32)
+        return _cached_predictor(models), np.asarray(rows, np.int32)
     if callable(models):
         if model_snr_db is not None:
             raise ValueError("model_snr_db only applies to a rals_jax.Trained")
-        return (lambda obs, j: models(obs)), np.zeros(len(grid.snr_db), np.int32)
+        return _cached_predictor(models), np.zeros(len(grid.snr_db), np.int32)
     raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
+
+
+_PREDICTORS: collections.OrderedDict = collections.OrderedDict()
+
+
+def _cached_predictor(trained):
+    """One ``fn(obs, snr_row)`` per models object (Trained or predictor), so its release table compiles once."""
+    hit = _PREDICTORS.get(id(trained))
+    if hit is not None and hit[0] is trained:
+        return hit[1]
+    if not isinstance(trained, Trained):
+        fn = lambda obs, j: trained(obs)  # noqa: E731
+    elif len(trained.snr_db) == 1:
+        one = make_predictor(trained)
+        fn = lambda obs, j: one(obs)  # noqa: E731
+    else:
+        fn = make_predictor(trained)
+    _PREDICTORS[id(trained)] = (trained, fn)  # holding the object keeps its id unique
+    while len(_PREDICTORS) > 8:
+        _PREDICTORS.popitem(last=False)
+    return fn
 
 
 @functools.partial(jax.jit, static_argnames=("static", "predict"))
@@ -243,6 +261,7 @@ class _Plan:
     grid: Grid
     config: Config
     key_data: np.ndarray  # the grid's key
+    seed: int | None  # the int seed it came from, if any
     noise_key_data: np.ndarray  # fold_in(key, NOISE_TAG): the episodes' noise draws
     launches: Launches  # numpy leaves
     cells: dict
@@ -312,7 +331,8 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     n_l = grid.n_launches
     order = (cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel()
     noise_key_data = np.asarray(jax.random.key_data(k_noise))
-    return _Plan(grid, config, key_data, noise_key_data, host, cells, cell_row, release, order, dtype)
+    seed = int(key) if _is_number(key) else None
+    return _Plan(grid, config, key_data, seed, noise_key_data, host, cells, cell_row, release, order, dtype)
 
 
 def _chunk_inputs(plan: _Plan, idx: np.ndarray):
@@ -423,7 +443,7 @@ def _dataset(plan: _Plan, flat: dict, models_note: str):
         "config": json.dumps(cfg, sort_keys=True),
         "config_hash": config_hash(cfg),
         "key_data": np.asarray(plan.key_data, np.int64),
-        "seed": int(plan.key_data[-1]) if plan.key_data.size and not plan.key_data[:-1].any() else -1,
+        "seed": -1 if plan.seed is None else plan.seed,
         "models": models_note,
         "fingerprint": plan.fingerprint(),
     }
@@ -440,23 +460,6 @@ def _models_note(models, model_snr_db) -> str:
             f"trained at {np.asarray(models.snr_db).tolist()} dB{fixed}"
         )
     return f"predictor function {getattr(models, '__name__', type(models).__name__)}"
-
-
-def _atomic_write(path: str, write: Callable[[str], None], suffix: str) -> None:
-    """``write(tmp)`` then rename over ``path``: a killed write never replaces a good file."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # --------------------------------------------------------------------------- entry point
@@ -551,8 +554,11 @@ class _SweepDir:
         self.fingerprint = plan.fingerprint()
         os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
         manifest = os.path.join(path, self.MANIFEST)
+        from rals_jax.model_io import config_hash, config_to_dict
+
         want = {"format": "rals_jax.sweep", "version": 1, "fingerprint": self.fingerprint}
         want |= {"grid": plan.grid.to_dict(), "n_episodes": plan.grid.n_episodes}
+        want |= {"config_hash": config_hash(config_to_dict(plan.config)), "seed": plan.seed}
         if os.path.exists(manifest):
             with open(manifest) as f:
                 try:
@@ -565,7 +571,7 @@ class _SweepDir:
                     "use a new --out directory or delete it"
                 )
         else:
-            _atomic_write(manifest, lambda tmp: _write_text(tmp, json.dumps(want, indent=1)), ".json")
+            atomic_write(manifest, lambda tmp: _write_text(tmp, json.dumps(want, indent=1)), ".json")
         self._next = 1 + max((self._number(p) for p in self._chunk_files()), default=-1)
 
     def _chunk_files(self) -> list[str]:
@@ -605,7 +611,7 @@ class _SweepDir:
             with open(tmp, "wb") as f:
                 np.savez(f, idx=idx, fingerprint=np.asarray(self.fingerprint), **out)
 
-        _atomic_write(path, write, ".npz")
+        atomic_write(path, write, ".npz")
 
     def finish(self, ds) -> None:
         from rals_jax.results import save_results

@@ -19,13 +19,13 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from typing import Any
 
 import jax
 import numpy as np
 from flax import serialization
 
+from rals_jax._io import atomic_write
 from rals_jax.anticipation import HEADS, Scaler, Trained
 from rals_jax.config import Config, make_launch_box, make_robot, paper
 
@@ -107,22 +107,12 @@ def save_models(path: str | os.PathLike, trained: Trained) -> None:
     blob = serialization.msgpack_serialize(
         {"format": FORMAT, "version": VERSION, "sha256": hashlib.sha256(body_bytes).hexdigest(), "body": body_bytes}
     )
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".msgpack", dir=folder)
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-        with os.fdopen(fd, "wb") as f:
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             f.write(blob)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    atomic_write(path, write, ".msgpack")
 
 
 def _restore(data: bytes, what: str) -> Any:

@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from rals_jax._io import atomic_write
 from rals_jax.rollout import BAD_PREDICTION, NO_TIME
 
 FORMAT = "rals_jax.grid"
@@ -106,15 +107,13 @@ def save_results(ds, path: str | os.PathLike) -> None:
     The file is written under a temporary name in the same folder and then
     renamed, so an interrupted save never replaces a good file.
     """
-    from rals_jax.grid import _atomic_write
-
     path = os.fspath(path)
     if not path.endswith(".nc"):
         raise ValueError(f"results are saved as netCDF: the path must end in .nc, got {path!r}")
     out = ds.copy()
     out.attrs = dict(ds.attrs) | {"format": FORMAT, "format_version": FORMAT_VERSION}
     encoding = {v: {"zlib": True, "complevel": 1} for v in out.data_vars}
-    _atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="netcdf4", encoding=encoding), ".nc")
+    atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="netcdf4", encoding=encoding), ".nc")
 
 
 def load_results(path: str | os.PathLike):

@@ -1,0 +1,138 @@
+"""``rals-jax bench --grid``: the paper's figure slices (and optionally the full grid) through the grid engine.
+
+Reports, on this machine: the grid kernel's compile time (lowered and
+compiled explicitly), the wall time of the three figure slices (Figs. 11-12,
+13-14, 15; 1000 launches per cell, 322 000 episodes) after compile as the
+median of ``repeats`` runs, episodes/s, and peak resident memory; with
+``full`` also one run of the full Cartesian grid (2 x 16 x 9 x 40 cells x
+1000 launches = 11.5 M episodes). Models for the RALS cells are loaded from
+``models`` or trained first (that time is reported separately).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+
+import jax
+import numpy as np
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _models(path: str | None, snrs: list[float], log=print):
+    from rals_jax import paper
+    from rals_jax.model_io import load_models
+    from rals_jax.sweep import TRAIN_TAG
+    from rals_jax.training import train_models
+
+    if path:
+        tr = load_models(path, config=paper())
+        missing = [s for s in snrs if not np.isclose(tr.snr_db, s, atol=1e-6).any()]
+        if missing:
+            raise ValueError(f"{path} has no model at {missing} dB")
+        return tr, 0.0
+    log(f"training Model 2 (H = 5) at {len(snrs)} SNRs ...")
+    t = time.perf_counter()
+    tr = train_models(jax.random.fold_in(jax.random.key(0), TRAIN_TAG), paper(), snrs, hidden=5, seeds=1)
+    jax.block_until_ready(jax.tree.leaves(tr.params))
+    return tr, time.perf_counter() - t
+
+
+def compile_time(config, n_devices: int | None = None) -> float:
+    """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
+    from rals_jax.grid import Grid, _chunk_inputs, _kernel, _plan
+
+    devices = tuple(jax.local_devices()[: n_devices or None])
+    plan = _plan(Grid(method=("classical",), n_launches=8), config, 0, None, None, None)
+    kernel, sharding = _kernel(devices, config.static)
+    size = config.static.chunk * len(devices)
+    idx = np.resize(plan.order, size)
+    args = jax.device_put(_chunk_inputs(plan, idx), sharding)
+    t = time.perf_counter()
+    kernel.lower(jax.numpy.asarray(plan.noise_key_data), *args, config.params).compile()
+    return time.perf_counter() - t
+
+
+def run_grid_bench(
+    launches: int = 1000,
+    repeats: int = 3,
+    full: bool = False,
+    models: str | None = None,
+    json_out: str | None = None,
+    log=print,
+) -> dict:
+    """Time the figure slices (median of ``repeats``) and optionally the full grid; print and return the numbers."""
+    from rals_jax import paper
+    from rals_jax.grid import evaluate_grid
+    from rals_jax.results import summarize
+    from rals_jax.sweep import paper_grids
+
+    cfg = paper()
+    grids = paper_grids(launches)
+    slices = {k: grids[k] for k in ("fig11_12", "fig13_14", "fig15")}
+    snrs = sorted({s for g in grids.values() for s in g.snr_db})
+    trained, t_train = _models(models, snrs, log)
+    n_dev = jax.local_device_count()
+    res = {"device": str(jax.devices()[0]), "devices": n_dev, "launches_per_cell": launches, "train_s": t_train}
+    res["compile_s"] = compile_time(cfg)
+    log(
+        f"rals-jax bench --grid: {n_dev} device(s) ({jax.devices()[0].platform}), compile {res['compile_s']:.1f} s, "
+        f"model training {t_train:.1f} s"
+    )
+    n_slices = sum(g.n_episodes for g in slices.values())
+    # Warm-up: compiles the kernel and each slice's release-state table.
+    for g in slices.values():
+        evaluate_grid(g, cfg, 0, trained)
+    runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        per = {}
+        for name, g in slices.items():
+            t1 = time.perf_counter()
+            ds = evaluate_grid(g, cfg, 0, trained)
+            per[name] = time.perf_counter() - t1
+        runs.append((time.perf_counter() - t, per))
+    wall = float(np.median([r[0] for r in runs]))
+    res["slices"] = {
+        "episodes": n_slices,
+        "runs_s": [r[0] for r in runs],
+        "median_s": wall,
+        "episodes_per_s": n_slices / wall,
+        "per_slice_median_s": {k: float(np.median([r[1][k] for r in runs])) for k in slices},
+        "peak_rss_mib": _peak_rss_mib(),
+    }
+    log(
+        f"figure slices (Figs. 11-15): {n_slices} episodes in {wall:.2f} s (median of {repeats}: "
+        f"{', '.join(f'{r[0]:.2f}' for r in runs)}) = {n_slices / wall:,.0f} episodes/s; "
+        f"peak RSS {res['slices']['peak_rss_mib']:.0f} MiB"
+    )
+    s = summarize(ds)
+    log(
+        "  fig15 check: success at 135 deg/s, classical "
+        f"{float(s.success_rate.sel({'method': 'classical', 'vmax_deg_s': 135.0}).squeeze()):.1%}, rals "
+        f"{float(s.success_rate.sel({'method': 'rals', 'vmax_deg_s': 135.0}).squeeze()):.1%}"
+    )
+    if full:
+        g = grids["full"]
+        log(f"full grid: {g.n_cells} cells x {launches} launches = {g.n_episodes:,} episodes ...")
+        t = time.perf_counter()
+        evaluate_grid(g, cfg, 0, trained, progress=True)
+        t_full = time.perf_counter() - t
+        res["full"] = {
+            "episodes": g.n_episodes,
+            "wall_s": t_full,
+            "episodes_per_s": g.n_episodes / t_full,
+            "peak_rss_mib": _peak_rss_mib(),
+        }
+        log(
+            f"full grid: {g.n_episodes:,} episodes in {t_full:.1f} s = {g.n_episodes / t_full:,.0f} episodes/s; "
+            f"peak RSS {res['full']['peak_rss_mib']:.0f} MiB"
+        )
+    if json_out:
+        with open(json_out, "w") as f:
+            json.dump(res, f, indent=2)
+    return res
