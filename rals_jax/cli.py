@@ -11,14 +11,11 @@ import numpy as np
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion k/n."""
-    if n <= 0:
-        raise ValueError("n must be > 0")
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return centre - half, centre + half
+    """95 % Wilson score interval of a binomial proportion k/n (see :func:`rals_jax.results.wilson_interval`)."""
+    from rals_jax.results import wilson_interval
+
+    lo, hi = wilson_interval(k, n, z)
+    return float(lo), float(hi)
 
 
 def _demo(args: argparse.Namespace) -> int:

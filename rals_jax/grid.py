@@ -299,6 +299,7 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
         raise TypeError(f"config must be a rals_jax.Config, got {type(config).__name__}")
     grid.check(config.static)
     key_data = _key_data(key)
+    seed = int(key) if _is_number(key) else None
     predict, rows = _rals_predictor(grid, config, models, model_snr_db)
     if launches is not None:
         _check_launches(launches)
@@ -331,7 +332,6 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     n_l = grid.n_launches
     order = (cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel()
     noise_key_data = np.asarray(jax.random.key_data(k_noise))
-    seed = int(key) if _is_number(key) else None
     return _Plan(grid, config, key_data, seed, noise_key_data, host, cells, cell_row, release, order, dtype)
 
 

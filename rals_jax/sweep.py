@@ -203,6 +203,8 @@ def get_models(sweep: Sweep, out_dir: str | None = None, log=print):
         return all(np.isclose(have, s, atol=1e-6).any() for s in snrs) and int(m["hidden"]) in tr.hidden.tolist()
 
     if m["file"] is not None:
+        if not os.path.isfile(m["file"]):
+            raise ValueError(f"no model file {m['file']!r}")
         tr = load_models(m["file"], config=cfg)
         if not covers(tr):
             raise ValueError(
