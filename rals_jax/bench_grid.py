@@ -44,11 +44,12 @@ def _models(path: str | None, snrs: list[float], log=print):
 
 def compile_time(config, n_devices: int | None = None) -> float:
     """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
-    from rals_jax.grid import Grid, _chunk_inputs, _kernel, _plan
+    from rals_jax.grid import Grid, _chunk_inputs, _plan
+    from rals_jax.rollout import sharded_core
 
     devices = tuple(jax.local_devices()[: n_devices or None])
     plan = _plan(Grid(method=("classical",), n_launches=8), config, 0, None, None, None)
-    kernel, sharding = _kernel(devices, config.static)
+    kernel, sharding = sharded_core(devices, config.static)
     size = config.static.chunk * len(devices)
     idx = np.resize(plan.order, size)
     args = jax.device_put(_chunk_inputs(plan, idx), sharding)

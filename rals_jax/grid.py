@@ -37,34 +37,27 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
 
 from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained, make_predictor
 from rals_jax.config import Config, StaticConfig
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
 from rals_jax.noise import noisy_throw
-from rals_jax.rollout import CAUSES, METHODS, CellParams, Outcome, _check_launches, _exit_times, simulate_core
+from rals_jax.rollout import (
+    CAUSES,
+    METHODS,
+    OUTCOME_VARS,
+    CellParams,
+    Outcome,
+    _check_launches,
+    _exit_times,
+    run_chunks,
+)
 
 #: Cell axes of a grid, in the order of the result's dimensions (then "launch").
 GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
-#: Per-episode outcome variables of a result dataset.
-OUTCOME_VARS = (
-    "caught",
-    "cause",
-    "catch_step",
-    "catch_time_s",
-    "min_distance_m",
-    "start_time_s",
-    "target_error_m",
-    "has_target",
-)
 #: fold_in tags of the grid key: launches and noise.
 LAUNCH_TAG, NOISE_TAG = 0, 1
-
-#: How often the grid kernel has been traced (a test counts compilations).
-TRACES: collections.Counter = collections.Counter()
 
 
 def _is_number(v) -> bool:
@@ -239,21 +232,6 @@ def _rals_table(key, launches: Launches, snrs, rows, params, static: StaticConfi
 # --------------------------------------------------------------------------- kernel
 
 
-@functools.cache
-def _kernel(devices: tuple, static: StaticConfig):
-    """The jitted chunk program, its episode axis sharded over ``devices``."""
-    mesh = Mesh(np.asarray(devices), ("ep",))
-
-    def run(key_data, p0, v0, t_ground, index, release_est, cells, params):
-        TRACES["grid"] += 1
-        key = jax.random.wrap_key_data(key_data)
-        return simulate_core(key, p0, v0, t_ground, index, release_est, cells, params, static)
-
-    ep, rep = P("ep"), P()
-    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
-    return jax.jit(sharded), NamedSharding(mesh, ep)
-
-
 @dataclasses.dataclass
 class _Plan:
     """Everything a grid run needs, on the host."""
@@ -350,29 +328,15 @@ def _chunk_inputs(plan: _Plan, idx: np.ndarray):
 
 
 def _run_chunks(plan: _Plan, todo: np.ndarray, devices: Sequence | None = None):
-    """Yields (episode ids, {var: numpy (m,)}) chunk by chunk, two chunks in flight."""
-    devices = tuple(jax.local_devices() if devices is None else devices)
-    kernel, sharding = _kernel(devices, plan.config.static)
-    size = plan.config.static.chunk * len(devices)
-    key_data = jnp.asarray(plan.noise_key_data)
-    params = plan.config.params
-    inflight: collections.deque = collections.deque()
-
-    def fetch():
-        idx, m, out = inflight.popleft()
-        host = jax.device_get(out)
-        return idx, {v: np.asarray(getattr(host, v))[:m] for v in OUTCOME_VARS}
-
-    for start in range(0, todo.size, size):
-        idx = todo[start : start + size]
-        m = idx.size
-        padded = np.concatenate([idx, np.full(size - m, idx[-1])]) if m < size else idx
-        args = jax.device_put(_chunk_inputs(plan, padded), sharding)
-        inflight.append((idx, m, kernel(key_data, *args, params)))
-        if len(inflight) > 1:
-            yield fetch()
-    while inflight:
-        yield fetch()
+    """Yields (episode ids, {var: numpy (m,)}) chunk by chunk (see :func:`rals_jax.rollout.run_chunks`)."""
+    yield from run_chunks(
+        functools.partial(_chunk_inputs, plan),
+        todo,
+        plan.noise_key_data,
+        plan.config.params,
+        plan.config.static,
+        devices,
+    )
 
 
 # --------------------------------------------------------------------------- results

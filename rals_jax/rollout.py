@@ -11,12 +11,16 @@ function serves all methods, SNRs, vmax and S of a grid.
 
 from __future__ import annotations
 
+import collections
+import functools
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from rals_jax.catchpoint import select_catch_point_c
 from rals_jax.config import Config, Params, StaticConfig
@@ -27,6 +31,19 @@ from rals_jax.launches import Launches, ball_position, reach_window
 from rals_jax.noise import flight_sigma, noisy_throw, unit_noise
 
 METHODS = ("classical", "rals", "oracle")
+#: Per-episode fields of :class:`Outcome`, as the grid engine stores them.
+OUTCOME_VARS = (
+    "caught",
+    "cause",
+    "catch_step",
+    "catch_time_s",
+    "min_distance_m",
+    "start_time_s",
+    "target_error_m",
+    "has_target",
+)
+#: How often the sharded chunk kernel has been traced (a test counts compilations).
+TRACES: collections.Counter = collections.Counter()
 CAUSES = ("none", "bad_prediction", "no_time")
 NONE, BAD_PREDICTION, NO_TIME = range(3)
 
@@ -499,6 +516,65 @@ def simulate_core(key, p0, v0, t_ground, index, release_est, cells: CellParams, 
     return _simulate_batch(p0, v0, t_ground, z_b, release_est, cells, params, static)
 
 
+@functools.cache
+def sharded_core(devices: tuple, static: StaticConfig):
+    """:func:`simulate_core` jitted with its episode axis sharded over ``devices``.
+
+    A ``Mesh`` over the devices and a ``shard_map``: every device runs the
+    batched loop on its own shard, with its own early stop, and nothing is
+    communicated. Returns ``(fn, sharding)``: ``fn(key_data, p0, v0, t_ground,
+    index, release_est, cells, params)`` and the ``NamedSharding`` its
+    per-episode inputs should have (episodes divisible by the device count).
+    """
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(key_data, p0, v0, t_ground, index, release_est, cells, params):
+        TRACES["grid"] += 1
+        key = jax.random.wrap_key_data(key_data)
+        return simulate_core(key, p0, v0, t_ground, index, release_est, cells, params, static)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
+
+
+def run_chunks(make_inputs, todo: np.ndarray, key_data, params: Params, static: StaticConfig, devices=None):
+    """Run episodes chunk by chunk through :func:`sharded_core`, two chunks in flight.
+
+    Args:
+      make_inputs: ``fn(ids (m,)) -> (p0, v0, t_ground, index, release_est, cells)``
+        host arrays of those episodes.
+      todo: (n,) episode ids in run order; chunks are consecutive runs of
+        ``static.chunk`` ids per device (the last one padded).
+      key_data: the noise key's raw data.
+      devices: devices to shard over (default ``jax.local_devices()``).
+
+    Yields:
+      (ids (m,), {field: numpy (m,)} of :data:`OUTCOME_VARS`) per chunk.
+    """
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    kernel, sharding = sharded_core(devices, static)
+    size = static.chunk * len(devices)
+    key_data = jnp.asarray(key_data)
+    inflight: collections.deque = collections.deque()
+
+    def fetch():
+        idx, m, out = inflight.popleft()
+        host = jax.device_get(out)
+        return idx, {v: np.asarray(getattr(host, v))[:m] for v in OUTCOME_VARS}
+
+    for start in range(0, todo.size, size):
+        idx = todo[start : start + size]
+        m = idx.size
+        padded = np.concatenate([idx, np.full(size - m, idx[-1])]) if m < size else idx
+        args = jax.device_put(make_inputs(padded), sharding)
+        inflight.append((idx, m, kernel(key_data, *args, params)))
+        if len(inflight) > 1:
+            yield fetch()
+    while inflight:
+        yield fetch()
+
+
 _exit_times = jax.jit(jax.vmap(exit_time, in_axes=(0, 0, 0, None)))
 
 
@@ -507,6 +583,9 @@ def _release_states(key, launches: Launches, release_error, params, static, meth
     if method == "rals":
         return release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
     return jnp.concatenate([launches.p0, launches.v0], axis=-1) + release_error
+
+
+_release_jit = jax.jit(_release_states, static_argnames=("static", "method", "predictor"))
 
 
 def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
@@ -612,26 +691,23 @@ def simulate(
     # Host-side chunks bound the memory. Episodes that end at about the same
     # time share a chunk, so each chunk's loop stops early. Every episode's
     # outcome is independent of the others (its noise comes from its launch
-    # index), so the order changes nothing but the speed.
-    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, config.params))
+    # index), so the order changes nothing but the speed. With several local
+    # devices each chunk is sharded over them.
+    params, static = config.params, config.static
+    est = np.asarray(_release_jit(key, launches, release_error, params, static, method, predictor))
+    host = jax.tree_util.tree_map(np.asarray, launches)
+    cells = jax.tree_util.tree_map(np.asarray, uniform_cells(n, params, method != "classical", dtype))
+    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, params))
     order = np.argsort(t_exit, kind="stable")
-    n_chunks = -(-n // size)
-    padded = np.concatenate([order, np.full(n_chunks * size - n, order[-1])])
-    per_episode_error = release_error.shape[0] == n
-    # With several local devices (e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
-    # on a 2-core CPU) the chunks run concurrently, one per device.
-    devices = jax.local_devices()
-    parts = []
-    for j in range(n_chunks):
-        idx = padded[j * size : (j + 1) * size]
-        err = release_error[idx] if per_episode_error else release_error
-        dev = devices[j % len(devices)]
-        args = (
-            jax.device_put((key, launches.take(idx), err), dev) if len(devices) > 1 else (key, launches.take(idx), err)
-        )
-        parts.append(_simulate_jit(*args, config.params, config.static, method, predictor))
-    parts = jax.device_get(parts)
-    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a)[: n_chunks * size], *parts)
-    inverse = np.empty(n, np.int64)
-    inverse[order] = np.arange(n)
-    return jax.tree_util.tree_map(lambda a: jnp.asarray(a[inverse]), out)
+
+    def inputs(idx):
+        part = jax.tree_util.tree_map(lambda a: a[idx], cells)
+        return host.p0[idx], host.v0[idx], host.t_ground[idx], host.index[idx], est[idx], part
+
+    flat = None
+    for idx, out in run_chunks(inputs, order, jax.random.key_data(key), params, static):
+        if flat is None:
+            flat = {v: np.empty(n, out[v].dtype) for v in OUTCOME_VARS}
+        for v in OUTCOME_VARS:
+            flat[v][idx] = out[v]
+    return Outcome(**{v: jnp.asarray(a) for v, a in flat.items()})

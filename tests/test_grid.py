@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax.grid import TRACES, Grid, evaluate_grid
+from rals_jax.grid import Grid, evaluate_grid
 from rals_jax.results import format_summary, load_results, paired_split, save_results, summarize, wilson_interval
+from rals_jax.rollout import TRACES
 
 DISCRETE = ("caught", "cause", "catch_step", "has_target")
 CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
