@@ -4,7 +4,8 @@ The pipeline, one module per stage: :mod:`~rals_jax.config` ->
 :mod:`~rals_jax.launches` -> :mod:`~rals_jax.throws` -> :mod:`~rals_jax.noise`
 -> (anticipation model) -> :mod:`~rals_jax.estimation` ->
 :mod:`~rals_jax.catchpoint` -> :mod:`~rals_jax.kinematics` /
-:mod:`~rals_jax.control` -> :mod:`~rals_jax.rollout`.
+:mod:`~rals_jax.control` -> :mod:`~rals_jax.rollout` -> :mod:`~rals_jax.grid`
+-> :mod:`~rals_jax.results`.
 
 >>> import jax, rals_jax
 >>> cfg = rals_jax.paper(snr_db=40.0, vmax_deg_s=135.0, switch_samples=20)
@@ -30,10 +31,12 @@ from rals_jax.config import (
 from rals_jax.control import control_step, joint_velocity
 from rals_jax.datasets import features, make_dataset, make_splits, split_dataset
 from rals_jax.estimation import fit_parabola
+from rals_jax.grid import GRID_AXES, Grid, evaluate_grid
 from rals_jax.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
 from rals_jax.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
 from rals_jax.model_io import load_models, save_models
 from rals_jax.noise import noisy_throws, unit_noise
+from rals_jax.results import load_results, paired_split, save_results, summarize, wilson_interval
 from rals_jax.rollout import CAUSES, METHODS, Outcome, Trace, simulate, simulate_episode, trace_episodes
 from rals_jax.studies import (
     compare_baselines,
@@ -43,6 +46,7 @@ from rals_jax.studies import (
     noisy_copies_prediction,
     ridge_baseline,
 )
+from rals_jax.sweep import load_sweep, paper_grids
 from rals_jax.throws import TEMPLATE, synthesize_throw, synthesize_throws
 from rals_jax.training import early_stop_update, train_models
 
@@ -50,11 +54,13 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CAUSES",
+    "GRID_AXES",
     "LAUNCH_CLASSES",
     "METHODS",
     "MLP",
     "TEMPLATE",
     "Config",
+    "Grid",
     "LaunchBox",
     "Launches",
     "Outcome",
@@ -68,6 +74,7 @@ __all__ = [
     "compare_baselines",
     "control_step",
     "early_stop_update",
+    "evaluate_grid",
     "extrapolate_release",
     "features",
     "fit_parabola",
@@ -77,6 +84,8 @@ __all__ = [
     "jacobian",
     "joint_velocity",
     "load_models",
+    "load_results",
+    "load_sweep",
     "make_dataset",
     "make_launch_box",
     "make_predictor",
@@ -86,19 +95,24 @@ __all__ = [
     "mse_vs_memory",
     "noisy_copies_prediction",
     "noisy_throws",
+    "paired_split",
+    "paper_grids",
     "paper",
     "paper_robot",
     "predict_release",
     "ridge_baseline",
     "sample_launches",
     "save_models",
+    "save_results",
     "select_catch_point",
     "simulate",
     "simulate_episode",
     "split_dataset",
+    "summarize",
     "synthesize_throw",
     "synthesize_throws",
     "trace_episodes",
     "train_models",
     "unit_noise",
+    "wilson_interval",
 ]

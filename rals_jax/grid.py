@@ -271,8 +271,10 @@ def _key_data(key) -> np.ndarray:
 
 
 def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
+    if isinstance(grid, dict):
+        grid = Grid.from_dict(grid)
     if not isinstance(grid, Grid):
-        raise TypeError(f"grid must be a rals_jax.Grid, got {type(grid).__name__}")
+        raise TypeError(f"grid must be a rals_jax.Grid or a dict of its axes, got {type(grid).__name__}")
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config, got {type(config).__name__}")
     grid.check(config.static)
@@ -430,7 +432,7 @@ def _models_note(models, model_snr_db) -> str:
 
 
 def evaluate_grid(
-    grid: Grid,
+    grid: Grid | dict,
     config: Config,
     key: jax.Array | int,
     models: Trained | Callable | None = None,
@@ -445,7 +447,8 @@ def evaluate_grid(
     """Evaluate every cell of a grid on the same launches and noise draws.
 
     Args:
-      grid: the :class:`Grid` (methods, SNRs dB, vmax deg/s, S samples, launches per cell).
+      grid: the :class:`Grid` (methods, SNRs dB, vmax deg/s, S samples, launches
+        per cell), or a dict of those axis values (``Grid(**d)``).
       config: the configuration of everything not swept (:func:`rals_jax.paper`);
         its own snr/vmax/S are ignored.
       key: an int seed or a PRNG key. Launches come from
@@ -474,6 +477,7 @@ def evaluate_grid(
     if on_chunk is not None and not callable(on_chunk):
         raise TypeError("on_chunk must be callable")
     plan = _plan(grid, config, key, models, launches, model_snr_db)
+    grid = plan.grid
     note = _models_note(models, model_snr_db)
     n = grid.n_episodes
     flat = _empty_outcomes(n, plan.dtype)

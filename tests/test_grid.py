@@ -92,7 +92,7 @@ def test_one_compile_serves_every_grid():
     evaluate_grid(Grid(**{**g1.to_dict(), "n_launches": 40}), cfg, 0)
     first = TRACES["grid"] - before
     assert first <= 1  # 0 if an earlier test compiled this chunk shape already
-    evaluate_grid(Grid(**{**g2.to_dict(), "n_launches": 90}), cfg, 7)
+    evaluate_grid({**g2.to_dict(), "n_launches": 90}, cfg, 7)  # a dict of axis values works too
     assert TRACES["grid"] - before == first
 
 
@@ -226,7 +226,9 @@ def test_bad_calls_fail_before_compiling_and_write_nothing(trained, tmp_path):
     with pytest.raises(TypeError):
         evaluate_grid(Grid(), cfg, "seed", trained)
     with pytest.raises(TypeError):
-        evaluate_grid({"method": ["classical"]}, cfg, 0)
+        evaluate_grid([("classical",)], cfg, 0)
+    with pytest.raises(ValueError, match="unknown grid field"):
+        evaluate_grid({"method": ["classical"], "speed": [1]}, cfg, 0)
     assert TRACES["grid"] == before
     assert not out.exists()
 
