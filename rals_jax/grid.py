@@ -243,6 +243,7 @@ class _Plan:
     noise_key_data: np.ndarray  # fold_in(key, NOISE_TAG): the episodes' noise draws
     launches: Launches  # numpy leaves
     cells: dict
+    cell_params: CellParams  # (n_cells,) numpy leaves, SI units
     cell_row: np.ndarray  # (n_cells,) row of ``release`` each cell uses
     release: np.ndarray  # (1 + n_snr, n_launch, 6): row 0 the truth, row 1 + j rals at snr_db[j]
     order: np.ndarray  # (n_episodes,) flat episode ids (cell * n_launch + launch) in run order
@@ -312,19 +313,22 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     n_l = grid.n_launches
     order = (cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel()
     noise_key_data = np.asarray(jax.random.key_data(k_noise))
-    return _Plan(grid, config, key_data, seed, noise_key_data, host, cells, cell_row, release, order, dtype)
+    cell_params = CellParams(
+        snr_db=cells["snr_db"].astype(dtype),
+        vmax=np.radians(cells["vmax_deg_s"]).astype(dtype),
+        switch_samples=cells["switch_samples"].astype(np.int32),
+        anticipate=cells["method"] != "classical",
+    )
+    return _Plan(
+        grid, config, key_data, seed, noise_key_data, host, cells, cell_params, cell_row, release, order, dtype
+    )
 
 
 def _chunk_inputs(plan: _Plan, idx: np.ndarray):
     n_l = plan.grid.n_launches
     cell, li = np.divmod(idx, n_l)
-    c, L = plan.cells, plan.launches
-    cells = CellParams(
-        snr_db=c["snr_db"][cell].astype(plan.dtype),
-        vmax=np.radians(c["vmax_deg_s"][cell]).astype(plan.dtype),
-        switch_samples=c["switch_samples"][cell].astype(np.int32),
-        anticipate=c["method"][cell] != "classical",
-    )
+    L = plan.launches
+    cells = jax.tree_util.tree_map(lambda a: a[cell], plan.cell_params)
     rel = plan.release[plan.cell_row[cell], li]
     return L.p0[li], L.v0[li], L.t_ground[li], L.index[li], rel, cells
 

@@ -9,8 +9,13 @@ loss; it returns the best-validation weights and the loss curves.
 
 The training loop is a ``lax.while_loop`` (under ``vmap`` it runs until
 the slowest training of the batch stops; finished ones are frozen by the
-batching rule). :func:`train_models` runs the grid SNR x hidden width x
-seed x head as **one** vmapped, jitted call:
+batching rule). By default its body is one step of the L-BFGS zoom
+linesearch with a single loss-and-gradient evaluation (the "flat" loop of
+:func:`head_run`, the same algorithm as ``optax.lbfgs``), so a vmapped batch
+pays one evaluation per tick. :func:`train_models` runs the grid SNR x
+hidden width x seed x head as **one** vmapped, jitted call (or, with
+``segment``, as calls of that many iterations that drop stopped trainings
+from the batch in between; see :func:`run_grid`):
 
 - SNR: each SNR has its own data (the same launches and unit noise draws,
   scaled to that SNR) and its own scaler.
@@ -37,12 +42,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from optax._src import linesearch as _linesearch  # zoom_linesearch's init/step/cond (optax 0.2.9)
 
 from rals_jax.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
 from rals_jax.config import Config
 from rals_jax.datasets import PAPER_SPLITS, Splits, make_splits
 
 OPTIMIZERS = ("lbfgs", "adam")
+#: L-BFGS loop structures (see :func:`head_run`).
+LOOPS = ("flat", "nested")
 #: fold_in tag of the weight-initialisation keys (distinct from the dataset's tags).
 INIT_TAG = 11
 
@@ -58,6 +66,8 @@ class TrainSpec:
       h_max: padded hidden width.
       learning_rate: Adam step size (unused by L-BFGS, whose linesearch sets the step).
       memory_size: L-BFGS history length.
+      loop: "flat" (one linesearch evaluation per while-loop tick) or
+        "nested" (optax.lbfgs as is); the same algorithm, see :func:`head_run`.
     """
 
     model: str = "model2"
@@ -66,6 +76,7 @@ class TrainSpec:
     h_max: int = 5
     learning_rate: float = 1e-2
     memory_size: int = 10
+    loop: str = "flat"
 
 
 class EarlyStop(NamedTuple):
@@ -137,6 +148,198 @@ def _optimizer(spec: TrainSpec):
     return optax.adam(spec.learning_rate)
 
 
+# The zoom linesearch of optax.lbfgs (optax 0.2.9 defaults: 20 steps, initial
+# step 1), taken apart into its init / step / continue functions so that
+# the "flat" loop can drive it one evaluation at a time.
+_ZOOM = dict(
+    max_linesearch_steps=20,
+    max_stepsize=None,
+    tol=0.0,
+    increase_factor=2.0,
+    slope_rtol=1e-4,
+    curv_rtol=0.9,
+    approx_dec_rtol=1e-6,
+    interval_threshold=1e-5,
+)
+
+
+def _zoom_one_eval_step(step_ls, value_and_grad):
+    """optax's zoom linesearch step with ONE loss-and-gradient evaluation.
+
+    optax's step is ``lax.cond(interval_found, zoom, search)``, each branch
+    evaluating the loss and gradient at its own trial step. Under ``vmap``
+    the predicate is batched, the cond becomes a select and both branches
+    run: two evaluations per step. Both branches choose their trial stepsize
+    from the state alone, before evaluating, and store it in
+    ``state.stepsize``. So we run the step once with a stand-in evaluation
+    (value -inf, gradient 0, which passes both Wolfe tests, so the safe-step
+    fallback is not taken and ``stepsize`` is the trial), evaluate once at
+    that trial, and run the step again with the evaluation replaced by the
+    result: the branch that is kept gets exactly the values it would have
+    computed. (Only if the linesearch's initial slope is NaN, i.e. the
+    training has diverged, can the two differ.)
+    """
+
+    def step(s):
+        dtype = s.value.dtype
+
+        def stand_in(p):
+            return jnp.asarray(-jnp.inf, dtype), optax.tree.zeros_like(p)
+
+        probe = step_ls(s, value_and_grad_fn=stand_in, fn_kwargs={})
+        value, grad = value_and_grad(optax.tree.add_scale(s.params, probe.stepsize, s.updates))
+        return step_ls(s, value_and_grad_fn=lambda p: (value, grad), fn_kwargs={})
+
+    return step
+
+
+class HeadCarry(NamedTuple):
+    """The state of one training between iterations (a pytree; resumable).
+
+    Attributes:
+      it: () int iterations done.
+      params: current weights.
+      opt_state: optimiser state ("flat" L-BFGS: (L-BFGS memory, zoom state of the next linesearch)).
+      value, grad: training loss and gradient at ``params``.
+      es: :class:`EarlyStop`.
+      train_loss, val_loss: (max_iter + 1,) curves, NaN where not reached.
+    """
+
+    it: jnp.ndarray
+    params: Any
+    opt_state: Any
+    value: jnp.ndarray
+    grad: Any
+    es: EarlyStop
+    train_loss: jnp.ndarray
+    val_loss: jnp.ndarray
+
+
+def _losses(x_train, y_train, x_val, y_val, hidden, spec: TrainSpec):
+    mask = hidden_mask(hidden, spec.h_max, x_train.dtype)
+
+    def loss_train(p):
+        return _mse(p, x_train, y_train, mask)
+
+    def loss_val(p):
+        return _mse(p, x_val, y_val, mask)
+
+    return loss_train, loss_val
+
+
+def _flat(spec: TrainSpec) -> bool:
+    return spec.optimizer == "lbfgs" and spec.loop == "flat"
+
+
+def head_init(key, x_train, y_train, x_val, y_val, hidden, spec: TrainSpec) -> HeadCarry:
+    """Initial weights, losses and optimiser state of one training (iteration 0)."""
+    dtype = x_train.dtype
+    params = init_mlp(key, x_train.shape[-1], spec.h_max, y_train.shape[-1], hidden, dtype)
+    loss_train, loss_val = _losses(x_train, y_train, x_val, y_val, hidden, spec)
+    value, grad = jax.value_and_grad(loss_train)(params)
+    va0 = loss_val(params)
+    if _flat(spec):
+        lbfgs = optax.scale_by_lbfgs(memory_size=spec.memory_size)
+        init_ls, _, _ = _linesearch.zoom_linesearch(**_ZOOM)
+        direction, lb_state = lbfgs.update(grad, lbfgs.init(params), params)
+        ls = init_ls(optax.tree.scale(-1.0, direction), params, value=value, grad=grad, initial_guess_strategy="one")
+        opt_state = (lb_state, ls)
+    else:
+        opt_state = _optimizer(spec).init(params)
+    nan = jnp.full((spec.max_iter + 1,), jnp.nan, dtype)
+    # The carry holds the training loss and gradient at the current weights:
+    # the L-BFGS linesearch already evaluated them at the accepted step, so we
+    # read them from its state instead of calling optax.value_and_grad_from_state,
+    # whose lax.cond would evaluate the loss twice under vmap.
+    return HeadCarry(
+        jnp.asarray(0, jnp.int32),
+        params,
+        opt_state,
+        value,
+        grad,
+        early_stop_init(va0, params),
+        nan.at[0].set(value),
+        nan.at[0].set(va0),
+    )
+
+
+def head_running(c: HeadCarry, max_iter: int):
+    """() bool: the training has iterations left (not stopped early, below the cap)."""
+    return (c.it < max_iter) & ~c.es.done
+
+
+def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, until, spec: TrainSpec) -> HeadCarry:
+    """Run one training on from ``c`` until it stops or has done ``until`` iterations.
+
+    Pure and resumable: running to ``until = a`` and then on to ``b`` gives
+    the same carry as running to ``b`` at once (the state is just carried).
+
+    Loops (``spec.loop``, L-BFGS only):
+
+    - "nested": optax's ``lbfgs`` update as is; each iteration runs the zoom
+      linesearch's own while loop. Under ``vmap`` every iteration then costs
+      the *largest* number of linesearch steps in the batch (almost always 2
+      in a batch of 200, where alone 96 % of the iterations need 1), and each
+      step evaluates the loss twice (see :func:`_zoom_one_eval_step`).
+    - "flat" (default): the same algorithm, the same arithmetic, but the while
+      loop's body is *one linesearch step* with one loss-and-gradient
+      evaluation; when a linesearch ends, the step is taken, the validation
+      loss and early stopping are updated and the next L-BFGS direction and
+      linesearch are set up. A batch pays one evaluation per tick.
+    """
+    loss_train, loss_val = _losses(x_train, y_train, x_val, y_val, hidden, spec)
+    stop = jnp.minimum(jnp.asarray(until, jnp.int32), spec.max_iter)
+
+    def cond(c):
+        return (c.it < stop) & ~c.es.done
+
+    def finish(c, p, state, value, grad):
+        it = c.it + 1
+        v = loss_val(p)
+        es = early_stop_update(c.es, it, v, p, patience)
+        return HeadCarry(it, p, state, value, grad, es, c.train_loss.at[it].set(value), c.val_loss.at[it].set(v))
+
+    def body_nested(c):
+        opt = _optimizer(spec)
+        if spec.optimizer == "lbfgs":
+            updates, state = opt.update(c.grad, c.opt_state, c.params, value=c.value, grad=c.grad, value_fn=loss_train)
+            p = optax.apply_updates(c.params, updates)
+            value, grad = optax.tree.get(state, "value"), optax.tree.get(state, "grad")
+        else:
+            updates, state = opt.update(c.grad, c.opt_state, c.params)
+            p = optax.apply_updates(c.params, updates)
+            value, grad = jax.value_and_grad(loss_train)(p)
+        return finish(c, p, state, value, grad)
+
+    def body_flat(c):
+        lbfgs = optax.scale_by_lbfgs(memory_size=spec.memory_size)
+        init_ls, step_ls, cond_ls = _linesearch.zoom_linesearch(**_ZOOM)
+        lb_state, ls = c.opt_state
+        ls = _zoom_one_eval_step(step_ls, jax.value_and_grad(loss_train))(ls)
+        ended = ~cond_ls(ls)
+        # What optax.lbfgs does when its linesearch loop ends: the step, then
+        # (next iteration) the L-BFGS direction from the new gradient.
+        p = optax.apply_updates(c.params, optax.tree.scale(ls.stepsize, ls.updates))
+        direction, lb_next = lbfgs.update(ls.grad, lb_state, p)
+        ls_next = init_ls(
+            optax.tree.scale(-1.0, direction),
+            p,
+            value=ls.value,
+            grad=ls.grad,
+            prev_stepsize=ls.stepsize,
+            initial_guess_strategy="one",
+        )
+        done_it = finish(c, p, (lb_next, ls_next), ls.value, ls.grad)
+        going = c._replace(opt_state=(lb_state, ls))
+        return jax.tree.map(lambda a, b: jnp.where(ended, a, b), done_it, going)
+
+    return jax.lax.while_loop(cond, body_flat if _flat(spec) else body_nested, c)
+
+
+def head_result(c: HeadCarry) -> HeadResult:
+    return HeadResult(c.es.best_params, c.train_loss, c.val_loss, c.it, c.es.best_iter, c.es.best_val)
+
+
 def train_head(key, x_train, y_train, x_val, y_val, hidden, patience, spec: TrainSpec) -> HeadResult:
     """Train one net full-batch with early stopping (pure; vmap it for grids).
 
@@ -147,56 +350,8 @@ def train_head(key, x_train, y_train, x_val, y_val, hidden, patience, spec: Trai
       patience: () int, iterations after the best validation loss before stopping.
       spec: static settings.
     """
-    dtype = x_train.dtype
-    mask = hidden_mask(hidden, spec.h_max, dtype)
-    params = init_mlp(key, x_train.shape[-1], spec.h_max, y_train.shape[-1], hidden, dtype)
-
-    def loss_train(p):
-        return _mse(p, x_train, y_train, mask)
-
-    def loss_val(p):
-        return _mse(p, x_val, y_val, mask)
-
-    opt = _optimizer(spec)
-    nan = jnp.full((spec.max_iter + 1,), jnp.nan, dtype)
-    value, grad = jax.value_and_grad(loss_train)(params)
-    va0 = loss_val(params)
-    # The carry holds the training loss and gradient at the current weights:
-    # the L-BFGS linesearch already evaluated them at the accepted step, so we
-    # read them from its state instead of calling optax.value_and_grad_from_state,
-    # whose lax.cond would evaluate the loss twice under vmap.
-    carry = (
-        jnp.asarray(0, jnp.int32),
-        params,
-        opt.init(params),
-        value,
-        grad,
-        early_stop_init(va0, params),
-        nan.at[0].set(value),
-        nan.at[0].set(va0),
-    )
-
-    def cond(c):
-        it, es = c[0], c[5]
-        return (it < spec.max_iter) & ~es.done
-
-    def body(c):
-        it, p, state, value, grad, es, tr, va = c
-        if spec.optimizer == "lbfgs":
-            updates, state = opt.update(grad, state, p, value=value, grad=grad, value_fn=loss_train)
-            p = optax.apply_updates(p, updates)
-            value, grad = optax.tree.get(state, "value"), optax.tree.get(state, "grad")
-        else:
-            updates, state = opt.update(grad, state, p)
-            p = optax.apply_updates(p, updates)
-            value, grad = jax.value_and_grad(loss_train)(p)
-        it = it + 1
-        v = loss_val(p)
-        es = early_stop_update(es, it, v, p, patience)
-        return it, p, state, value, grad, es, tr.at[it].set(value), va.at[it].set(v)
-
-    it, _, _, _, _, es, tr, va = jax.lax.while_loop(cond, body, carry)
-    return HeadResult(es.best_params, tr, va, it, es.best_iter, es.best_val)
+    c = head_init(key, x_train, y_train, x_val, y_val, hidden, spec)
+    return head_result(head_run(c, x_train, y_train, x_val, y_val, hidden, patience, spec.max_iter, spec))
 
 
 class GridData(NamedTuple):
@@ -212,25 +367,112 @@ class GridData(NamedTuple):
     y_val: jnp.ndarray
 
 
-def _train_grid(key, data: GridData, hidden, seeds, patience, spec: TrainSpec) -> HeadResult:
-    """Every (SNR, H, seed, head) training; result leaves (n_snr, n_h, n_seed, n_heads, ...)."""
+class Members(NamedTuple):
+    """The trainings of one SNR as a flat member axis: index arrays (m,).
+
+    Member order is (H, seed, head), row-major, so the flat axis reshapes to
+    (n_h, n_seed, n_heads).
+    """
+
+    hidden: jnp.ndarray
+    seed: jnp.ndarray
+    head: jnp.ndarray
+
+
+def _members(hidden, seeds, n_heads) -> Members:
+    h, s, k = np.meshgrid(np.arange(len(hidden)), np.arange(len(seeds)), np.arange(n_heads), indexing="ij")
+    return Members(
+        jnp.asarray(np.asarray(hidden)[h.ravel()], jnp.int32),
+        jnp.asarray(np.asarray(seeds)[s.ravel()], jnp.int32),
+        jnp.asarray(k.ravel(), jnp.int32),
+    )
+
+
+def _grid_init(key, data: GridData, mem: Members, spec: TrainSpec) -> HeadCarry:
+    """Carries of every training, leaves (n_snr, m, ...); the inputs x are shared by an SNR's members."""
     k_init = jax.random.fold_in(key, INIT_TAG)
+
+    def member(x_tr, y_tr, x_va, y_va, h, seed, head):
+        k = jax.random.fold_in(jax.random.fold_in(k_init, seed), head)
+        return head_init(k, x_tr, y_tr[head], x_va, y_va[head], h, spec)
+
+    over_m = jax.vmap(member, in_axes=(None, None, None, None, 0, 0, 0))
+    return jax.vmap(over_m, in_axes=(0, 0, 0, 0, None, None, None))(
+        data.x_train, data.y_train, data.x_val, data.y_val, *mem
+    )
+
+
+def _grid_run(c: HeadCarry, data: GridData, hidden, head, patience, until, spec: TrainSpec) -> HeadCarry:
+    """:func:`head_run` for carries (n_snr, w, ...) with members' H and head (n_snr, w).
+
+    x is not batched over members (``in_axes=None``), so the first layer of
+    all w nets of an SNR is one (n, 6L) @ (6L, w * h_max) matmul.
+    """
+
+    def member(cm, x_tr, y_tr, x_va, y_va, h, k):
+        return head_run(cm, x_tr, y_tr[k], x_va, y_va[k], h, patience, until, spec)
+
+    over_m = jax.vmap(member, in_axes=(0, None, None, None, None, 0, 0))
+    return jax.vmap(over_m)(c, data.x_train, data.y_train, data.x_val, data.y_val, hidden, head)
+
+
+_grid_init_jit = jax.jit(_grid_init, static_argnames=("spec",))
+_grid_run_jit = jax.jit(_grid_run, static_argnames=("spec",))
+_grid_result_jit = jax.jit(jax.vmap(jax.vmap(head_result)))
+
+
+def _width(n_active: int, width: int, m: int) -> int:
+    """Compacted batch width: halved while at most half of it is active, never below m // 8.
+
+    Few distinct widths, since each is a compile of its own (about 10 s on a
+    2-core CPU, more than a narrow batch's tail costs to run): m, m // 2, m // 4, m // 8.
+    """
+    while width // 2 >= max(m // 8, 1) and n_active <= width // 2:
+        width //= 2
+    return width
+
+
+def run_grid(key, data: GridData, hidden, seeds, patience, spec: TrainSpec, segment: int | None = None) -> HeadResult:
+    """Every (SNR, H, seed, head) training; result leaves (n_snr, n_h, n_seed, n_heads, ...).
+
+    ``segment=None``: one jitted call runs all trainings until the last stops.
+    ``segment=k``: the loop runs in jitted calls of ``k`` iterations; between
+    calls, on the host, the trainings that have stopped are dropped from the
+    batch (its width halves when at most half remain, down to m // 8), so the batch does not
+    pay at full width for the slowest training. The state is just carried:
+    the result equals the one-call result (bar summation order in the
+    batched matmuls, at rounding level).
+    """
     n_heads = len(HEADS[spec.model])
-
-    def cell(x_tr, y_tr, x_va, y_va, h, seed):
-        k_seed = jax.random.fold_in(k_init, seed)
-        keys = jax.vmap(lambda j: jax.random.fold_in(k_seed, j))(jnp.arange(n_heads))
-        return jax.vmap(train_head, in_axes=(0, None, 0, None, 0, None, None, None))(
-            keys, x_tr, y_tr, x_va, y_va, h, patience, spec
-        )
-
-    over_seed = jax.vmap(cell, in_axes=(None, None, None, None, None, 0))
-    over_h = jax.vmap(over_seed, in_axes=(None, None, None, None, 0, None))
-    over_snr = jax.vmap(over_h, in_axes=(0, 0, 0, 0, None, None))
-    return over_snr(data.x_train, data.y_train, data.x_val, data.y_val, hidden, seeds)
-
-
-train_grid = jax.jit(_train_grid, static_argnames=("spec",))
+    hidden, seeds = list(np.asarray(hidden)), list(np.asarray(seeds))
+    mem = _members(hidden, seeds, n_heads)
+    carry = _grid_init_jit(key, data, mem, spec)
+    n_snr, m = data.x_train.shape[0], mem.head.shape[0]
+    hid = jnp.broadcast_to(mem.hidden, (n_snr, m))
+    head = jnp.broadcast_to(mem.head, (n_snr, m))
+    if segment is None:
+        carry = _grid_run_jit(carry, data, hid, head, patience, spec.max_iter, spec)
+    else:
+        width, until = m, 0
+        while True:
+            running = np.asarray((carry.it < spec.max_iter) & ~carry.es.done)
+            if not running.any():
+                break
+            until += segment
+            width = _width(int(running.sum(axis=1).max()), width, m)
+            if width == m:
+                carry = _grid_run_jit(carry, data, hid, head, patience, until, spec)
+                continue
+            # Per SNR: the running members, padded with stopped ones (which
+            # the while loop leaves untouched) to the common width.
+            idx = np.stack([np.concatenate([np.flatnonzero(r), np.flatnonzero(~r)])[:width] for r in running])
+            sel = (np.arange(n_snr)[:, None], idx)
+            sub = jax.tree.map(lambda a, sel=sel: a[sel], carry)
+            sub = _grid_run_jit(sub, data, hid[sel], head[sel], patience, until, spec)
+            carry = jax.tree.map(lambda a, b, sel=sel: a.at[sel].set(b), carry, sub)
+    res = _grid_result_jit(carry)
+    shape = (n_snr, len(hidden), len(seeds), n_heads)
+    return jax.tree.map(lambda a: a.reshape(shape + a.shape[2:]), res)
 
 
 def _split_heads(y, model):
@@ -322,6 +564,8 @@ def train_models(
     memory_size: int = 10,
     h_max: int | None = None,
     splits: Sequence[Splits] | None = None,
+    loop: str = "flat",
+    segment: int | None = None,
 ) -> Trained:
     """Train a grid of anticipation models (SNR x H x seed) in one vmapped call.
 
@@ -343,6 +587,11 @@ def train_models(
       h_max: padded width (default max(hidden)); the same h_max gives the
         same trajectory for a net whatever else is in the grid.
       splits: precomputed unscaled splits, one per SNR (skips data generation).
+      loop: L-BFGS loop, "flat" (one loss evaluation per tick, fast under
+        vmap) or "nested" (optax.lbfgs as is); the same algorithm.
+      segment: None (one jitted call) or run the grid in calls of this many
+        iterations, dropping stopped trainings from the batch in between
+        (the same result; faster for large grids whose stop iterations vary).
 
     Returns:
       :class:`rals_jax.anticipation.Trained` with grid axes (SNR, H, seed).
@@ -370,9 +619,13 @@ def train_models(
         x_val=jnp.stack([sc.scale_x(s.val.x) for sc, s in zip(scalers, splits, strict=True)]),
         y_val=jnp.stack([_split_heads(sc.scale_y(s.val.y), model) for sc, s in zip(scalers, splits, strict=True)]),
     )
-    spec = TrainSpec(model, optimizer, max_iter, h_max, float(learning_rate), memory_size)
+    if loop not in LOOPS:
+        raise ValueError(f"unknown loop {loop!r}; choose one of {LOOPS}")
+    if segment is not None:
+        segment = _check_positive_int(segment, "segment")
+    spec = TrainSpec(model, optimizer, max_iter, h_max, float(learning_rate), memory_size, loop)
     hidden_arr = jnp.asarray(hs, jnp.int32)
-    res = train_grid(key, data, hidden_arr, jnp.asarray(seed_ids, jnp.int32), jnp.asarray(patience, jnp.int32), spec)
+    res = run_grid(key, data, hs, seed_ids, jnp.asarray(patience, jnp.int32), spec, segment)
 
     metrics = {}
     for name, part in (("train_mse", 0), ("val_mse", 1), ("test_mse", 2)):
@@ -404,5 +657,6 @@ def train_models(
             "sizes": [int(p.x.shape[0]) for p in splits[0]],
             "learning_rate": float(learning_rate),
             "memory_size": memory_size,
+            "loop": loop,
         },
     )

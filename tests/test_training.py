@@ -111,3 +111,50 @@ def test_model2_paper_accuracy_at_40db():
     assert pos < 2.5e-4, f"Model 2 test position MSE {pos:.3g} m^2 above bound 2.5e-4"
     assert vel < 1e-2, f"Model 2 test velocity MSE {vel:.3g} (m/s)^2 above bound 1e-2"
     assert int(tr.curves["stop_iter"].max()) <= 5000
+
+
+def _assert_same_training(a, b, what):
+    for u, v in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        assert u.dtype == np.float64
+        np.testing.assert_allclose(u, v, rtol=1e-7, atol=1e-9, err_msg=what)
+    np.testing.assert_array_equal(a.curves["stop_iter"], b.curves["stop_iter"], err_msg=what)
+    np.testing.assert_allclose(a.curves["val_loss"], b.curves["val_loss"], rtol=1e-7, atol=1e-12, err_msg=what)
+
+
+def test_flat_loop_equals_optax_lbfgs(splits40, cfg):
+    """The "flat" loop (one loss evaluation per tick) is optax.lbfgs + zoom linesearch.
+
+    The reference is ``loop="nested"``: optax's own ``lbfgs().update`` with
+    its linesearch while loop. In float64 both follow the same iterates.
+    """
+    kw = dict(hidden=[3, 5], seeds=[0, 1], max_iter=40, patience=8, h_max=5)
+    with jax.enable_x64(True):
+        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
+        flat = train_models(jax.random.key(3), cfg, 40.0, splits=sp, loop="flat", **kw)
+        ref = train_models(jax.random.key(3), cfg, 40.0, splits=sp, loop="nested", **kw)
+    assert flat.options["loop"] == "flat" and ref.options["loop"] == "nested"
+    _assert_same_training(flat, ref, "flat loop != optax lbfgs")
+    assert np.all(flat.curves["stop_iter"] > 5), "the comparison must cover several linesearches"
+
+
+def test_segmented_run_with_compaction_equals_one_call(splits40, cfg, monkeypatch):
+    """Segments of 6 iterations, stopped trainings dropped in between == one call."""
+    from rals_jax import training
+
+    widths = []
+    run = training._grid_run_jit
+
+    def spy(c, *a, **k):
+        widths.append(int(c.it.shape[1]))
+        return run(c, *a, **k)
+
+    kw = dict(hidden=[2, 4], seeds=[0, 1], max_iter=60, patience=4)
+    with jax.enable_x64(True):
+        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
+        one = train_models(jax.random.key(5), cfg, 40.0, splits=sp, **kw)
+        monkeypatch.setattr(training, "_grid_run_jit", spy)
+        seg = train_models(jax.random.key(5), cfg, 40.0, splits=sp, segment=6, **kw)
+    stops = one.curves["stop_iter"]
+    assert stops.min() < stops.max(), f"stop iterations must differ for compaction to matter: {stops.ravel()}"
+    assert min(widths) < max(widths) == 8, f"stopped trainings must be dropped from the batch; widths {widths}"
+    _assert_same_training(seg, one, "segmented != one call")
