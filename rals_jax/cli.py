@@ -1,4 +1,4 @@
-"""Command line: ``rals-jax demo | bench | train | sweep``."""
+"""Command line: ``rals-jax demo | bench | train | sweep | reproduce``."""
 
 from __future__ import annotations
 
@@ -149,12 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--models", default=None, help="model file to load instead of training")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=_sweep)
-    try:
-        from rals_jax.train_cli import add_train_parser
+    from rals_jax.reproduce import add_reproduce_parser
+    from rals_jax.train_cli import add_train_parser
 
-        add_train_parser(sub)
-    except ImportError:  # the anticipation model is optional for the simulator
-        pass
+    add_train_parser(sub)
+    add_reproduce_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -42,7 +42,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from optax._src import linesearch as _linesearch  # zoom_linesearch's init/step/cond (optax 0.2.9)
+
+try:  # zoom_linesearch's init/step/cond, driven one evaluation at a time by the "flat" loop
+    from optax._src import linesearch as _linesearch
+except ImportError:  # pragma: no cover - a private module; pyproject pins the optax versions it is tested with
+    _linesearch = None
 
 from rals_jax.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
 from rals_jax.config import Config
@@ -228,6 +232,8 @@ def _losses(x_train, y_train, x_val, y_val, hidden, spec: TrainSpec):
 
 
 def _flat(spec: TrainSpec) -> bool:
+    if spec.optimizer == "lbfgs" and spec.loop == "flat" and _linesearch is None:  # pragma: no cover
+        raise ImportError('loop="flat" needs optax._src.linesearch (optax 0.2.x); use loop="nested"')
     return spec.optimizer == "lbfgs" and spec.loop == "flat"
 
 

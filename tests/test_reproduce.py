@@ -1,0 +1,222 @@
+"""``reproduce``: the sweep files match the paper's figure axes; a tiny run makes every PNG and a summary from data.
+
+The tiny run goes through the ``reproduce`` sub-command parser in a fresh
+interpreter, so it can use ``--xla_backend_optimization_level=0`` (at this
+size compiling is nearly all the time; the flag must be set before JAX
+starts). Its numbers are then recomputed here with numpy from the saved
+result files and looked up in ``summary.md``.
+"""
+
+import argparse
+import glob
+import math
+import os
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rals_jax.reproduce import FIGURES, add_reproduce_parser, small_grids, summary_from_dir
+from rals_jax.sweep import load_sweep, paper_grids
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+N_TINY = 20  # launches per cell of the tiny run
+TINY_SECONDS = 120  # guard: the tiny run takes about 30-40 s on 2 cores
+
+# The paper's figure axes (SPEC §10), written out independently of paper_grids().
+S_ALL = list(range(1, 41))
+SNR_ALL = [30.0 + 2.0 * i for i in range(16)]
+VMAX_ALL = [45.0 + 22.5 * i for i in range(9)]
+EXPECTED_AXES = {
+    "fig11_12": {"snr_db": [40.0], "vmax_deg_s": [90.0, 135.0, 180.0], "switch_samples": S_ALL},
+    "fig13_14": {"snr_db": SNR_ALL, "vmax_deg_s": [90.0, 135.0], "switch_samples": [20]},
+    "fig15": {"snr_db": [40.0], "vmax_deg_s": VMAX_ALL, "switch_samples": [20]},
+    "full": {"snr_db": SNR_ALL, "vmax_deg_s": VMAX_ALL, "switch_samples": S_ALL},
+}
+
+
+# --------------------------------------------------------------------------- sweep files
+
+
+def test_every_sweep_file_is_a_paper_slice():
+    files = sorted(glob.glob(str(ROOT / "sweeps" / "*.toml")))
+    names = {Path(f).stem for f in files}
+    assert names == set(EXPECTED_AXES), f"sweeps/ holds {sorted(names)}, expected {sorted(EXPECTED_AXES)}"
+    grids = paper_grids(1000)
+    for f in files:
+        sweep = load_sweep(f)
+        name = Path(f).stem
+        assert sweep.name == name, f"{f}: name {sweep.name!r} differs from the file name"
+        want = EXPECTED_AXES[name]
+        for axis, values in want.items():
+            np.testing.assert_allclose(
+                getattr(sweep.grid, axis), values, rtol=0, atol=1e-9, err_msg=f"{f}: {axis} is not the paper's"
+            )
+            np.testing.assert_allclose(
+                getattr(grids[name], axis), values, rtol=0, atol=1e-9, err_msg=f"paper_grids()[{name!r}].{axis}"
+            )
+        assert sweep.grid.method == ("classical", "rals"), f"{f}: methods {sweep.grid.method}"
+        assert sweep.grid.n_launches == 1000, f"{f}: the paper uses 1000 launches per cell"
+        assert sweep.grid == grids[name], f"{f} differs from paper_grids()[{name!r}]"
+
+
+def test_full_is_the_product_of_the_slices():
+    g = paper_grids(1000)
+    for axis in ("snr_db", "vmax_deg_s", "switch_samples"):
+        union = sorted({v for k in ("fig11_12", "fig13_14", "fig15") for v in getattr(g[k], axis)})
+        assert set(union) <= set(getattr(g["full"], axis)), f"full misses {axis} values of a slice"
+    assert g["full"].n_cells == math.prod(len(v) for v in EXPECTED_AXES["full"].values()) * 2
+
+
+def test_small_grids_cover_what_the_summary_needs():
+    g = small_grids(N_TINY)
+    assert 135.0 in g["fig15"].vmax_deg_s and 135.0 in g["fig13_14"].vmax_deg_s
+    assert any(36.0 <= s <= 50.0 for s in g["fig13_14"].snr_db)
+    assert all(x.n_launches == N_TINY for x in g.values())
+
+
+def test_parser_defaults():
+    parser = argparse.ArgumentParser()
+    add_reproduce_parser(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(["reproduce", "--out", "d"])
+    assert (args.out, args.launches, args.models, args.seed, args.small) == ("d", 1000, None, 0, False)
+    assert callable(args.func)
+
+
+# --------------------------------------------------------------------------- tiny run
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "out"
+    script = textwrap.dedent(
+        f"""
+        import argparse, sys
+        from rals_jax.reproduce import add_reproduce_parser
+        p = argparse.ArgumentParser()
+        add_reproduce_parser(p.add_subparsers(dest="cmd"))
+        args = p.parse_args(["reproduce", "--out", {str(out)!r}, "--launches", "{N_TINY}", "--small"])
+        sys.exit(args.func(args))
+        """
+    )
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
+    seconds = time.perf_counter() - t0
+    assert proc.returncode == 0, f"reproduce failed:\n{proc.stdout}\n{proc.stderr}"
+    print(f"tiny reproduce: {seconds:.1f} s")
+    return out, seconds, proc.stdout
+
+
+def test_tiny_run_writes_every_figure(tiny_run):
+    out, seconds, _ = tiny_run
+    assert seconds < TINY_SECONDS, f"the tiny reproduce run took {seconds:.0f} s"
+    for name in FIGURES:
+        data = (out / f"{name}.png").read_bytes()
+        assert data[:8] == PNG_MAGIC and len(data) > 5000, f"{name}.png is not a drawn PNG"
+    for name in ("fig11_12", "fig13_14", "fig15", "fig15_oracle"):
+        assert (out / name / "results.nc").is_file(), f"no {name}/results.nc"
+    assert (out / "models.msgpack").is_file()
+
+
+def _rate_text(k: int, n: int) -> str:
+    """The summary's '87.3 % [85.1, 89.2]' for k of n, from the Wilson formula written out here."""
+    z = 1.96
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    lo, hi = max(centre - half, 0.0), min(centre + half, 1.0)
+    return f"{100 * p:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def test_summary_numbers_come_from_the_saved_data(tiny_run):
+    from rals_jax.results import load_results
+
+    out, _, _ = tiny_run
+    text = (out / "summary.md").read_text()
+    ds = load_results(out / "fig15" / "results.nc")
+    methods = list(ds["method"].values)
+    caught = np.asarray(ds["caught"].values, bool)  # (method, snr, vmax, S, launch)
+    iv = int(np.flatnonzero(np.isclose(ds["vmax_deg_s"].values, 135.0))[0])
+    rals = caught[methods.index("rals"), 0, iv, 0]
+    classical = caught[methods.index("classical"), 0, iv, 0]
+    assert rals.size == N_TINY
+    # The Fig. 15 row at 135 deg/s: both rates, the gain and the paired split, recomputed with numpy.
+    row = next(line for line in text.splitlines() if line.startswith("| 135 |"))
+    cols = [c.strip() for c in row.strip("|").split("|")]
+    assert cols[1] == _rate_text(int(classical.sum()), N_TINY), row
+    assert cols[2] == _rate_text(int(rals.sum()), N_TINY), row
+    assert cols[3].startswith(f"{100 * (rals.mean() - classical.mean()):+.1f} "), row
+    split = [int((rals & ~classical).sum()), int((~rals & classical).sum()), int((rals & classical).sum())]
+    split.append(int((~rals & ~classical).sum()))
+    assert [int(c) for c in cols[4:8]] == split, row
+    # The disagreement paragraph quotes the classical rate at 135 deg/s; the headline table the Fig. 13 cells.
+    assert f"We measure {_rate_text(int(classical.sum()), N_TINY)}" in text
+    ds13 = load_results(out / "fig13_14" / "results.nc")
+    c13 = np.asarray(ds13["caught"].values, bool)
+    m13 = list(ds13["method"].values)
+    gain = (c13[m13.index("rals")].mean(-1) - c13[m13.index("classical")].mean(-1)).mean()
+    assert f"mean {100 * gain:+.1f} points over the {c13[0].size // N_TINY} cells of Fig. 13" in text
+
+
+def test_summary_is_rebuilt_from_the_directory(tiny_run):
+    out, _, _ = tiny_run
+    assert summary_from_dir(out) == (out / "summary.md").read_text()
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _synthetic(rng):
+    import xarray as xr
+
+    shape = (2, 1, 3, 4, 50)
+    caught = rng.random(shape) < np.linspace(0.2, 0.9, 4)[:, None]  # one rate per S
+    cause = np.where(caught, 0, rng.integers(1, 3, shape)).astype(np.int8)
+    dims = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+    coords = {"method": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [90.0, 135.0, 180.0]}
+    coords |= {"switch_samples": [1, 10, 20, 40]}
+    return xr.Dataset({"caught": (dims, caught), "cause": (dims, cause)}, coords=coords)
+
+
+def test_figure_lines_are_the_rates_of_the_data(tmp_path):
+    from rals_jax import figures
+
+    ds = _synthetic(np.random.default_rng(0))
+    caught, cause = ds["caught"].values, ds["cause"].values
+    fig = figures.plot_switching_time(ds, path=tmp_path / "f11.png")
+    assert (tmp_path / "f11.png").read_bytes()[:8] == PNG_MAGIC
+    assert len(fig.axes) == 3 and all("deg/s" in ax.get_title() for ax in fig.axes)
+    for j, ax in enumerate(fig.axes):
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        np.testing.assert_allclose(lines["RALS"].get_xdata(), [1, 10, 20, 40])
+        np.testing.assert_allclose(lines["RALS"].get_ydata(), 100 * caught[1, 0, j].mean(-1), err_msg="RALS line")
+        np.testing.assert_allclose(lines["classical"].get_ydata(), 100 * caught[0, 0, j].mean(-1))
+    fig = figures.plot_failures_vs_switching(ds)
+    lines = {ln.get_label(): ln for ln in fig.axes[1].get_lines()}
+    np.testing.assert_allclose(lines["classical: no time"].get_ydata(), 100 * (cause[0, 0, 1] == 2).mean(-1))
+    np.testing.assert_allclose(lines["RALS: bad prediction"].get_ydata(), 100 * (cause[1, 0, 1] == 1).mean(-1))
+    with pytest.raises(ValueError, match="pick one"):
+        figures.plot_joint_velocity(ds)  # 4 values of S and none chosen
+    fig = figures.plot_joint_velocity(ds, fixed={"switch_samples": 20})
+    rals = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "RALS")
+    np.testing.assert_allclose(rals.get_ydata(), 100 * caught[1, 0, :, 2].mean(-1))
+
+
+def test_paired_split_bars_sum_to_the_launches():
+    from rals_jax import figures
+
+    ds = _synthetic(np.random.default_rng(1))
+    fig = figures.plot_paired_split(ds, fixed={"switch_samples": 10})
+    ax = fig.axes[0]
+    heights = np.array([p.get_height() for p in ax.patches]).reshape(4, 3)  # both, only rals, only cl., neither
+    c = ds["caught"].values[:, 0, :, 1]
+    np.testing.assert_array_equal(heights[0], (c[0] & c[1]).sum(-1))
+    np.testing.assert_array_equal(heights[1], (c[1] & ~c[0]).sum(-1))
+    np.testing.assert_array_equal(heights.sum(0), [50, 50, 50])
