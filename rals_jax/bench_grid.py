@@ -12,15 +12,12 @@ median of ``repeats`` runs, episodes/s, and peak resident memory; with
 from __future__ import annotations
 
 import json
-import resource
 import time
 
 import jax
 import numpy as np
 
-
-def _peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+from rals_jax.bench import _peak_rss_mib
 
 
 def _models(path: str | None, snrs: list[float], log=print):
