@@ -48,7 +48,6 @@ from rals_jax.rollout import (
     METHODS,
     OUTCOME_VARS,
     CellParams,
-    Outcome,
     _check_launches,
     _exit_times,
     run_chunks,
@@ -476,7 +475,7 @@ def evaluate_grid(
       key and package version as attributes. Reduce it with
       :func:`rals_jax.results.summarize` and :func:`rals_jax.results.paired_split`.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     if on_chunk is not None and not callable(on_chunk):
         raise TypeError("on_chunk must be callable")
@@ -598,4 +597,4 @@ def _write_text(path: str, text: str) -> None:
         f.write(text)
 
 
-__all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "Outcome", "evaluate_grid"]
+__all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "evaluate_grid"]
