@@ -176,6 +176,11 @@ def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
                     f"the models were trained for {f} = {getattr(models.config.static, f)}, "
                     f"the grid's configuration has {f} = {getattr(config.static, f)}"
                 )
+        if len(models.hidden) != 1:
+            raise ValueError(
+                f"the models have several hidden widths {np.asarray(models.hidden).tolist()}; "
+                "train (or load) one width for a grid"
+            )
         if model_snr_db is not None:
             fixed = models.snr_index(model_snr_db)
             rows = [fixed] * len(grid.snr_db)
