@@ -1,6 +1,6 @@
-"""The paper's result figures (Figs. 4, 11-15), drawn from grid results with matplotlib.
+"""The paper's result figures (Figs. 4-15), drawn from grid results and model studies with matplotlib.
 
-Every function takes the per-episode result of :func:`rals_jax.evaluate_grid`
+The grid figures (Figs. 11-15) take the per-episode result of :func:`rals_jax.evaluate_grid`
 (an ``xarray.Dataset`` with dims method, snr_db, vmax_deg_s, switch_samples,
 launch) or its :func:`rals_jax.results.summarize` reduction, returns a
 :class:`matplotlib.figure.Figure` and, given ``path``, also writes it as a
@@ -11,6 +11,13 @@ alike (``display(fig)``).
 Rates are shown in percent of the launches of a cell, with their 95 % Wilson
 score intervals as shaded bands. Grid axes a figure does not plot must have
 one value in the dataset, or be fixed with ``fixed={"snr_db": 40.0}``.
+
+The model-study figures (Figs. 5-10) take the dicts of
+:func:`rals_jax.mse_vs_memory`, :func:`rals_jax.mse_vs_hidden`,
+:func:`rals_jax.noisy_copies_prediction` and :func:`rals_jax.compare_baselines`
+(NumPy arrays, or the same as nested lists after a JSON round trip). MSE is
+in physical units (m², (m/s)²); lines are the mean over the training seeds
+and the shaded bands span the lowest to the highest seed.
 
 >>> import numpy as np, xarray as xr
 >>> caught = np.zeros((2, 1, 1, 3, 10), bool); caught[1, ..., :8] = True
@@ -448,11 +455,316 @@ def plot_launch_classes(
     return _finish(fig, path)
 
 
+# --------------------------------------------------------------------------- Figs. 5-10
+
+#: Columns of an MSE triple [all 6 outputs, position, velocity] (see :mod:`rals_jax.studies`).
+MSE_COLUMNS = {"all": 0, "position": 1, "velocity": 2}
+#: Axis label of each MSE column, with units.
+MSE_LABELS = {
+    "all": "MSE, mean of 6 outputs (m² and (m/s)²)",
+    "position": "position MSE (m²)",
+    "velocity": "velocity MSE ((m/s)²)",
+}
+#: Label of each data split.
+SPLIT_LABELS = {"train": "train", "val": "validation", "test": "test"}
+#: Axis label of the input memory L.
+MEMORY_LABEL = "input memory L (phase-A samples, 10 ms each)"
+#: Axis labels of the six release-state components (Figs. 7, 8).
+STATE_LABELS = ("$x_p$ (m)", "$y_p$ (m)", "$z_p$ (m)", "$v_{xp}$ (m/s)", "$v_{yp}$ (m/s)", "$v_{zp}$ (m/s)")
+#: Colour and legend label of each model (Figs. 7-10).
+MODEL_STYLES = {"model1": ("tab:blue", "Model 1"), "model2": ("tab:orange", "Model 2")}
+
+
+def _seed_band(ax, x, mse, column: int, label: str, **kw):
+    """Mean over seeds as a line with markers, lowest-highest seed as a band; ``mse`` (n_x, seeds, 3)."""
+    m = np.asarray(mse, np.float64)[..., column]
+    if m.ndim != 2 or m.shape[0] != len(x):
+        raise ValueError(f"expected MSE of shape ({len(x)}, seeds, 3), got {np.shape(mse)}")
+    line = ax.plot(x, m.mean(1), marker="o", ms=4, label=label, **kw)[0]
+    ax.fill_between(x, m.min(1), m.max(1), color=line.get_color(), alpha=0.2, lw=0)
+    return line
+
+
+def _integer_axis(ax, x) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    if len(x) <= 12:  # few values: tick exactly those (L = 5, 10, ..., 30)
+        ax.set_xticks(np.asarray(x))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if len(x) == 1:  # one point: give it some room instead of a zero-width axis
+        ax.set_xlim(float(x[0]) - 1.0, float(x[0]) + 1.0)
+
+
+def _where_text(**parts) -> str:
+    fmt = {"hidden": "H = {}", "memory": "L = {}", "snr_db": "{:g} dB"}
+    return ", ".join(fmt[k].format(v) for k, v in parts.items() if v is not None)
+
+
+def plot_mse_vs_memory(
+    study: Mapping,
+    *,
+    column: str = "all",
+    model_name: str = "Model 1",
+    hidden: int | None = None,
+    snr_db: float | None = None,
+    title: str = "Fig. 5",
+    path: str | os.PathLike | None = None,
+):
+    """Fig. 5: train, validation and test MSE vs input memory L, one line per split.
+
+    Args:
+      study: :func:`rals_jax.mse_vs_memory` output: ``memory`` (n_L,) samples,
+        ``train``/``val``/``test`` (n_L, seeds, 3) MSE [all, pos, vel].
+      column: which MSE, ``"all"`` (the 6-output mean, Fig. 5), ``"position"``
+        (m²) or ``"velocity"`` ((m/s)²).
+      model_name, hidden, snr_db, title: for the title (H units, dB).
+      path: if given, write the figure there (PNG).
+
+    Returns:
+      the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
+    """
+    col = _column(column)
+    x = np.asarray(study["memory"])
+    fig, (ax,) = _new_figure(1, 6.0, 4.2)
+    for split, label in SPLIT_LABELS.items():
+        _seed_band(ax, x, study[split], col, label)
+    ax.set_yscale("log")
+    ax.set_xlabel(MEMORY_LABEL)
+    _integer_axis(ax, x)
+    ax.set_ylabel(MSE_LABELS[column])
+    ax.grid(alpha=0.3, which="both")
+    ax.set_title(f"{title}: {model_name} MSE vs memory ({_where_text(hidden=hidden, snr_db=snr_db)})", fontsize=10)
+    ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
+    return _finish(fig, path)
+
+
+def plot_mse_vs_hidden(
+    study: Mapping,
+    *,
+    column: str = "all",
+    chosen: int | None = 5,
+    memory: int | None = None,
+    snr_db: float | None = None,
+    path: str | os.PathLike | None = None,
+):
+    """Fig. 6: train, validation and test MSE of Model 1 vs hidden width H.
+
+    Args:
+      study: :func:`rals_jax.mse_vs_hidden` output: ``hidden`` (n_H,) units,
+        ``train``/``val``/``test`` (n_H, seeds, 3) MSE [all, pos, vel].
+      column: ``"all"`` (Fig. 6), ``"position"`` (m²) or ``"velocity"`` ((m/s)²).
+      chosen: the paper's choice (H = 5), marked by a dotted line (None: no mark).
+      memory, snr_db: for the title (L samples, dB).
+      path: if given, write the figure there (PNG).
+
+    Returns:
+      the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
+    """
+    col = _column(column)
+    x = np.asarray(study["hidden"])
+    fig, (ax,) = _new_figure(1, 6.0, 4.2)
+    for split, label in SPLIT_LABELS.items():
+        _seed_band(ax, x, study[split], col, label)
+    if chosen is not None:
+        ax.axvline(chosen, color="gray", ls=":", lw=1, label=f"the paper's H = {chosen}")
+    ax.set_yscale("log")
+    ax.set_xlabel("hidden units H")
+    _integer_axis(ax, x)
+    ax.set_ylabel(MSE_LABELS[column])
+    ax.grid(alpha=0.3, which="both")
+    ax.set_title(f"Fig. 6: Model 1 MSE vs hidden width ({_where_text(memory=memory, snr_db=snr_db)})", fontsize=10)
+    ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
+    return _finish(fig, path)
+
+
+def plot_model_comparison(
+    model1: Mapping,
+    model2: Mapping,
+    *,
+    hidden: int | None = None,
+    snr_db: float | None = None,
+    path: str | os.PathLike | None = None,
+):
+    """Figs. 9, 10: Model 2's position and velocity MSE vs memory L, against Model 1.
+
+    One panel per quantity (position m², velocity (m/s)²): Model 2's train,
+    validation and test MSE, Model 1's test MSE on the same outputs (dashed)
+    and Model 1's overall test MSE (all 6 outputs, the paper's Fig. 5
+    comparison; dotted).
+
+    Args:
+      model1, model2: :func:`rals_jax.mse_vs_memory` outputs over the same L
+        (``memory`` (n_L,), ``train``/``val``/``test`` (n_L, seeds, 3)).
+      hidden, snr_db: for the titles (units, dB).
+      path: if given, write the figure there (PNG).
+
+    Returns:
+      the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
+    """
+    x = np.asarray(model2["memory"])
+    if not np.array_equal(np.asarray(model1["memory"]), x):
+        raise ValueError(f"the two studies have different L: {np.asarray(model1['memory'])} and {x}")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 4.4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, column, fig_no in ((axes[0], "position", 9), (axes[1], "velocity", 10)):
+        col = MSE_COLUMNS[column]
+        for split, label in SPLIT_LABELS.items():
+            _seed_band(ax, x, model2[split], col, f"Model 2, {label}")
+        _seed_band(ax, x, model1["test"], col, f"Model 1, test (its {column} outputs)", color="k", ls="--")
+        _seed_band(ax, x, model1["test"], MSE_COLUMNS["all"], "Model 1, test (all 6, Fig. 5)", color="0.5", ls=":")
+        ax.set_yscale("log")
+        ax.set_xlabel(MEMORY_LABEL)
+        _integer_axis(ax, x)
+        ax.set_ylabel(f"{MSE_LABELS[column]}; dotted: all 6")
+        ax.grid(alpha=0.3, which="both")
+        ax.set_title(f"Fig. {fig_no}: Model 2 {column} net vs Model 1", fontsize=10)
+        ax.legend(fontsize=7)
+    fig.suptitle(
+        f"MSE vs memory ({_where_text(hidden=hidden, snr_db=snr_db)}); {_n_seeds(model2)} seeds: mean, band min-max",
+        fontsize=11,
+    )
+    return _finish(fig, path)
+
+
+def plot_noisy_copies(
+    copies: Mapping[str, Mapping],
+    *,
+    snr_db: float | None = None,
+    noise: str = "uniform",
+    bins: int = 30,
+    path: str | os.PathLike | None = None,
+):
+    """Figs. 7 (position, top row) and 8 (velocity, bottom row): predictions from noisy copies of one throw.
+
+    Args:
+      copies: model name (``"model1"``, ``"model2"``) -> the output of
+        :func:`rals_jax.noisy_copies_prediction`: ``true`` (6,) release state,
+        ``pred`` (n_copies, 6) predictions; position m, velocity m/s.
+      snr_db, noise: for the title (dB, the noise distribution of the copies).
+      bins: histogram bins per panel.
+      path: if given, write the figure there (PNG).
+
+    Returns:
+      the Figure: one histogram panel per release-state component, one
+      histogram per model (its standard deviation over the copies in the
+      legend), the true value as a black line.
+    """
+    if not copies:
+        raise ValueError("copies is empty")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 6.8), layout="constrained")
+    axes = fig.subplots(2, 3)
+    first = next(iter(copies.values()))
+    true = np.asarray(first["true"], np.float64)
+    n = np.asarray(first["pred"]).shape[0]
+    for j, ax in enumerate(axes.flat):
+        for m, c in copies.items():
+            color, label = MODEL_STYLES.get(m, ("tab:gray", m))
+            p = np.asarray(c["pred"], np.float64)[:, j]
+            ax.hist(p, bins=bins, alpha=0.55, color=color, label=f"{label}: sd {p.std():.3g}")
+        ax.axvline(true[j], color="k", lw=1.5, label="true release state")
+        ax.set_xlabel("predicted " + STATE_LABELS[j])
+        ax.set_ylabel("noisy copies")
+        ax.legend(fontsize=7)
+    where = "" if snr_db is None else f", {snr_db:g} dB"
+    fig.suptitle(
+        f"Figs. 7 (top, position) and 8 (bottom, velocity): predictions from {n} noisy copies of one throw "
+        f"({noise} noise{where})",
+        fontsize=11,
+    )
+    return _finish(fig, path)
+
+
+#: Rows of the baseline figure: key of :func:`rals_jax.compare_baselines`'s output, label.
+BASELINE_ROWS = {
+    "mlp_best_val": "Model 2 MLP\n(best-validation seed)",
+    "ridge": "ridge regression",
+    "mean": "predict the\ntraining mean",
+    "extrapolate_ca": "extrapolate,\nconstant acceleration",
+    "extrapolate_cv": "extrapolate,\nconstant velocity",
+}
+
+
+def plot_baselines(
+    baselines: Mapping,
+    *,
+    memory: int | None = None,
+    snr_db: float | None = None,
+    n_test: int | None = None,
+    path: str | os.PathLike | None = None,
+):
+    """The net against simple release-state predictors on the same test split (not in the paper).
+
+    Args:
+      baselines: :func:`rals_jax.compare_baselines` output: ``mlp`` (seeds, 3)
+        and ``mlp_best_val``, ``ridge``, ``mean``, ``extrapolate_ca``,
+        ``extrapolate_cv`` (3,) test MSE [all, pos, vel].
+      memory, snr_db, n_test: for the title (L samples, dB, test episodes).
+      path: if given, write the figure there (PNG).
+
+    Returns:
+      the Figure: position (m²) and velocity ((m/s)²) test MSE per predictor,
+      log y; the MLP's error bar spans its training seeds.
+    """
+    rows = [k for k in BASELINE_ROWS if k in baselines]
+    pos, vel = MSE_COLUMNS["position"], MSE_COLUMNS["velocity"]
+    fig, (ax,) = _new_figure(1, 10.0, 4.4)
+    x = np.arange(len(rows))
+    w = 0.38
+    mse = np.array([np.asarray(baselines[k], np.float64) for k in rows])  # (rows, 3)
+    ax.bar(x - w / 2, mse[:, pos], w, label="position (m²)")
+    ax.bar(x + w / 2, mse[:, vel], w, label="velocity ((m/s)²)")
+    if "mlp" in baselines and "mlp_best_val" in rows:
+        mlp = np.asarray(baselines["mlp"], np.float64)  # (seeds, 3)
+        i = rows.index("mlp_best_val")
+        best = mse[i]
+        ax.errorbar(
+            [i - w / 2, i + w / 2],
+            [best[pos], best[vel]],
+            yerr=[
+                [best[pos] - mlp[:, pos].min(), best[vel] - mlp[:, vel].min()],
+                [mlp[:, pos].max() - best[pos], mlp[:, vel].max() - best[vel]],
+            ],
+            fmt="none",
+            color="k",
+            capsize=4,
+            label=f"MLP: range over {mlp.shape[0]} seeds",
+        )
+    ax.set_yscale("log")
+    ax.set_xticks(x, [BASELINE_ROWS[k] for k in rows], fontsize=8)
+    ax.set_ylabel("test MSE of the release state (m² or (m/s)²)")
+    ax.grid(alpha=0.3, axis="y", which="both")
+    where = _where_text(memory=memory, snr_db=snr_db)
+    tests = "" if n_test is None else f", {n_test} test episodes"
+    ax.set_title(f"Release-state predictors on the same test split ({where}{tests}; not in the paper)", fontsize=10)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def _column(column: str) -> int:
+    if column not in MSE_COLUMNS:
+        raise ValueError(f"column must be one of {sorted(MSE_COLUMNS)}, got {column!r}")
+    return MSE_COLUMNS[column]
+
+
+def _n_seeds(study: Mapping) -> int:
+    return int(np.shape(study["test"])[1])
+
+
 __all__ = [
+    "plot_baselines",
     "plot_failures_vs_snr",
     "plot_failures_vs_switching",
     "plot_joint_velocity",
     "plot_launch_classes",
+    "plot_model_comparison",
+    "plot_mse_vs_hidden",
+    "plot_mse_vs_memory",
+    "plot_noisy_copies",
     "plot_paired_split",
     "plot_snr",
     "plot_switching_time",

@@ -2,10 +2,12 @@
 
 One call trains (or loads) Model 2 at the SNRs the figures need, evaluates
 the paper's three grid slices (SPEC §10: Figs. 11/12, 13/14, 15) resumably,
-classifies the Fig. 4 launches, draws every figure and writes
-``summary.md``: for each headline claim of SPEC §10 the paper's value next
-to ours (95 % Wilson intervals), computed from the saved datasets, and a
-plain statement where we disagree and why.
+classifies the Fig. 4 launches, runs the model studies of Figs. 5-10
+(:mod:`rals_jax.studies`), draws every figure and writes ``summary.md``: for
+each headline claim of SPEC §10 and of the model studies the paper's value
+next to ours (95 % Wilson intervals, or the spread over training seeds),
+computed from the saved data, and a plain statement where we disagree and
+why.
 
 Layout of ``out_dir``::
 
@@ -15,7 +17,10 @@ Layout of ``out_dir``::
     fig15/results.nc
     fig15_oracle/results.nc   the oracle (true release state) on the Fig. 15 slice
     fig04.json                Fig. 4 launch-class shares
+    model_studies.json        Figs. 5-10: every study's MSE per split and seed, the noisy-copy predictions
+                              (model_studies.partial.json while it runs: finished studies, reused on a rerun)
     fig04.png fig11.png fig12.png fig13.png fig14.png fig15a.png fig15b.png
+    fig05.png fig06.png fig07_08.png fig09_10.png model_baselines.png
     summary.md
 """
 
@@ -39,8 +44,38 @@ from rals_jax.sweep import MODEL_DEFAULTS, Sweep, get_models, paper_grids
 
 #: The grid slices of the paper's figures, in the order they run.
 SLICES = ("fig11_12", "fig13_14", "fig15")
-#: Every PNG a reproduce run writes.
+#: Every PNG a reproduce run writes from the grids and Fig. 4.
 FIGURES = ("fig04", "fig11", "fig12", "fig13", "fig14", "fig15a", "fig15b")
+#: The PNGs of the model studies (Figs. 5-10 and the baselines), written unless they are switched off.
+MODEL_FIGURES = ("fig05", "fig06", "fig07_08", "fig09_10", "model_baselines")
+#: The model studies' data file in ``out_dir``.
+MODEL_STUDIES_JSON = "model_studies.json"
+#: Model-study settings at the paper's sizes (§4.2): 3000 episodes at 40 dB split 1500 / 1000 / 500
+#: (train / validation / test), at most 5000 iterations, early stopping 250 iterations after the best
+#: validation loss; L = 5..30 samples (Figs. 5, 9, 10), H = 2..20 units (Fig. 6), 500 noisy copies (Figs. 7, 8).
+PAPER_STUDIES = {
+    "sizes": [1500, 1000, 500],
+    "snr_db": 40.0,
+    "optimizer": "lbfgs",
+    "max_iter": 5000,
+    "patience": 250,
+    "seeds": 3,
+    "memories": [5, 10, 15, 20, 25, 30],
+    "hidden": list(range(2, 21)),
+    "hidden_rals": 5,
+    "copies": 500,
+}
+#: Tiny model studies for ``small=True`` runs (CI): one L, one H, Adam (it compiles faster than L-BFGS).
+SMALL_STUDIES = PAPER_STUDIES | {
+    "sizes": [75, 50, 25],
+    "optimizer": "adam",
+    "max_iter": 20,
+    "patience": 10,
+    "seeds": 2,
+    "memories": [20],
+    "hidden": [5],
+    "copies": 50,
+}
 #: The paper's Fig. 4 caption (10 000 launches), fractions.
 PAPER_FIG4 = {"valid": 0.054, "too_high": 0.389, "out_of_reach": 0.333, "too_short": 0.224}
 #: Fig. 4 set-up: release point (m) and the velocity box v0x ~ U(0, 20), v0z ~ U(0, 10) m/s.
@@ -182,8 +217,14 @@ def _near(values, lo: float, hi: float) -> np.ndarray:
     return (v >= lo - 1e-6) & (v <= hi + 1e-6)
 
 
-def summarize_claims(results: Mapping, fig4: Mapping | None, config: Config) -> str:
-    """The markdown of ``summary.md``, every number computed from ``results`` (slice name -> Dataset)."""
+def summarize_claims(
+    results: Mapping, fig4: Mapping | None, config: Config, model_studies: Mapping | None = None
+) -> str:
+    """The markdown of ``summary.md``, every number computed from ``results`` (slice name -> Dataset).
+
+    ``fig4`` (:func:`launch_class_shares`) and ``model_studies``
+    (:func:`run_model_studies`) add their sections when given.
+    """
     ds11, ds13, ds15 = (results[k] for k in SLICES)
     oracle = results.get("fig15_oracle")
     dt = float(config.static.dt)
@@ -396,6 +437,300 @@ def summarize_claims(results: Mapping, fig4: Mapping | None, config: Config) -> 
         for name, c in fig4["classes"].items():
             p = "n/a" if c["paper"] is None else f"{100 * c['paper']:.1f} %"
             lines.append(f"| {name} | {p} | {_pct(c['count'], fig4['n_launches'])} |")
+    if model_studies is not None:
+        lines += ["", summarize_model_studies(model_studies).rstrip("\n")]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- model studies (Figs. 5-10)
+
+
+def _jsonable(value):
+    """NumPy / JAX arrays and scalars in nested dicts -> lists and Python numbers."""
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return value
+
+
+def _read_json(path: str) -> dict | None:
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def run_model_studies(
+    out_dir: str | os.PathLike,
+    seed: int = 0,
+    settings: Mapping | None = None,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Compute the model studies of Figs. 5-10 through the public API and save them to ``model_studies.json``.
+
+    Six studies, each on the same episodes (the training stream of ``seed``):
+    ``memory_model1`` / ``memory_model2`` (:func:`rals_jax.mse_vs_memory`,
+    Figs. 5, 9, 10), ``hidden_model1`` (:func:`rals_jax.mse_vs_hidden`, Fig. 6),
+    ``copies_model1`` / ``copies_model2`` (:func:`rals_jax.train_models` then
+    :func:`rals_jax.noisy_copies_prediction` on the best-validation seed,
+    Figs. 7, 8) and ``baselines`` (:func:`rals_jax.compare_baselines`). Each
+    finished study is saved to ``model_studies.partial.json`` at once, so an
+    interrupted run resumes; a finished ``model_studies.json`` with the same
+    settings is returned as is.
+
+    Args:
+      out_dir: the reproduce directory.
+      seed: PRNG seed (data and initial weights: ``key(seed)``; noise of the copies: ``key(seed + 1)``).
+      settings: :data:`PAPER_STUDIES` (default) or a variant (e.g. :data:`SMALL_STUDIES`).
+      log: progress messages.
+
+    Returns:
+      ``{"settings", "memory_rals", "studies": {name: dict of lists}}``: MSE
+      triples [all 6, position m², velocity (m/s)²] with shapes as in
+      :mod:`rals_jax.studies`; the copies' ``true`` (6,) and ``pred``
+      (copies, 6) in m and m/s.
+    """
+    import jax
+
+    import rals_jax
+
+    out_dir = os.fspath(out_dir)
+    st = dict(PAPER_STUDIES if settings is None else settings) | {"seed": int(seed)}
+    unknown = set(st) - set(PAPER_STUDIES) - {"seed"}
+    if unknown:
+        raise ValueError(f"unknown model-study setting(s) {sorted(unknown)}; settings are {sorted(PAPER_STUDIES)}")
+    st = _jsonable(st)
+    final = os.path.join(out_dir, MODEL_STUDIES_JSON)
+    partial = final.replace(".json", ".partial.json")
+    done = _read_json(final)
+    if done is not None and done.get("settings") == st:
+        log(f"model studies: reusing {final}")
+        return done
+    if done is not None:
+        log(f"model studies: {final} has other settings; recomputing")
+    cfg = paper()
+    state = _read_json(partial)
+    if state is None or state.get("settings") != st:
+        state = {"settings": st, "memory_rals": int(cfg.static.memory), "studies": {}}
+    key = jax.random.key(int(seed))
+    snr, h, seeds = float(st["snr_db"]), int(st["hidden_rals"]), int(st["seeds"])
+    kw = {"sizes": tuple(st["sizes"]), "max_iter": st["max_iter"], "patience": st["patience"]}
+    kw["optimizer"] = st["optimizer"]
+
+    def copies(model: str) -> dict:
+        # The predictor uses, per head, the restart with the lowest validation loss.
+        t = rals_jax.train_models(key, cfg, snr, hidden=h, seeds=seeds, model=model, **kw)
+        c = rals_jax.noisy_copies_prediction(jax.random.key(int(seed) + 1), t, n_copies=st["copies"], snr_db=snr)
+        return c | {"noise": "uniform"}
+
+    jobs = {
+        "memory_model1": lambda: rals_jax.mse_vs_memory(
+            key, cfg, st["memories"], model="model1", snr_db=snr, hidden=h, seeds=seeds, **kw
+        ),
+        "memory_model2": lambda: rals_jax.mse_vs_memory(
+            key, cfg, st["memories"], model="model2", snr_db=snr, hidden=h, seeds=seeds, **kw
+        ),
+        "hidden_model1": lambda: rals_jax.mse_vs_hidden(
+            key, cfg, st["hidden"], model="model1", snr_db=snr, seeds=seeds, **kw
+        ),
+        "copies_model1": lambda: copies("model1"),
+        "copies_model2": lambda: copies("model2"),
+        "baselines": lambda: rals_jax.compare_baselines(key, cfg, snr, model="model2", hidden=h, seeds=seeds, **kw),
+    }
+    for name, job in jobs.items():
+        if name in state["studies"]:
+            log(f"model studies: {name} reused from {partial}")
+            continue
+        t = time.perf_counter()
+        result = _jsonable(job())
+        state["studies"][name] = result | {"seconds": time.perf_counter() - t}
+        atomic_write(partial, lambda tmp: _write(tmp, json.dumps(state)), ".json")
+        log(f"model studies: {name} in {time.perf_counter() - t:.1f} s")
+    atomic_write(final, lambda tmp: _write(tmp, json.dumps(state)), ".json")
+    os.remove(partial)
+    return state
+
+
+def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike) -> dict[str, str]:
+    """Write the PNGs of :data:`MODEL_FIGURES` from a :func:`run_model_studies` result; returns name -> path."""
+    from rals_jax import figures
+
+    st, s = studies["settings"], studies["studies"]
+    snr, h, mem = float(st["snr_db"]), int(st["hidden_rals"]), int(studies["memory_rals"])
+    png = {name: os.path.join(os.fspath(out_dir), f"{name}.png") for name in MODEL_FIGURES}
+    figures.plot_mse_vs_memory(s["memory_model1"], hidden=h, snr_db=snr, path=png["fig05"])
+    figures.plot_mse_vs_hidden(s["hidden_model1"], chosen=h, memory=mem, snr_db=snr, path=png["fig06"])
+    cp = {m: s[f"copies_{m}"] for m in ("model1", "model2")}
+    figures.plot_noisy_copies(cp, snr_db=snr, path=png["fig07_08"])
+    figures.plot_model_comparison(s["memory_model1"], s["memory_model2"], hidden=h, snr_db=snr, path=png["fig09_10"])
+    figures.plot_baselines(
+        s["baselines"], memory=mem, snr_db=snr, n_test=int(st["sizes"][2]), path=png["model_baselines"]
+    )
+    return png
+
+
+def _mse_text(mse_seeds: np.ndarray) -> str:
+    """'0.0226 [0.0219, 0.0235]': the mean over seeds with the lowest and highest seed."""
+    m = np.asarray(mse_seeds, np.float64)
+    return f"{m.mean():.3g} [{m.min():.3g}, {m.max():.3g}]"
+
+
+def _trend(x, mean, what: str) -> tuple[str, bool | None]:
+    """'from A at L = 5 to B at L = 30, lower at 4 of 5 steps', and whether it falls overall (None: one point)."""
+    if len(x) < 2:
+        return f"{mean[0]:.3g} at L = {x[0]} (one L only: no trend)", None
+    steps = int(np.sum(np.diff(mean) < 0))
+    falls = bool(mean[-1] < mean[0])
+    return (
+        f"{what} {mean[0]:.3g} at L = {x[0]} to {mean[-1]:.3g} at L = {x[-1]}; "
+        f"lower than the previous L at {steps} of {len(x) - 1} steps",
+        falls,
+    )
+
+
+def summarize_model_studies(studies: Mapping) -> str:
+    """The "Model studies (Figs. 5-10)" section of ``summary.md``, every number from :func:`run_model_studies`."""
+    st, s = studies["settings"], studies["studies"]
+    ALL, POS, VEL = 0, 1, 2
+    m1, m2, hid = s["memory_model1"], s["memory_model2"], s["hidden_model1"]
+    L = [int(v) for v in m1["memory"]]
+    t1 = np.asarray(m1["test"], np.float64)  # (n_L, seeds, 3)
+    t2 = np.asarray(m2["test"], np.float64)
+    tr1, va1 = np.asarray(m1["train"], np.float64), np.asarray(m1["val"], np.float64)
+    h_rals, mem = int(st["hidden_rals"]), int(studies["memory_rals"])
+    lines = [
+        "## Model studies (Figs. 5–10)",
+        "",
+        f"{sum(st['sizes'])} episodes at {st['snr_db']:g} dB split {' / '.join(map(str, st['sizes']))} "
+        f"(train / validation / test), {st['optimizer']}, at most {st['max_iter']} iterations, early stopping "
+        f"{st['patience']} iterations after the best validation loss, {st['seeds']} seeds (restarts) per point, "
+        f"H = {h_rals} and L = {mem} where not varied. MSE is in physical units (m² for position, (m/s)² for "
+        'velocity, "all 6" their mean over the six outputs): the mean over the seeds with the lowest and highest '
+        "seed in brackets. The paper's MSE is most likely on [−1, 1]-scaled targets, so compare shapes and "
+        f"orderings, not values. All numbers below are computed from {MODEL_STUDIES_JSON}.",
+        "",
+        "| claim | paper | ours | agrees? |",
+        "|---|---|---|---|",
+    ]
+
+    # Fig. 5: Model 1's MSE falls with L; train, validation and test close.
+    mean1 = t1[..., ALL].mean(1)
+    text, falls = _trend(L, mean1, "test MSE (all 6) from")
+    if falls is None:
+        verdict = "n/a (one L)"
+    elif falls:
+        verdict = "yes" if np.all(np.diff(mean1) < 0) else "yes, not monotonically"
+    else:
+        verdict = "no"
+    at = [f"L = {x}: {_mse_text(t1[i, :, ALL])}" for i, x in enumerate(L)]
+    lines.append(f"| Model 1's MSE decreases as L grows (Fig. 5) | decreases | {text} ({'; '.join(at)}) | {verdict} |")
+    gap_t = np.abs(t1[..., ALL].mean(1) - tr1[..., ALL].mean(1)) / tr1[..., ALL].mean(1)
+    gap_v = np.abs(va1[..., ALL].mean(1) - tr1[..., ALL].mean(1)) / tr1[..., ALL].mean(1)
+    worst = float(max(gap_t.max(), gap_v.max()))
+    verdict = "yes" if worst <= 0.2 else "no: over-fitting"
+    lines.append(
+        "| train, validation and test curves close, no over-fitting (Fig. 5) | close | largest relative "
+        f"difference from train over L: test {100 * gap_t.max():.1f} %, validation {100 * gap_v.max():.1f} % | "
+        f"{verdict} |"
+    )
+
+    # Fig. 6: H = 5 is a trade-off; the error hardly improves beyond it.
+    H = [int(v) for v in hid["hidden"]]
+    th = np.asarray(hid["test"], np.float64)[..., ALL]  # (n_H, seeds)
+    mh = th.mean(1)
+    best = int(np.argmin(mh))
+    knee = H[int(np.argmax(mh <= 2 * mh.min()))]
+    if h_rals in H:
+        i5 = H.index(h_rals)
+        ratio = mh[i5] / mh[best]
+        text = (
+            f"test MSE (all 6) {_mse_text(th[i5])} at H = {h_rals}; best {_mse_text(th[best])} at H = {H[best]} "
+            f"(H = {h_rals} is {ratio:.1f} × the best); smallest H within 2 × of the best: {knee}"
+        )
+        if len(H) == 1:
+            verdict = "n/a (one H)"
+        elif ratio <= 2.0:
+            verdict = "yes"
+        else:
+            verdict = f"no: the error keeps falling past H = {h_rals}, to H = {knee}"
+    else:
+        text, verdict = f"best {_mse_text(th[best])} at H = {H[best]} (H = {h_rals} not run)", "n/a"
+    lines.append(
+        f"| H = {h_rals} is a trade-off: the error hardly improves beyond it (Fig. 6, H in [2, 20]) | "
+        f"H = {h_rals} | {text} | {verdict} |"
+    )
+
+    # Figs. 7, 8: velocity much more affected by the noise than position, particularly x and z (Model 1).
+    c1, c2 = s["copies_model1"], s["copies_model2"]
+    n_copies = int(np.shape(c1["pred"])[0])
+
+    def spread(c) -> tuple[np.ndarray, str]:
+        sd = np.asarray(c["std"], np.float64)
+        return sd, (
+            f"position (x, y, z) {', '.join(f'{1000 * v:.3g}' for v in sd[:3])} mm, "
+            f"velocity {', '.join(f'{1000 * v:.3g}' for v in sd[3:])} mm/s"
+        )
+
+    sd1, txt1 = spread(c1)
+    sd2, txt2 = spread(c2)
+    more = bool(np.all(sd1[3:] > sd1[:3]))
+    xz = int(np.argmin(sd1[3:])) == 1  # y is the least affected velocity axis, i.e. x and z the most
+    verdict = "yes" if more and xz else ("partly: velocity more, but not mostly x and z" if more else "no")
+    lines.append(
+        "| velocity predictions much more affected by noise than position, particularly x and z (Figs. 7, 8; "
+        f"{st['snr_db']:g} dB uniform noise) | velocity ≫ position, x and z | Model 1, sd over {n_copies} noisy "
+        f"copies: {txt1} (Model 2: {txt2}) | {verdict} |"
+    )
+
+    # Figs. 9, 10: Model 2's position and velocity MSE below Model 1's overall MSE; position falls with L, velocity not.
+    def lower(a: np.ndarray, b: np.ndarray) -> int:
+        """L values where every seed of ``a`` (n_L, seeds) is below every seed of ``b``."""
+        return int(np.sum(a.max(1) < b.min(1)))
+
+    n_L = len(L)
+    i20 = L.index(mem) if mem in L else n_L - 1
+    pos_all, vel_all = lower(t2[..., POS], t1[..., ALL]), lower(t2[..., VEL], t1[..., ALL])
+    misses = []
+    for what, col in (("position", POS), ("velocity", VEL)):
+        above = [str(x) for x, ok in zip(L, t2[..., col].max(1) < t1[..., ALL].min(1), strict=True) if not ok]
+        if above:
+            misses.append(f"{what} not at L = {', '.join(above)}")
+    verdict = "yes" if not misses else "no: " + "; ".join(misses)
+    lines.append(
+        "| Model 2's position and velocity MSE significantly lower than Model 1's overall error (Figs. 9, 10 vs "
+        f"Fig. 5) | lower at every L | every seed below every seed of Model 1 (all 6) at {pos_all} of {n_L} L "
+        f"(position) and {vel_all} of {n_L} (velocity); at L = {L[i20]}: position {_mse_text(t2[i20, :, POS])} m², "
+        f"velocity {_mse_text(t2[i20, :, VEL])} (m/s)², Model 1 all 6 {_mse_text(t1[i20, :, ALL])} | {verdict} |"
+    )
+    pos_own, vel_own = lower(t2[..., POS], t1[..., POS]), lower(t2[..., VEL], t1[..., VEL])
+    lines.append(
+        "| the same against Model 1's own position / velocity outputs (not in the paper: m² with m², (m/s)² "
+        f"with (m/s)²) | — | Model 2 lower for every seed at {pos_own} of {n_L} L (position) and {vel_own} of "
+        f"{n_L} (velocity); at L = {L[i20]} Model 1: position {_mse_text(t1[i20, :, POS])} m², velocity "
+        f"{_mse_text(t1[i20, :, VEL])} (m/s)² | — |"
+    )
+    text, falls = _trend(L, t2[..., POS].mean(1), "position test MSE from")
+    verdict = "n/a (one L)" if falls is None else ("yes" if falls else "no")
+    lines.append(f"| Model 2's position MSE decreases as L grows (Fig. 9) | decreases | {text} | {verdict} |")
+    text, falls = _trend(L, t2[..., VEL].mean(1), "velocity test MSE from")
+    verdict = "n/a (one L)" if falls is None else ("no: it falls too" if falls else "yes")
+    lines.append(
+        f"| Model 2's velocity MSE does not decrease with L (Fig. 10) | does not decrease | {text} | {verdict} |"
+    )
+
+    # Baselines: not in the paper.
+    b = s["baselines"]
+    mlp, ridge, mean = (np.asarray(b[k], np.float64) for k in ("mlp_best_val", "ridge", "mean"))
+    lines.append(
+        f"| the net beats simple predictors on the same test split (not in the paper; L = {mem}) | — | Model 2 MLP "
+        f"(best-validation seed) position {mlp[POS]:.3g} m², velocity {mlp[VEL]:.3g} (m/s)²; ridge regression on "
+        f"the same features {ridge[POS]:.3g} m², {ridge[VEL]:.3g} (m/s)² (velocity: ridge's "
+        f"MSE {ridge[VEL] / mlp[VEL]:.2g} × the MLP's); predicting the training mean "
+        f"{mean[POS]:.3g} m², {mean[VEL]:.3g} (m/s)² | — |"
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -415,8 +750,10 @@ def reproduce(
     fig4_launches: int | None = None,
     oracle: bool = True,
     progress: bool = False,
+    model_studies: bool = True,
+    studies: Mapping | None = None,
 ) -> dict:
-    """Reproduce the paper's Figs. 4 and 11-15 and write ``out_dir/summary.md``.
+    """Reproduce the paper's Figs. 4-15 and write ``out_dir/summary.md``.
 
     Args:
       out_dir: results directory (created; a rerun reuses the models and
@@ -435,10 +772,18 @@ def reproduce(
       fig4_launches: launches classified for Fig. 4 (default 100 000; small 2000).
       oracle: also run the oracle on the Fig. 15 slice (a dashed line in Fig. 15a).
       progress: show progress bars.
+      model_studies: run the model studies of Figs. 5-10
+        (:func:`run_model_studies`; about 10 min at the paper's sizes on a
+        2-core CPU, reused from ``model_studies.json`` on a rerun). False skips
+        them; a ``model_studies.json`` already in ``out_dir`` is still drawn
+        and summarised (as :func:`summary_from_dir` does).
+      studies: overrides of the model-study settings (:data:`PAPER_STUDIES`,
+        or :data:`SMALL_STUDIES` when ``small``).
 
     Returns:
-      ``{"results": {slice: Dataset}, "fig4": shares dict, "figures": {name:
-      png path}, "summary": summary.md path, "seconds": wall time}``.
+      ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
+      the studies or None, "figures": {name: png path}, "summary": summary.md
+      path, "seconds": wall time}``.
     """
     from rals_jax import figures
 
@@ -478,6 +823,15 @@ def reproduce(
     saved = {k: v for k, v in fig4.items() if k not in ("velocities", "codes")}
     atomic_write(os.path.join(out_dir, "fig04.json"), lambda tmp: _write(tmp, json.dumps(saved, indent=1)), ".json")
 
+    ms = None
+    if model_studies:
+        t = time.perf_counter()
+        settings = dict(SMALL_STUDIES if small else PAPER_STUDIES) | dict(studies or {})
+        ms = run_model_studies(out_dir, seed, settings, log)
+        log(f"model studies: {time.perf_counter() - t:.1f} s")
+    else:
+        ms = _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
+
     png = {name: os.path.join(out_dir, f"{name}.png") for name in FIGURES}
     ds15 = results["fig15"]
     if oracle:
@@ -512,17 +866,26 @@ def reproduce(
     ]
     for name, fn in draw:
         fn(png[name])
+    if ms is not None:
+        png |= draw_model_studies(ms, out_dir)
     log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
 
-    text = summarize_claims(results, fig4, cfg)
+    text = summarize_claims(results, fig4, cfg, ms)
     summary = os.path.join(out_dir, "summary.md")
     atomic_write(summary, lambda tmp: _write(tmp, text), ".md")
     log(f"wrote {summary}")
-    return {"results": results, "fig4": fig4, "figures": png, "summary": summary, "seconds": time.perf_counter() - t0}
+    return {
+        "results": results,
+        "fig4": fig4,
+        "model_studies": ms,
+        "figures": png,
+        "summary": summary,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def summary_from_dir(out_dir: str | os.PathLike) -> str:
-    """Rebuild the summary.md text from a finished ``out_dir`` (its results.nc files and fig04.json)."""
+    """Rebuild the summary.md text from a finished ``out_dir`` (results.nc files, fig04.json, model_studies.json)."""
     out_dir = os.fspath(out_dir)
     results = {name: load_results(os.path.join(out_dir, name, "results.nc")) for name in SLICES}
     orc = os.path.join(out_dir, "fig15_oracle", "results.nc")
@@ -533,7 +896,7 @@ def summary_from_dir(out_dir: str | os.PathLike) -> str:
     if os.path.exists(p4):
         with open(p4) as f:
             fig4 = json.load(f)
-    return summarize_claims(results, fig4, paper())
+    return summarize_claims(results, fig4, paper(), _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON)))
 
 
 def _write(path: str, text: str) -> None:
@@ -554,6 +917,13 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--small", action="store_true", help="reduced axes and tiny training (seconds; CI size)")
     p.add_argument("--max-iter", type=int, default=None, help="training iteration cap (default 5000; small 30)")
     p.add_argument("--progress", action="store_true", help="progress bars")
+    p.add_argument(
+        "--no-model-studies",
+        dest="model_studies",
+        action="store_false",
+        help="skip the model studies of Figs. 5-10 (about 10 min at full size; an existing model_studies.json is "
+        "still drawn)",
+    )
     p.set_defaults(func=run_reproduce)
     return p
 
@@ -570,6 +940,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             small=args.small,
             training=training,
             progress=args.progress,
+            model_studies=args.model_studies,
         )
     except ValueError as err:
         print(f"rals-jax reproduce: error: {err}")
@@ -579,11 +950,18 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
 __all__ = [
     "FIGURES",
+    "MODEL_FIGURES",
+    "MODEL_STUDIES_JSON",
+    "PAPER_STUDIES",
     "SLICES",
+    "SMALL_STUDIES",
     "add_reproduce_parser",
+    "draw_model_studies",
     "launch_class_shares",
     "reproduce",
+    "run_model_studies",
     "small_grids",
     "summarize_claims",
+    "summarize_model_studies",
     "summary_from_dir",
 ]

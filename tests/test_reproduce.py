@@ -9,8 +9,10 @@ result files and looked up in ``summary.md``.
 
 import argparse
 import glob
+import json
 import math
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -20,13 +22,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rals_jax.reproduce import FIGURES, add_reproduce_parser, small_grids, summary_from_dir
+from rals_jax.reproduce import (
+    FIGURES,
+    MODEL_FIGURES,
+    MODEL_STUDIES_JSON,
+    SMALL_STUDIES,
+    add_reproduce_parser,
+    small_grids,
+    summary_from_dir,
+)
 from rals_jax.sweep import load_sweep, paper_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N_TINY = 20  # launches per cell of the tiny run
-TINY_SECONDS = 120  # guard: the tiny run takes about 30-40 s on 2 cores
+TINY_SECONDS = 120  # guard: the tiny run takes about 30-40 s on 2 cores (the model studies about 10 s of it)
 
 # The paper's figure axes (SPEC §10), written out independently of paper_grids().
 S_ALL = list(range(1, 41))
@@ -85,7 +95,9 @@ def test_parser_defaults():
     add_reproduce_parser(parser.add_subparsers(dest="cmd"))
     args = parser.parse_args(["reproduce", "--out", "d"])
     assert (args.out, args.launches, args.models, args.seed, args.small) == ("d", 1000, None, 0, False)
+    assert args.model_studies is True
     assert callable(args.func)
+    assert parser.parse_args(["reproduce", "--out", "d", "--no-model-studies"]).model_studies is False
 
 
 # --------------------------------------------------------------------------- tiny run
@@ -117,12 +129,13 @@ def tiny_run(tmp_path_factory):
 def test_tiny_run_writes_every_figure(tiny_run):
     out, seconds, _ = tiny_run
     assert seconds < TINY_SECONDS, f"the tiny reproduce run took {seconds:.0f} s"
-    for name in FIGURES:
+    for name in FIGURES + MODEL_FIGURES:
         data = (out / f"{name}.png").read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 5000, f"{name}.png is not a drawn PNG"
     for name in ("fig11_12", "fig13_14", "fig15", "fig15_oracle"):
         assert (out / name / "results.nc").is_file(), f"no {name}/results.nc"
     assert (out / "models.msgpack").is_file()
+    assert (out / MODEL_STUDIES_JSON).is_file() and not (out / "model_studies.partial.json").exists()
 
 
 def _rate_text(k: int, n: int) -> str:
@@ -163,6 +176,36 @@ def test_summary_numbers_come_from_the_saved_data(tiny_run):
     m13 = list(ds13["method"].values)
     gain = (c13[m13.index("rals")].mean(-1) - c13[m13.index("classical")].mean(-1)).mean()
     assert f"mean {100 * gain:+.1f} points over the {c13[0].size // N_TINY} cells of Fig. 13" in text
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(v) for v in re.findall(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", text)]
+
+
+def test_model_study_numbers_come_from_the_saved_data(tiny_run):
+    out, _, _ = tiny_run
+    text = (out / "summary.md").read_text()
+    assert "## Model studies (Figs. 5–10)" in text
+    ms = json.loads((out / MODEL_STUDIES_JSON).read_text())
+    assert ms["settings"] == json.loads(json.dumps(SMALL_STUDIES | {"seed": 0})), "the tiny run used other settings"
+    studies = ms["studies"]
+    # Figs. 7, 8: the spread of Model 1's predictions over the noisy copies, recomputed from the raw predictions.
+    pred = np.asarray(studies["copies_model1"]["pred"], np.float64)  # (copies, 6), m and m/s
+    assert pred.shape == (SMALL_STUDIES["copies"], 6)
+    sd = np.sqrt(((pred - pred.sum(0) / len(pred)) ** 2).sum(0) / len(pred))  # population sd, written out
+    row = next(line for line in text.splitlines() if "noisy copies:" in line)
+    m1 = row.split("noisy copies:")[1].split("(Model 2")[0]
+    pos = _numbers(m1.split("position (x, y, z)")[1].split("mm,")[0])
+    vel = _numbers(m1.split("velocity")[1].split("mm/s")[0])
+    np.testing.assert_allclose(pos, 1000 * sd[:3], rtol=5e-3, err_msg="Model 1 position sd (mm) in summary.md")
+    np.testing.assert_allclose(vel, 1000 * sd[3:], rtol=5e-3, err_msg="Model 1 velocity sd (mm/s) in summary.md")
+    # Fig. 5: Model 1's test MSE (all 6 outputs) at the one L of the tiny run, the mean over its seeds.
+    test = np.asarray(studies["memory_model1"]["test"], np.float64)  # (n_L, seeds, 3)
+    assert test.shape == (1, SMALL_STUDIES["seeds"], 3) and np.isfinite(test).all()
+    row = next(line for line in text.splitlines() if line.startswith("| Model 1's MSE decreases as L grows"))
+    quoted = _numbers(row.split(f"(L = {SMALL_STUDIES['memories'][0]}:")[1])[:3]  # mean [lowest, highest]
+    seeds = test[0, :, 0]
+    np.testing.assert_allclose(quoted, [seeds.mean(), seeds.min(), seeds.max()], rtol=5e-3, err_msg=row)
 
 
 def test_summary_is_rebuilt_from_the_directory(tiny_run):
@@ -220,3 +263,24 @@ def test_paired_split_bars_sum_to_the_launches():
     np.testing.assert_array_equal(heights[0], (c[0] & c[1]).sum(-1))
     np.testing.assert_array_equal(heights[1], (c[1] & ~c[0]).sum(-1))
     np.testing.assert_array_equal(heights.sum(0), [50, 50, 50])
+
+
+def test_model_study_figures_draw_the_data(tmp_path):
+    from rals_jax import figures
+
+    rng = np.random.default_rng(2)
+    mem = {"memory": np.array([5, 10, 20])}
+    mem |= {k: rng.uniform(0.01, 0.1, (3, 4, 3)) for k in ("train", "val", "test")}  # (n_L, seeds, 3)
+    fig = figures.plot_mse_vs_memory(mem, path=tmp_path / "f5.png")
+    assert (tmp_path / "f5.png").read_bytes()[:8] == PNG_MAGIC
+    ax = fig.axes[0]
+    assert "memory L" in ax.get_xlabel() and "m²" in ax.get_ylabel()
+    line = next(ln for ln in ax.get_lines() if ln.get_label() == "test")
+    np.testing.assert_allclose(line.get_ydata(), mem["test"][..., 0].mean(1), err_msg="Fig. 5 test line")
+    band = ax.collections[2].get_paths()[0].vertices[:, 1]  # the test band spans the lowest..highest seed
+    np.testing.assert_allclose([band.min(), band.max()], [mem["test"][..., 0].min(), mem["test"][..., 0].max()])
+    fig = figures.plot_model_comparison(mem, mem | {"test": mem["test"] / 2})
+    vel = {ln.get_label(): ln for ln in fig.axes[1].get_lines()}
+    np.testing.assert_allclose(vel["Model 2, test"].get_ydata(), mem["test"][..., 2].mean(1) / 2)
+    with pytest.raises(ValueError, match="column"):
+        figures.plot_mse_vs_memory(mem, column="speed")
