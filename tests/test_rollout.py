@@ -60,6 +60,35 @@ def test_batch_size_invariance(launches):
     np.testing.assert_allclose(np.asarray(full.min_distance_m), np.asarray(chunked.min_distance_m), atol=1e-6)
 
 
+def test_chunked_path_keeps_per_episode_inputs(launches):
+    """Per-episode release errors and a predictor survive the exit-time reordering of the chunked path."""
+    key = jax.random.key(8)
+    sub = launches.take(slice(0, 300))
+    err = np.zeros((300, 6))
+    err[::3, 0] = 0.05  # every third episode gets a 5 cm release error
+    small = rals_jax.paper(chunk=64)
+    one = rals_jax.simulate(key, sub, rals_jax.paper(), "oracle", release_error=err)
+    chunked = rals_jax.simulate(key, sub, small, "oracle", release_error=err)
+    for name in ("caught", "cause", "catch_step"):
+        np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(chunked, name)), err_msg=name)
+    np.testing.assert_allclose(np.asarray(one.target_error_m), np.asarray(chunked.target_error_m), atol=1e-6)
+    # The error reaches exactly the episodes it was given to: the others equal a run without errors.
+    clean = rals_jax.simulate(key, sub, small, "oracle")
+    hit = np.zeros(300, bool)
+    hit[::3] = True
+    d_err, d_clean = np.asarray(chunked.min_distance_m), np.asarray(clean.min_distance_m)
+    np.testing.assert_allclose(d_err[~hit], d_clean[~hit], atol=1e-6)
+    assert np.mean(np.abs(d_err[hit] - d_clean[hit]) > 1e-4) > 0.2  # 0 for the others
+
+    def crude(obs):  # linear extrapolation of the last two samples to the release, vmappable
+        return jnp.concatenate([obs[-1, :3] + 0.16 * obs[-1, 3:], obs[-1, 3:]])
+
+    one = rals_jax.simulate(key, sub, rals_jax.paper(), "rals", predictor=crude)
+    chunked = rals_jax.simulate(key, sub, small, "rals", predictor=crude)
+    for name in ("caught", "cause", "catch_step", "has_target"):
+        np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(chunked, name)), err_msg=name)
+
+
 def test_same_noise_for_every_method_and_deterministic(launches):
     cfg = rals_jax.paper()
     a = rals_jax.simulate(jax.random.key(3), launches, cfg, "classical")
