@@ -205,6 +205,11 @@ class Trained:
         """L, input samples."""
         return self.config.static.memory
 
+    def missing_snrs(self, snr_db) -> list[float]:
+        """The SNRs (dB) of ``snr_db`` (a sequence) with no model trained at them, to 1e-6 dB."""
+        have = np.asarray(self.snr_db, np.float64)
+        return [float(s) for s in snr_db if not np.isclose(have, float(s), rtol=0.0, atol=1e-6).any()]
+
     def snr_index(self, snr_db: float) -> int:
         """Index of the model trained at ``snr_db`` (dB); ValueError if there is none."""
         hit = np.flatnonzero(np.isclose(self.snr_db, float(snr_db), rtol=0.0, atol=1e-6))

@@ -21,22 +21,14 @@ from rals_jax.bench import _peak_rss_mib
 
 
 def _models(path: str | None, snrs: list[float], log=print):
+    """The RALS models at ``snrs`` (dB): loaded from ``path``, or trained as a sweep would; (models, training s)."""
     from rals_jax import paper
-    from rals_jax.model_io import load_models
-    from rals_jax.sweep import TRAIN_TAG
-    from rals_jax.training import train_models
+    from rals_jax.sweep import models_for
 
-    if path:
-        tr = load_models(path, config=paper())
-        missing = [s for s in snrs if not np.isclose(tr.snr_db, s, atol=1e-6).any()]
-        if missing:
-            raise ValueError(f"{path} has no model at {missing} dB")
-        return tr, 0.0
-    log(f"training Model 2 (H = 5) at {len(snrs)} SNRs ...")
     t = time.perf_counter()
-    tr = train_models(jax.random.fold_in(jax.random.key(0), TRAIN_TAG), paper(), snrs, hidden=5, seeds=1)
+    tr = models_for(snrs, paper(), 0, {"file": path}, log=log)
     jax.block_until_ready(jax.tree.leaves(tr.params))
-    return tr, time.perf_counter() - t
+    return tr, 0.0 if path else time.perf_counter() - t
 
 
 def compile_time(config, n_devices: int | None = None) -> float:

@@ -40,7 +40,7 @@ from rals_jax.anticipation import Trained
 from rals_jax.config import Config, paper
 from rals_jax.grid import Grid, evaluate_grid
 from rals_jax.results import load_results, paired_split, wilson_interval
-from rals_jax.sweep import MODEL_DEFAULTS, Sweep, get_models, paper_grids
+from rals_jax.sweep import models_for, paper_grids
 
 #: The grid slices of the paper's figures, in the order they run.
 SLICES = ("fig11_12", "fig13_14", "fig15")
@@ -140,7 +140,7 @@ def launch_class_shares(config: Config, n_launches: int, seed: int = 0) -> dict:
 def _resolve_models(models, snrs: list[float], cfg: Config, out_dir: str, seed: int, training: Mapping, log):
     """A Trained covering ``snrs`` (dB): the given one, the given file, the cached out_dir/models.msgpack, or new."""
     if isinstance(models, Trained):
-        missing = [s for s in snrs if not np.isclose(np.asarray(models.snr_db), s, atol=1e-6).any()]
+        missing = models.missing_snrs(snrs)
         if missing:
             raise ValueError(f"the models have no net trained at SNR {missing} dB (needed: {snrs})")
         tr = models
@@ -149,17 +149,8 @@ def _resolve_models(models, snrs: list[float], cfg: Config, out_dir: str, seed: 
             raise TypeError(
                 f"models must be None, a model file path or a rals_jax.Trained, got {type(models).__name__}"
             )
-        if models is not None and not os.path.isfile(models):
-            raise ValueError(f"no model file {os.fspath(models)!r}")
-        spec = dict(MODEL_DEFAULTS) | dict(training) | {"file": None if models is None else os.fspath(models)}
-        sweep = Sweep(
-            name="reproduce",
-            description="the models of the paper's figures",
-            grid=Grid(("rals",), tuple(snrs), (135.0,), (S_FIXED,), 1),
-            seed=seed,
-            model=spec,
-        )
-        tr = get_models(sweep, out_dir, log)
+        spec = dict(training) | {"file": None if models is None else os.fspath(models)}
+        tr = models_for(snrs, cfg, seed, spec, out_dir, log)
     if len(np.asarray(tr.hidden)) > 1:
         raise ValueError(f"reproduce uses one hidden width; the models have {np.asarray(tr.hidden).tolist()}")
     return tr

@@ -181,49 +181,59 @@ def model_snrs(sweep: Sweep) -> list[float]:
 
 
 def get_models(sweep: Sweep, out_dir: str | None = None, log=print):
-    """Load or train the models the sweep needs (None when it has no rals cells).
+    """Load or train the models the sweep needs (None when it has no rals cells); see :func:`models_for`."""
+    snrs = model_snrs(sweep)
+    if not snrs:
+        return None
+    return models_for(snrs, sweep.config(), sweep.seed, sweep.model, out_dir, log)
 
-    With ``[model] file`` the file is loaded (it must cover the SNRs).
-    Otherwise ``out_dir/models.msgpack`` is reused if it covers them, else
-    the models are trained (one vmapped call over the SNRs) and saved there.
+
+def models_for(snrs, config: Config, seed: int = 0, model: dict | None = None, out_dir: str | None = None, log=print):
+    """The models at ``snrs`` (dB) as a [model] table describes them: loaded, reused or trained.
+
+    With ``model["file"]`` the file is loaded (it must cover the SNRs and the
+    hidden width). Otherwise ``out_dir/models.msgpack`` is reused if it
+    covers them, else the models are trained (one vmapped call over the
+    SNRs, key ``fold_in(key(seed), TRAIN_TAG)``) and saved there.
+
+    Args:
+      snrs: training SNRs, dB. config: the configuration (L, noise).
+      seed: the sweep seed. model: the [model] table (defaults :data:`MODEL_DEFAULTS`).
+      out_dir: cache folder, or None.
     """
     import jax
 
     from rals_jax.model_io import load_models, save_models
     from rals_jax.training import train_models
 
-    snrs = model_snrs(sweep)
-    if not snrs:
-        return None
-    cfg = sweep.config()
-    m = sweep.model
+    m = dict(MODEL_DEFAULTS) | dict(model or {})
+    snrs = [float(s) for s in snrs]
 
     def covers(tr) -> bool:
-        have = np.asarray(tr.snr_db)
-        return all(np.isclose(have, s, atol=1e-6).any() for s in snrs) and int(m["hidden"]) in tr.hidden.tolist()
+        return not tr.missing_snrs(snrs) and int(m["hidden"]) in tr.hidden.tolist()
 
     if m["file"] is not None:
         if not os.path.isfile(m["file"]):
-            raise ValueError(f"no model file {m['file']!r}")
-        tr = load_models(m["file"], config=cfg)
+            raise ValueError(f"no model file {os.fspath(m['file'])!r}")
+        tr = load_models(m["file"], config=config)
         if not covers(tr):
             raise ValueError(
                 f"{m['file']} has models for SNR {tr.snr_db.tolist()} dB, hidden {tr.hidden.tolist()}; "
-                f"the sweep needs SNR {snrs} dB, hidden {m['hidden']}"
+                f"needed: SNR {snrs} dB, hidden {m['hidden']}"
             )
         log(f"models: loaded {m['file']}")
         return tr
     cache = None if out_dir is None else os.path.join(out_dir, "models.msgpack")
     if cache is not None and os.path.exists(cache):
-        tr = load_models(cache, config=cfg)
+        tr = load_models(cache, config=config)
         if covers(tr) and tr.model == m["kind"]:
             log(f"models: reusing {cache}")
             return tr
     log(f"models: training {m['kind']} (H = {m['hidden']}, {m['seeds']} seed(s)) at {snrs} dB ...")
-    key = jax.random.fold_in(jax.random.key(sweep.seed), TRAIN_TAG)
+    key = jax.random.fold_in(jax.random.key(seed), TRAIN_TAG)
     tr = train_models(
         key,
-        cfg,
+        config,
         snrs,
         hidden=int(m["hidden"]),
         seeds=int(m["seeds"]),
