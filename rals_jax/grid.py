@@ -42,7 +42,6 @@ from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained, make_predictor
 from rals_jax.config import Config, StaticConfig
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
-from rals_jax.noise import noisy_throw
 from rals_jax.rollout import (
     CAUSES,
     METHODS,
@@ -50,6 +49,7 @@ from rals_jax.rollout import (
     CellParams,
     _check_launches,
     _exit_times,
+    release_estimates,
     run_chunks,
 )
 
@@ -185,7 +185,7 @@ def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
             fixed = models.snr_index(model_snr_db)
             rows = [fixed] * len(grid.snr_db)
         else:
-            missing = [s for s in grid.snr_db if not np.isclose(models.snr_db, s, rtol=0, atol=1e-6).any()]
+            missing = models.missing_snrs(grid.snr_db)
             if missing:
                 raise ValueError(
                     f"no model trained at SNR {missing} dB (trained: {np.asarray(models.snr_db).tolist()}); "
@@ -223,14 +223,17 @@ def _cached_predictor(trained):
 
 @functools.partial(jax.jit, static_argnames=("static", "predict"))
 def _rals_table(key, launches: Launches, snrs, rows, params, static: StaticConfig, predict):
-    """(n_snr, n_launch, 6) predicted release states, the net fed that SNR's noisy throw."""
+    """(n_snr, n_launch, 6) predicted release states, the net fed that SNR's noisy throw.
 
-    def one(snr, row, p, v, i):
-        obs = noisy_throw(key, p, v, i, params.replace(snr_db=snr), static)[: static.memory]
-        return predict(obs, row)
+    Each row is what :func:`rals_jax.simulate` computes for method "rals" at
+    that SNR (:func:`rals_jax.rollout.release_estimates`).
+    """
 
-    per_launch = jax.vmap(one, in_axes=(None, None, 0, 0, 0))
-    return jax.vmap(per_launch, in_axes=(0, 0, None, None, None))(snrs, rows, launches.p0, launches.v0, launches.index)
+    def at(snr, row):
+        net = lambda obs: predict(obs, row)  # noqa: E731
+        return release_estimates(key, launches.p0, launches.v0, launches.index, params.replace(snr_db=snr), static, net)
+
+    return jax.vmap(at)(snrs, rows)
 
 
 # --------------------------------------------------------------------------- kernel
@@ -246,7 +249,6 @@ class _Plan:
     seed: int | None  # the int seed it came from, if any
     noise_key_data: np.ndarray  # fold_in(key, NOISE_TAG): the episodes' noise draws
     launches: Launches  # numpy leaves
-    cells: dict
     cell_params: CellParams  # (n_cells,) numpy leaves, SI units
     cell_row: np.ndarray  # (n_cells,) row of ``release`` each cell uses
     release: np.ndarray  # (1 + n_snr, n_launch, 6): row 0 the truth, row 1 + j rals at snr_db[j]
@@ -323,9 +325,7 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
         switch_samples=cells["switch_samples"].astype(np.int32),
         anticipate=cells["method"] != "classical",
     )
-    return _Plan(
-        grid, config, key_data, seed, noise_key_data, host, cells, cell_params, cell_row, release, order, dtype
-    )
+    return _Plan(grid, config, key_data, seed, noise_key_data, host, cell_params, cell_row, release, order, dtype)
 
 
 def _chunk_inputs(plan: _Plan, idx: np.ndarray):
