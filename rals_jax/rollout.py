@@ -436,13 +436,13 @@ class CellParams:
         return params.replace(snr_db=self.snr_db, vmax=self.vmax, switch_samples=self.switch_samples)
 
 
-def uniform_cells(n: int, params: Params, anticipate, dtype) -> CellParams:
-    """The same cell for all n episodes (what :func:`simulate` runs)."""
+def uniform_cells(n: int, params: Params, anticipate, dtype, xp=jnp) -> CellParams:
+    """The same cell for all n episodes (what :func:`simulate` runs); ``xp=np`` builds host arrays."""
     return CellParams(
-        snr_db=jnp.full((n,), params.snr_db, dtype),
-        vmax=jnp.full((n,), params.vmax, dtype),
-        switch_samples=jnp.full((n,), params.switch_samples, jnp.int32),
-        anticipate=jnp.full((n,), anticipate, bool),
+        snr_db=xp.full((n,), params.snr_db, dtype),
+        vmax=xp.full((n,), params.vmax, dtype),
+        switch_samples=xp.full((n,), params.switch_samples, np.int32),
+        anticipate=xp.full((n,), anticipate, bool),
     )
 
 
@@ -696,13 +696,12 @@ def simulate(
     params, static = config.params, config.static
     est = np.asarray(_release_jit(key, launches, release_error, params, static, method, predictor))
     host = jax.tree_util.tree_map(np.asarray, launches)
-    cells = jax.tree_util.tree_map(np.asarray, uniform_cells(n, params, method != "classical", dtype))
     t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, params))
     order = np.argsort(t_exit, kind="stable")
 
     def inputs(idx):
-        part = jax.tree_util.tree_map(lambda a: a[idx], cells)
-        return host.p0[idx], host.v0[idx], host.t_ground[idx], host.index[idx], est[idx], part
+        cells = uniform_cells(idx.size, params, method != "classical", dtype, xp=np)
+        return host.p0[idx], host.v0[idx], host.t_ground[idx], host.index[idx], est[idx], cells
 
     flat = None
     for idx, out in run_chunks(inputs, order, jax.random.key_data(key), params, static):
