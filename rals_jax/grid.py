@@ -519,35 +519,62 @@ def evaluate_grid(
     return ds
 
 
+MANIFEST = "manifest.json"
+
+
+def _manifest_identity(grid: Grid, config: Config, seed: int | None) -> dict:
+    """What a manifest records about the sweep, apart from the outcome fingerprint."""
+    from rals_jax.model_io import config_hash, config_to_dict
+
+    return {"grid": grid.to_dict(), "config_hash": config_hash(config_to_dict(config)), "seed": seed}
+
+
+def _read_manifest(out_dir: str) -> dict | None:
+    path = os.path.join(out_dir, MANIFEST)
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError):
+        raise ValueError(f"{path} is unreadable or corrupt (not JSON); use a new --out directory") from None
+
+
+def check_sweep_dir(out_dir: str | os.PathLike, grid: Grid, config: Config, seed: int | None) -> None:
+    """Refuse, before any work (training included), a directory that holds another sweep's results.
+
+    The full check (the outcome fingerprint, which needs the models) runs when
+    :func:`evaluate_grid` opens the directory.
+    """
+    have = _read_manifest(os.fspath(out_dir))
+    if have is None:
+        return
+    want = _manifest_identity(grid, config, seed)
+    if any(have.get(k) != v for k, v in want.items()):
+        raise ValueError(f"{out_dir} holds another sweep (grid, configuration or seed differ); use a new --out")
+
+
 class _SweepDir:
     """A results directory: manifest.json, chunks/*.npz while running, results.nc at the end."""
 
-    MANIFEST = "manifest.json"
     RESULTS = "results.nc"
 
     def __init__(self, path: str, plan: _Plan):
         self.path, self.plan = path, plan
         self.fingerprint = plan.fingerprint()
-        os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
-        manifest = os.path.join(path, self.MANIFEST)
-        from rals_jax.model_io import config_hash, config_to_dict
-
-        want = {"format": "rals_jax.sweep", "version": 1, "fingerprint": self.fingerprint}
-        want |= {"grid": plan.grid.to_dict(), "n_episodes": plan.grid.n_episodes}
-        want |= {"config_hash": config_hash(config_to_dict(plan.config)), "seed": plan.seed}
-        if os.path.exists(manifest):
-            with open(manifest) as f:
-                try:
-                    have = json.load(f)
-                except json.JSONDecodeError:
-                    raise ValueError(f"{manifest} is corrupt (not JSON)") from None
-            if have.get("fingerprint") != self.fingerprint:
-                raise ValueError(
-                    f"{path} holds another sweep (different grid, configuration, key, launches or models); "
-                    "use a new --out directory or delete it"
-                )
-        else:
+        have = _read_manifest(path)
+        if have is None:
+            want = {"format": "rals_jax.sweep", "version": 1, "fingerprint": self.fingerprint}
+            want |= {"n_episodes": plan.grid.n_episodes} | _manifest_identity(plan.grid, plan.config, plan.seed)
+            os.makedirs(path, exist_ok=True)
+            manifest = os.path.join(path, MANIFEST)
             atomic_write(manifest, lambda tmp: _write_text(tmp, json.dumps(want, indent=1)), ".json")
+        elif have.get("fingerprint") != self.fingerprint:
+            raise ValueError(
+                f"{path} holds another sweep (different grid, configuration, key, launches or models); "
+                "use a new --out directory or delete it"
+            )
+        os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
         self._next = 1 + max((self._number(p) for p in self._chunk_files()), default=-1)
 
     def _chunk_files(self) -> list[str]:
@@ -602,4 +629,4 @@ def _write_text(path: str, text: str) -> None:
         f.write(text)
 
 
-__all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "evaluate_grid"]
+__all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "check_sweep_dir", "evaluate_grid"]

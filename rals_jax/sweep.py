@@ -40,7 +40,7 @@ import numpy as np
 
 from rals_jax._io import atomic_write
 from rals_jax.config import Config, paper
-from rals_jax.grid import GRID_AXES, Grid
+from rals_jax.grid import GRID_AXES, Grid, check_sweep_dir
 
 #: Keys of the [model] table, with defaults.
 MODEL_DEFAULTS = {
@@ -249,25 +249,7 @@ def models_for(snrs, config: Config, seed: int = 0, model: dict | None = None, o
 
 def check_out_dir(sweep: Sweep, out_dir: str) -> None:
     """Refuse, before any training, a directory that holds another sweep's results."""
-    import json
-
-    from rals_jax.model_io import config_hash, config_to_dict
-
-    manifest = os.path.join(out_dir, "manifest.json")
-    if not os.path.exists(manifest):
-        return
-    try:
-        with open(manifest) as f:
-            have = json.load(f)
-    except (OSError, json.JSONDecodeError):
-        raise ValueError(f"{manifest} is unreadable; use a new --out directory") from None
-    same = (
-        have.get("grid") == sweep.grid.to_dict()
-        and have.get("config_hash") == config_hash(config_to_dict(sweep.config()))
-        and have.get("seed") == sweep.seed
-    )
-    if not same:
-        raise ValueError(f"{out_dir} holds another sweep (grid, configuration or seed differ); use a new --out")
+    check_sweep_dir(out_dir, sweep.grid, sweep.config(), sweep.seed)
 
 
 def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw):
