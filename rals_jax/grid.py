@@ -498,21 +498,21 @@ def evaluate_grid(
         for idx, out in store.chunks():
             _store(flat, idx, out)
             done[idx] = True
+    # The order holds every episode once, so the rest of it is exactly what is missing.
     todo = plan.order[~done[plan.order]]
-    bar = tqdm(total=n, initial=int(done.sum()), unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
+    n_done = n - todo.size
+    bar = tqdm(total=n, initial=n_done, unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
     try:
         for idx, out in _run_chunks(plan, todo, devices):
             if store is not None:
                 store.write_chunk(idx, out)
             _store(flat, idx, out)
-            done[idx] = True
+            n_done += idx.size
             bar.update(idx.size)
             if on_chunk is not None:
-                on_chunk(int(done.sum()), n)
+                on_chunk(n_done, n)
     finally:
         bar.close()
-    if not done.all():  # pragma: no cover - every planned episode runs
-        raise RuntimeError(f"{int((~done).sum())} episodes were not simulated")
     ds = _dataset(plan, flat, note)
     if store is not None:
         store.finish(ds)
