@@ -30,6 +30,7 @@ from rals_jax.config import (
 )
 from rals_jax.control import control_step, joint_velocity
 from rals_jax.datasets import features, make_dataset, make_splits, split_dataset
+from rals_jax.devices import available_cores, use_all_cores
 from rals_jax.estimation import fit_parabola
 from rals_jax.grid import GRID_AXES, Grid, evaluate_grid
 from rals_jax.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
@@ -114,5 +115,7 @@ __all__ = [
     "trace_episodes",
     "train_models",
     "unit_noise",
+    "use_all_cores",
+    "available_cores",
     "wilson_interval",
 ]
