@@ -764,7 +764,7 @@ def reproduce(
       oracle: also run the oracle on the Fig. 15 slice (a dashed line in Fig. 15a).
       progress: show progress bars.
       model_studies: run the model studies of Figs. 5-10
-        (:func:`run_model_studies`; about 10 min at the paper's sizes on a
+        (:func:`run_model_studies`; about 4 min at the paper's sizes on a
         2-core CPU, reused from ``model_studies.json`` on a rerun). False skips
         them; a ``model_studies.json`` already in ``out_dir`` is still drawn
         and summarised (as :func:`summary_from_dir` does).
@@ -780,6 +780,8 @@ def reproduce(
 
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
+    if small:
+        log(SMALL_BANNER.strip().replace("> ", "").replace("**", ""))
     if int(launches) != launches or launches < 1:
         raise ValueError(f"launches must be a positive integer, got {launches!r}")
     base = small_grids(int(launches)) if small else paper_grids(int(launches))
@@ -861,7 +863,7 @@ def reproduce(
         png |= draw_model_studies(ms, out_dir)
     log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
 
-    text = summarize_claims(results, fig4, cfg, ms)
+    text = size_banner(results) + summarize_claims(results, fig4, cfg, ms)
     summary = os.path.join(out_dir, "summary.md")
     atomic_write(summary, lambda tmp: _write(tmp, text), ".md")
     log(f"wrote {summary}")
@@ -887,7 +889,32 @@ def summary_from_dir(out_dir: str | os.PathLike) -> str:
     if os.path.exists(p4):
         with open(p4) as f:
             fig4 = json.load(f)
-    return summarize_claims(results, fig4, paper(), _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON)))
+    return size_banner(results) + summarize_claims(
+        results, fig4, paper(), _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
+    )
+
+
+#: Put above a summary whose grids are smaller than the paper's (``--small``, CI).
+SMALL_BANNER = (
+    "> **Reduced-size run (`--small` / CI): the verdicts below are not meaningful.** The grids have fewer "
+    "launches or cells than the paper's and the models were trained for a few iterations on a few episodes, "
+    'so rates, gains and model-study verdicts (e.g. "over-fitting") reflect the tiny sizes, not the method. '
+    "Run `rals-jax reproduce --out DIR` without `--small` for the paper-size comparison.\n\n"
+)
+
+
+def size_banner(results: Mapping) -> str:
+    """:data:`SMALL_BANNER` when any slice of ``results`` is smaller than the paper's grids, else ""."""
+    full = paper_grids(1000)
+    for name in SLICES:
+        ds = results.get(name)
+        g = full[name]
+        if ds is None:
+            return SMALL_BANNER
+        axes = {"snr_db": g.snr_db, "vmax_deg_s": g.vmax_deg_s, "switch_samples": g.switch_samples}
+        if ds.sizes.get("launch", 0) < g.n_launches or any(ds.sizes.get(a, 0) < len(v) for a, v in axes.items()):
+            return SMALL_BANNER
+    return ""
 
 
 def _write(path: str, text: str) -> None:
@@ -905,15 +932,19 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--launches", type=int, default=1000, help="launches per grid cell (default 1000, the paper's)")
     p.add_argument("--models", default=None, help="model file covering SNR 30..60 dB (default: train, cache in --out)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the launches, noise and training")
-    p.add_argument("--small", action="store_true", help="reduced axes and tiny training (seconds; CI size)")
+    p.add_argument(
+        "--small",
+        action="store_true",
+        help="reduced axes and tiny training, CI size (about 1.5 min on 2 cores; its verdicts are not meaningful)",
+    )
     p.add_argument("--max-iter", type=int, default=None, help="training iteration cap (default 5000; small 30)")
     p.add_argument("--progress", action="store_true", help="progress bars")
     p.add_argument(
         "--no-model-studies",
         dest="model_studies",
         action="store_false",
-        help="skip the model studies of Figs. 5-10 (about 10 min at full size; an existing model_studies.json is "
-        "still drawn)",
+        help="skip the model studies of Figs. 5-10 (about 4 min at full size on 2 cores; an existing "
+        "model_studies.json is still drawn)",
     )
     p.set_defaults(func=run_reproduce)
     return p
