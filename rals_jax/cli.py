@@ -103,19 +103,16 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _use_every_core() -> None:
-    """One XLA host device per core, so independent chunks run concurrently.
+    """One XLA host device per core (:func:`rals_jax.use_all_cores`), so independent chunks run concurrently.
 
-    XLA's CPU backend parallelises one small fusion poorly across cores;
-    separate devices running separate chunks use them all. Only the command
-    line does this (before JAX starts its backend): a library must not change
-    global configuration on import. An explicit XLA_FLAGS setting wins.
+    Called in-process after JAX has started (tests, notebooks), the command
+    keeps the devices it finds: the count is fixed once the backend runs,
+    and outcomes do not depend on it. An explicit XLA_FLAGS setting wins.
     """
-    import os
+    from rals_jax.devices import backend_started, use_all_cores
 
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(cores, 1)}".strip()
+    if not backend_started():
+        use_all_cores()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["available_cores", "use_all_cores"]
+__all__ = ["available_cores", "backend_started", "use_all_cores"]
 
 
 def available_cores() -> int:
@@ -22,7 +22,8 @@ def available_cores() -> int:
     return max(os.cpu_count() or 1, 1)
 
 
-def _backends_initialized() -> bool:
+def backend_started() -> bool:
+    """Whether JAX has started its backends (after which the CPU device count is fixed)."""
     # jax keeps this in a private module; the public alternative (calling
     # jax.devices()) would initialise the backend, which is what we test for.
     try:
@@ -60,7 +61,7 @@ def use_all_cores(n: int | None = None) -> int:
         raise TypeError(f"n must be an integer number of CPU devices, got {n!r}")
     if n < 1:
         raise ValueError(f"n must be >= 1 CPU device, got {n}")
-    if _backends_initialized():
+    if backend_started():
         have = len(jax.devices("cpu"))
         if have == n:
             return n
