@@ -1,4 +1,4 @@
-"""The anticipation model of RALS (SPEC §6, paper §4.2): architecture, scaler, predictor.
+"""The anticipation model of RALS (docs/model.md §6, paper §4.2): architecture, scaler, predictor.
 
 From the first L noisy phase-A samples (L, 6) the model predicts the release
 state (6,) = position (m), velocity (m/s). Two variants:

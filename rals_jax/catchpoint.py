@@ -1,4 +1,4 @@
-"""Catch-point selection (SPEC §8).
+"""Catch-point selection (docs/model.md §8).
 
 Candidates are the estimated ball positions at the future control instants
 ``m dt``, ``m`` in ``[max(k + 1, 1), k + lookahead]``, that are reachable; the

@@ -95,7 +95,7 @@ class StaticConfig:
 
 @struct.dataclass
 class RobotParams:
-    """The 3-DOF RRR arm (SPEC §2). Leaves are traced.
+    """The 3-DOF RRR arm (docs/model.md §2). Leaves are traced.
 
     Attributes:
       base: (3,) base position in the world frame, m.
@@ -122,7 +122,7 @@ class RobotParams:
 
 @struct.dataclass
 class LaunchBox:
-    """The launch distribution and validity limits (SPEC §3). Leaves are traced.
+    """The launch distribution and validity limits (docs/model.md §3). Leaves are traced.
 
     Attributes:
       release_lo, release_hi: (3,) box of release points, m.
@@ -207,7 +207,7 @@ def make_robot(
     """Validated robot parameters; angles in degrees here, stored in rad.
 
     The fast reachability test needs q1, q2 limits no wider than 360 deg and
-    an elbow range inside [0, 180] deg (the q3 > 0 branch of SPEC §2).
+    an elbow range inside [0, 180] deg (the q3 > 0 branch of docs/model.md §2).
     """
     base = _arr(base, (3,), "base")
     links = _arr(links, (3,), "links")
@@ -232,7 +232,7 @@ def make_robot(
 
 
 def paper_robot() -> RobotParams:
-    """The paper's arm (SPEC §2)."""
+    """The paper's arm (docs/model.md §2)."""
     return make_robot()
 
 
@@ -247,7 +247,7 @@ def make_launch_box(
     tof_min: float = 0.4,
     tof_max: float = 1.2,
 ) -> LaunchBox:
-    """Validated launch box (SPEC §3), m and s."""
+    """Validated launch box (docs/model.md §3), m and s."""
     rl, rh = _arr(release_lo, (3,), "release_lo"), _arr(release_hi, (3,), "release_hi")
     ll, lh = _arr(landing_lo, (2,), "landing_lo"), _arr(landing_hi, (2,), "landing_hi")
     _check(bool(np.all(rl <= rh)), f"release box inverted: {rl} > {rh}")

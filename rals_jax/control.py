@@ -1,4 +1,4 @@
-"""The saturated Jacobian controller (SPEC §8).
+"""The saturated Jacobian controller (docs/model.md §8).
 
 Written in scalar components (see :func:`rals_jax.kinematics.reach_c` for
 why); :func:`joint_velocity` and :func:`control_step` are the array-level

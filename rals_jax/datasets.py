@@ -1,4 +1,4 @@
-"""Training data of the anticipation model (SPEC §6, paper §4.2).
+"""Training data of the anticipation model (docs/model.md §6, paper §4.2).
 
 An example is one valid launch of the *training* stream (disjoint from the
 evaluation launches): the input is the first L noisy phase-A samples, laid

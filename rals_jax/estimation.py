@@ -1,4 +1,4 @@
-"""Estimating the flight from noisy samples (SPEC §7).
+"""Estimating the flight from noisy samples (docs/model.md §7).
 
 Least squares on every flight sample seen so far, model
 ``p(t) = p0 + v0 t - g t^2/2 z`` with known gravity: separable per axis, two

@@ -1,4 +1,4 @@
-"""The grid engine (SPEC §10): method x SNR x vmax x S x launch in one batched call.
+"""The grid engine (docs/model.md §10): method x SNR x vmax x S x launch in one batched call.
 
 Every episode of a grid is one (cell, launch) pair. All episodes run through
 one compiled program (:func:`rals_jax.rollout.simulate_core`): the swept

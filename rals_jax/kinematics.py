@@ -1,4 +1,4 @@
-"""Kinematics of the upside-down RRR arm (SPEC §2).
+"""Kinematics of the upside-down RRR arm (docs/model.md §2).
 
 q1 turns about the vertical axis; in the arm's plane the radial reach is
 ``r = l2 sin q2 + l3 sin(q2 + q3)`` and the drop below the shoulder is

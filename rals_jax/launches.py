@@ -1,4 +1,4 @@
-"""Launches: the ballistic release states and their validity (SPEC §3)."""
+"""Launches: the ballistic release states and their validity (docs/model.md §3)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ class Launches:
     Attributes:
       p0: (n, 3) release position, m.
       v0: (n, 3) release velocity, m/s.
-      tof: (n,) time of flight to the catch point (SPEC §3), s.
+      tof: (n,) time of flight to the catch point (docs/model.md §3), s.
       t_ground: (n,) time the ball reaches z = 0, s.
       index: (n,) int32 stable launch index; per-episode randomness is
         derived from it, never from the batch position.

@@ -1,4 +1,4 @@
-"""Observation noise (SPEC §5): measured-power SNR, common random numbers.
+"""Observation noise (docs/model.md §5): measured-power SNR, common random numbers.
 
 The camera sees, at 100 Hz, the hand position and velocity before release
 (phase A) and the ball position after (phase B). Default noise is additive

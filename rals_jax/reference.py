@@ -1,7 +1,7 @@
 """Slow, obvious, plain-numpy reference implementation of the rals_jax system.
 
 This module is an *independent* cross-check of the jitted JAX rollout. It is
-written from ``shared/SPEC.md`` and ``docs/algorithm.md`` only, for clarity and
+written from ``docs/model.md`` and ``docs/algorithm.md`` only, for clarity and
 not for speed: one episode at a time, explicit Python loops, float64 numpy.
 It never imports jax.
 
@@ -224,7 +224,7 @@ def reachable(p, robot=None):
 
 
 # ---------------------------------------------------------------------------
-# Launches (SPEC section 3)
+# Launches (docs/model.md §3)
 # ---------------------------------------------------------------------------
 
 
@@ -290,7 +290,7 @@ def classify_launch(p0, v0, robot=None, dt_check=1e-3):
 
 
 # ---------------------------------------------------------------------------
-# Throw synthesis (SPEC section 4)
+# Throw synthesis (docs/model.md §4)
 # ---------------------------------------------------------------------------
 
 
@@ -344,7 +344,7 @@ def synthesize_throw(p0, v0):
 
 
 # ---------------------------------------------------------------------------
-# Noise (SPEC section 5)
+# Noise (docs/model.md §5)
 # ---------------------------------------------------------------------------
 
 
@@ -378,7 +378,7 @@ def noise_sigmas(p0, v0, snr_db):
 
 
 # ---------------------------------------------------------------------------
-# Estimation (SPEC section 7)
+# Estimation (docs/model.md §7)
 # ---------------------------------------------------------------------------
 
 
@@ -408,7 +408,7 @@ def fit_parabola(times, positions):
 
 
 # ---------------------------------------------------------------------------
-# Catch point and control (SPEC section 8)
+# Catch point and control (docs/model.md §8)
 # ---------------------------------------------------------------------------
 
 
@@ -623,7 +623,7 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_
     start_time = -1.0
     started = False  # start times can be negative (rals), so keep a flag
 
-    # SPEC section 8: the episode also ends "when the ball can no longer reach
+    # docs/model.md §8: the episode also ends "when the ball can no longer reach
     # the workspace" (docs/algorithm.md, "Episode end").
     t_out = exit_time(p0, v0, robot)
     for k in range(L - T, H):

@@ -1,10 +1,10 @@
 """``rals-jax reproduce``: every result figure of the paper and a table of its claims against ours.
 
 One call trains (or loads) Model 2 at the SNRs the figures need, evaluates
-the paper's three grid slices (SPEC §10: Figs. 11/12, 13/14, 15) resumably,
+the paper's three grid slices (docs/model.md §10: Figs. 11/12, 13/14, 15) resumably,
 classifies the Fig. 4 launches, runs the model studies of Figs. 5-10
 (:mod:`rals_jax.studies`), draws every figure and writes ``summary.md``: for
-each headline claim of SPEC §10 and of the model studies the paper's value
+each headline claim of docs/model.md §10 and of the model studies the paper's value
 next to ours (95 % Wilson intervals, or the spread over training seeds),
 computed from the saved data, and a plain statement where we disagree and
 why.
@@ -229,7 +229,7 @@ def summarize_claims(
         "score intervals in brackets; gains are RALS minus classical in points with a paired 95 % interval "
         "(launch by launch). All numbers below are computed from the result files next to this one.",
         "",
-        "## Headline claims (SPEC §10)",
+        "## Headline claims (docs/model.md §10)",
         "",
         "| claim | paper | ours | agrees? |",
         "|---|---|---|---|",
@@ -339,7 +339,8 @@ def summarize_claims(
                 + early
                 + " In this geometry an arm that starts moving only after S = 20 flight samples "
                 f"({S_FIXED * dt:.2f} s after release) at 135 deg/s can reach a point of the true ball path in "
-                "time for only about 60 % of the valid launches (SPEC §10): that is a ceiling for *any* policy "
+                "time for only about 60 % of the valid launches (docs/model.md §10): that is a ceiling for "
+                "*any* policy "
                 "that starts then, so the paper's ≈ 80 % cannot be reproduced under its own stated setup; its "
                 f"numbers fit an arm that starts near the release instant. Starting {lead_s:.2f} s *before* "
                 "release, as RALS does, lifts that ceiling to about 90 %, in line with the paper's RALS figures."

@@ -1,4 +1,4 @@
-"""The closed-loop catching episode, written once and vmapped (SPEC §8-§9).
+"""The closed-loop catching episode, written once and vmapped (docs/model.md §8-§9).
 
 One episode is a fixed-length ``lax.scan`` over control instants
 ``k = L - T, ..., H - 1`` (t = k dt) with a done-mask after the catch; see

@@ -279,7 +279,7 @@ def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw
 
 
 def paper_grids(n_launches: int = 1000) -> dict[str, Grid]:
-    """The paper's figure slices (SPEC §10) and their Cartesian product, as grids.
+    """The paper's figure slices (docs/model.md §10) and their Cartesian product, as grids.
 
     The files in ``sweeps/`` define the same grids (a test checks it).
     """

@@ -1,4 +1,4 @@
-"""Throw synthesis: the thrower's hand path before release (SPEC §4).
+"""Throw synthesis: the thrower's hand path before release (docs/model.md §4).
 
 We have no VICON recording, so the package ships a *demonstration template*
 as data (:data:`TEMPLATE`): an underarm pendulum swing of the hand about a

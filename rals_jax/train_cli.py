@@ -31,7 +31,7 @@ from rals_jax.training import OPTIMIZERS, check_train_args, train_models
 
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``train`` sub-command to an argparse ``subparsers`` object."""
-    p = subparsers.add_parser("train", help="train the anticipation model(s) (SPEC §6)")
+    p = subparsers.add_parser("train", help="train the anticipation model(s) (docs/model.md §6)")
     p.add_argument("--snr", type=float, action="append", help="training SNR in dB (repeatable; default 40)")
     p.add_argument("--hidden", type=int, action="append", help="hidden units H (repeatable; default 5)")
     p.add_argument("--memory", type=int, default=20, help="input memory L, samples (default 20)")

@@ -1,4 +1,4 @@
-"""Training of the anticipation model (SPEC §6): one pure jitted function for a whole grid.
+"""Training of the anticipation model (docs/model.md §6): one pure jitted function for a whole grid.
 
 A *training* fits one net (one head of Model 1 or 2) full-batch on the
 scaled training split with an optax optimiser — L-BFGS with its zoom

@@ -1,4 +1,4 @@
-"""Outcomes do not depend on the device count (SPEC §10): chunks spread over 2 host devices."""
+"""Outcomes do not depend on the device count (docs/model.md §10): chunks spread over 2 host devices."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""Launch sampling and validity (SPEC §3) against a dense independent check."""
+"""Launch sampling and validity (docs/model.md §3) against a dense independent check."""
 
 import jax
 import jax.numpy as jnp
@@ -54,7 +54,7 @@ def test_classification_matches_dense_reference(draws):
 
 
 def test_fig4_shares_match_paper_caption():
-    """SPEC §3: this order and this time of flight reproduce the paper's Fig. 4."""
+    """docs/model.md §3: this order and this time of flight reproduce the paper's Fig. 4."""
     p0, v0 = _fig4_draws(20_000, seed=4)
     codes = np.asarray(rals_jax.classify_launches(p0, v0, CFG))
     share = np.bincount(codes, minlength=5) / len(codes)
@@ -94,8 +94,8 @@ def test_sampler_gives_valid_deterministic_launches():
 def test_acceptance_rate_of_the_sampler():
     p0, v0 = _box_draws(20_000, seed=5)
     rate = float(np.mean(np.asarray(rals_jax.classify_launches(p0, v0, CFG)) == VALID))
-    print(f"acceptance rate of the SPEC §3 sampler: {rate:.4f} (about 1 valid in {1 / rate:.2f} draws)")
-    assert 0.25 < rate < 0.45, "SPEC §3: about 3 draws give one valid launch"
+    print(f"acceptance rate of the docs/model.md §3 sampler: {rate:.4f} (about 1 valid in {1 / rate:.2f} draws)")
+    assert 0.25 < rate < 0.45, "docs/model.md §3: about 3 draws give one valid launch"
 
 
 def test_bad_input_is_rejected():

@@ -38,7 +38,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N_TINY = 20  # launches per cell of the tiny run
 TINY_SECONDS = 120  # guard: the tiny run takes about 30-40 s on 2 cores (the model studies about 10 s of it)
 
-# The paper's figure axes (SPEC §10), written out independently of paper_grids().
+# The paper's figure axes (docs/model.md §10), written out independently of paper_grids().
 S_ALL = list(range(1, 41))
 SNR_ALL = [30.0 + 2.0 * i for i in range(16)]
 VMAX_ALL = [45.0 + 22.5 * i for i in range(9)]

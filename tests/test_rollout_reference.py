@@ -1,7 +1,7 @@
 """The jitted JAX rollout against the slow numpy reference, episode by episode.
 
 Same launches, same unit noise draws, same release estimates; the reference
-(rals_jax/reference.py) was written from SPEC.md and docs/algorithm.md alone,
+(rals_jax/reference.py) was written from docs/model.md and docs/algorithm.md alone,
 in float64 with dense-grid distance searches, so agreement is a real check.
 """
 
