@@ -339,11 +339,12 @@ def summarize_claims(
                 + early
                 + " In this geometry an arm that starts moving only after S = 20 flight samples "
                 f"({S_FIXED * dt:.2f} s after release) at 135 deg/s can reach a point of the true ball path in "
-                "time for only about 60 % of the valid launches (docs/model.md §10): that is a ceiling for "
-                "*any* policy "
-                "that starts then, so the paper's ≈ 80 % cannot be reproduced under its own stated setup; its "
+                "time for only 55-70 % of the valid launches, by a one-off estimate of the ceiling for *any* "
+                "policy that starts then (docs/model.md §10 says how it was computed; the package does not "
+                "compute it yet), so the paper's ≈ 80 % cannot be reproduced under its own stated setup; its "
                 f"numbers fit an arm that starts near the release instant. Starting {lead_s:.2f} s *before* "
-                "release, as RALS does, lifts that ceiling to about 90 %, in line with the paper's RALS figures."
+                "release, as RALS does, lifts that estimated ceiling to 86-98 %, in line with the paper's RALS "
+                "figures."
                 + orc
                 + " We did not bend the physics toward the paper."
             )
