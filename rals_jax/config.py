@@ -8,12 +8,21 @@ choices) is pytree aux-data: changing it compiles a new program.
 
 All values are SI (m, s, rad) inside; degrees appear only in :func:`paper`'s
 keyword arguments (``vmax_deg_s``, ``*_deg``), as in the paper.
+
+Every value is checked where it enters (:class:`StaticConfig`,
+:func:`make_params`, :func:`make_robot`, :func:`make_launch_box`,
+:meth:`Config.replace_params`): a wrong type raises :class:`ConfigTypeError`
+(a ``TypeError``), a value outside its range a ``ValueError``, both naming
+the field, the value and the accepted range (the table in :func:`paper`).
+Nothing is clamped.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -22,6 +31,115 @@ from flax import struct
 NOISE_KINDS = ("gaussian", "uniform")
 NOISE_MODES = ("snr", "absolute")
 SEARCH_KINDS = ("fast", "full")
+
+# Upper bounds of the static sizes. Each sets a shape or a loop length, so a
+# value far beyond any use hangs XLA or asks it for terabytes; every bound is
+# many times the paper's value.
+#: dt range, s: a 10 kHz camera .. 1 Hz (coarser leaves one sample of a 1.5 s flight).
+DT_RANGE = (1e-4, 1.0)
+#: T: 10 s of throw at 10 ms (paper 36); the release estimates hold (n, T, 6) throws.
+MAX_THROW_SAMPLES = 1000
+#: H: 100 s of flight at 10 ms (paper 150 covers the 1.5 s flights); the scan length.
+MAX_HORIZON_STEPS = 10_000
+#: Launch-validity time points: 8 us apart over the 0.52 s reach window (paper 512, about 1 ms).
+MAX_REACH_GRID = 65_536
+#: Candidates per episode and instant of the fast search (paper 16 and 5).
+MAX_COARSE, MAX_FINE = 256, 255
+#: Rejection attempts per launch and round (paper 8; about 3 draws give a valid launch).
+MAX_ATTEMPTS = 1024
+#: Episodes per device and chunk (paper 4096).
+MAX_CHUNK = 2**20
+#: A sampling round holds (>= 64 launches) x attempts x reach_grid time points at
+#: once (about 9 bytes each, measured): 2**18 per launch (64 x the paper's
+#: 8 x 512) keeps a round near 150 MB.
+MAX_ATTEMPTS_X_REACH_GRID = 2**18
+#: A chunk holds its flight noise (chunk, H, 3), and with search "full"
+#: (chunk, lookahead) candidates per instant: 2**25 (55 x the paper's
+#: 4096 x 150) keeps them near 1 GB in float64.
+MAX_CHUNK_X_HORIZON = 2**25
+#: Accepted ranges of the traced scalars, in :func:`paper`'s units:
+#: name: (unit, low, high, low end excluded). The bounds are physical, far
+#: outside any meaningful value, and keep every derived quantity finite.
+TRACED_RANGES = {
+    # Noise 1e5 x the signal rms .. 1e-15 of it (float64 resolution).
+    "snr_db": ("dB", -100.0, 300.0, False),
+    # Up to 100 turns per second.
+    "vmax_deg_s": ("deg/s", 0.0, 36_000.0, True),
+    # The scene is a few metres and release speeds about 6 m/s.
+    "noise_pos_m": ("m", 0.0, 10.0, False),
+    "noise_vel_m_s": ("m/s", 0.0, 100.0, False),
+    # Above 1 m (the paper's arm reaches 0.6 m) a "catch" means nothing.
+    "catch_radius_m": ("m", 0.0, 1.0, True),
+    "hold_tol_m": ("m", 0.0, 1.0, True),
+    # Up to 10 earth gravities.
+    "g": ("m/s^2", 0.0, 100.0, True),
+}
+
+
+class ConfigTypeError(TypeError, ValueError):
+    """A configuration value of the wrong type (text, None, a bool for a number, 20.5 for a size).
+
+    A ``TypeError``; also a ``ValueError``, so ``except ValueError`` still
+    catches every refused configuration.
+    """
+
+
+def _interval(lo: float, hi: float, lo_open: bool = False, unit: str = "") -> str:
+    def fmt(x: float) -> str:
+        return str(x) if isinstance(x, int) else f"{x:g}"
+
+    right = f"{fmt(hi)}]" if math.isfinite(hi) else "inf)"
+    return f"{'(' if lo_open else '['}{fmt(lo)}, {right}" + (f" {unit}" if unit else "")
+
+
+def _real(name: str, v: Any, lo: float, hi: float, lo_open: bool = False, unit: str = "") -> float:
+    """``v`` as a float, refused unless a real number (not bool) within [lo, hi] (or (lo, hi])."""
+    rng = _interval(lo, hi, lo_open, unit)
+    ok_type = not isinstance(v, (bool, np.bool_, str, bytes)) and v is not None
+    a = np.asarray(v) if ok_type else None
+    if a is None or a.shape != () or a.dtype.kind not in "iuf":
+        raise ConfigTypeError(f"{name} must be a number in {rng}, got {type(v).__name__} {v!r}")
+    x = float(a)
+    if not (math.isfinite(x) and (lo < x if lo_open else lo <= x) and x <= hi):
+        raise ValueError(f"{name} must be a finite number in {rng}, got {v!r}")
+    return x
+
+
+def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "") -> int:
+    """``v`` as an int, refused unless an integer (not bool, not 20.0) within [lo, hi]."""
+    rng = _interval(lo, hi, False, unit)
+    try:
+        if isinstance(v, (bool, np.bool_)):
+            raise TypeError
+        i = operator.index(v)
+    except TypeError:
+        raise ConfigTypeError(f"{name} must be an integer in {rng}, got {type(v).__name__} {v!r}") from None
+    if not lo <= i <= hi:
+        raise ValueError(f"{name} must be an integer in {rng}, got {v!r}")
+    return int(i)
+
+
+def _choice(name: str, v: Any, choices: tuple[str, ...]) -> str:
+    if not isinstance(v, str):
+        raise ConfigTypeError(f"{name} must be one of {choices} (text), got {type(v).__name__} {v!r}")
+    if v not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {v!r}")
+    return v
+
+
+def check_value(name: str, value: Any) -> float:
+    """Check one traced scalar of :data:`TRACED_RANGES` (paper units, e.g. a grid's ``snr_db``); returns it as float."""
+    unit, lo, hi, lo_open = TRACED_RANGES[name]
+    return _real(name, value, lo, hi, lo_open, unit)
+
+
+#: Seeds are reduced to 32 bits by ``jax.random.key``: 2**32 would equal seed 0.
+SEED_RANGE = (0, 2**32 - 1)
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """An int seed in [0, 2**32) as int; bool, float and wider seeds are refused (they would wrap)."""
+    return _integer(name, seed, *SEED_RANGE)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +166,8 @@ class StaticConfig:
       chunk: episodes simulated together; larger batches are sorted by the
         time their ball leaves reach and run chunk by chunk (bounded memory,
         early stop per chunk). Outcomes do not depend on it.
+
+    Accepted types and ranges: the table in :func:`paper`.
     """
 
     dt: float = 0.01
@@ -65,22 +185,36 @@ class StaticConfig:
     chunk: int = 4096
 
     def __post_init__(self) -> None:
-        _check(self.dt > 0 and math.isfinite(self.dt), f"dt must be > 0 s, got {self.dt}")
-        _check(self.throw_samples >= 2, f"throw_samples must be >= 2, got {self.throw_samples}")
-        _check(
-            1 <= self.memory < self.throw_samples,
-            f"memory L must satisfy 1 <= L < T = {self.throw_samples}, got {self.memory}",
+        # Values are stored as Python int/float/str: the static configuration is
+        # hashed (a jit static argument) and written to JSON.
+        set_ = functools.partial(object.__setattr__, self)
+        set_("dt", _real("dt", self.dt, *DT_RANGE, unit="s"))
+        set_("throw_samples", _integer("throw_samples", self.throw_samples, 2, MAX_THROW_SAMPLES, "samples"))
+        set_("memory", _integer("memory", self.memory, 1, self.throw_samples - 1, "samples (1 <= L < T)"))
+        set_("horizon_steps", _integer("horizon_steps", self.horizon_steps, 2, MAX_HORIZON_STEPS, "samples"))
+        set_(
+            "lookahead_steps",
+            _integer("lookahead_steps", self.lookahead_steps, 1, self.horizon_steps, "instants (<= horizon_steps)"),
         )
-        _check(self.horizon_steps >= 2, f"horizon_steps must be >= 2, got {self.horizon_steps}")
-        _check(self.lookahead_steps >= 1, f"lookahead_steps must be >= 1, got {self.lookahead_steps}")
-        _check(self.reach_grid >= 16, f"reach_grid must be >= 16, got {self.reach_grid}")
-        _check(self.noise in NOISE_KINDS, f"noise must be one of {NOISE_KINDS}, got {self.noise!r}")
-        _check(self.noise_mode in NOISE_MODES, f"noise_mode must be one of {NOISE_MODES}, got {self.noise_mode!r}")
-        _check(self.search in SEARCH_KINDS, f"search must be one of {SEARCH_KINDS}, got {self.search!r}")
-        _check(self.coarse >= 2, f"coarse must be >= 2, got {self.coarse}")
-        _check(self.fine >= 1 and self.fine % 2 == 1, f"fine must be odd and >= 1, got {self.fine}")
-        _check(self.attempts >= 1, f"attempts must be >= 1, got {self.attempts}")
-        _check(self.chunk >= 1, f"chunk must be >= 1, got {self.chunk}")
+        set_("reach_grid", _integer("reach_grid", self.reach_grid, 16, MAX_REACH_GRID, "time points"))
+        set_("noise", _choice("noise", self.noise, NOISE_KINDS))
+        set_("noise_mode", _choice("noise_mode", self.noise_mode, NOISE_MODES))
+        set_("search", _choice("search", self.search, SEARCH_KINDS))
+        set_("coarse", _integer("coarse", self.coarse, 2, MAX_COARSE, "candidates"))
+        set_("fine", _integer("fine", self.fine, 1, MAX_FINE, "candidates, odd"))
+        _check(self.fine % 2 == 1, f"fine must be odd, in [1, {MAX_FINE}], got {self.fine}")
+        set_("attempts", _integer("attempts", self.attempts, 1, MAX_ATTEMPTS, "attempts"))
+        set_("chunk", _integer("chunk", self.chunk, 1, MAX_CHUNK, "episodes"))
+        _check(
+            self.attempts * self.reach_grid <= MAX_ATTEMPTS_X_REACH_GRID,
+            f"attempts x reach_grid must be <= {MAX_ATTEMPTS_X_REACH_GRID} (the sampler's memory), "
+            f"got {self.attempts} x {self.reach_grid} = {self.attempts * self.reach_grid}",
+        )
+        _check(
+            self.chunk * self.horizon_steps <= MAX_CHUNK_X_HORIZON,
+            f"chunk x horizon_steps must be <= {MAX_CHUNK_X_HORIZON} (a chunk's memory), "
+            f"got {self.chunk} x {self.horizon_steps} = {self.chunk * self.horizon_steps}",
+        )
 
     @property
     def first_step(self) -> int:
@@ -179,8 +313,10 @@ class Config:
     params: Params
 
     def replace_params(self, **kw: Any) -> Config:
-        """A copy with some traced parameters replaced (SI units)."""
-        return self.replace(params=self.params.replace(**kw))
+        """A copy with some traced parameters replaced (SI units), checked by :func:`check_params`."""
+        out = self.replace(params=self.params.replace(**kw))
+        check_params(out.params, out.static)
+        return out
 
 
 def _check(ok: bool, msg: str) -> None:
@@ -189,7 +325,19 @@ def _check(ok: bool, msg: str) -> None:
 
 
 def _arr(x: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64)
+    """``x`` as a float64 array of ``shape``: numbers (not text, None or bools), all finite."""
+    what = f"{name} must be {shape} finite numbers"
+    if isinstance(x, (str, bytes)) or x is None:
+        raise ConfigTypeError(f"{what}, got {type(x).__name__} {x!r}")
+    try:
+        a = np.asarray(x)
+        elems = a.ravel() if hasattr(x, "dtype") else np.asarray(x, dtype=object).ravel()
+    except ValueError:
+        raise ValueError(f"{what}, got a ragged {x!r}") from None
+    # np.asarray((True, 0, 1)) is an int array: look at the elements for bools.
+    if a.dtype.kind not in "iuf" or any(isinstance(e, (bool, np.bool_)) for e in elems.tolist()):
+        raise ConfigTypeError(f"{what}, got {x!r} ({a.dtype})")
+    a = a.astype(np.float64)
     _check(a.shape == shape, f"{name} must have shape {shape}, got {a.shape}")
     _check(bool(np.all(np.isfinite(a))), f"{name} must be finite, got {a}")
     return a
@@ -219,7 +367,8 @@ def make_robot(
     _check(bool(np.all(upper - lower <= 360.0)), "q1, q2 limits must span at most 360 deg")
     _check(0.0 <= lower[2] and upper[2] <= 180.0, "q3 limits must lie in [0, 180] deg (elbow branch q3 > 0)")
     _check(bool(np.all((q0 > lower) & (q0 < upper))), f"q0 {q0} deg must lie strictly inside the joint limits")
-    _check(dls_lambda >= 0 and dls_w0 > 0, "dls_lambda must be >= 0 and dls_w0 > 0")
+    dls_lambda = _real("dls_lambda", dls_lambda, 0.0, math.inf, unit="m")
+    dls_w0 = _real("dls_w0", dls_w0, 0.0, math.inf, lo_open=True, unit="m^3")
     return RobotParams(
         base=base,
         links=links,
@@ -252,9 +401,12 @@ def make_launch_box(
     ll, lh = _arr(landing_lo, (2,), "landing_lo"), _arr(landing_hi, (2,), "landing_hi")
     _check(bool(np.all(rl <= rh)), f"release box inverted: {rl} > {rh}")
     _check(bool(np.all(ll <= lh)), f"landing box inverted: {ll} > {lh}")
+    tf_lo, tf_hi = _real("tf_lo", tf_lo, 0.0, math.inf, True, "s"), _real("tf_hi", tf_hi, 0.0, math.inf, True, "s")
+    tof_min = _real("tof_min", tof_min, 0.0, math.inf, unit="s")
+    tof_max = _real("tof_max", tof_max, 0.0, math.inf, unit="s")
+    apex_max = _real("apex_max", apex_max, 0.0, math.inf, True, "m")
     _check(0 < tf_lo <= tf_hi, f"flight time range must satisfy 0 < tf_lo <= tf_hi, got {tf_lo}, {tf_hi}")
     _check(0 <= tof_min < tof_max, f"time-of-flight range must satisfy 0 <= min < max, got {tof_min}, {tof_max}")
-    _check(apex_max > 0, f"apex_max must be > 0 m, got {apex_max}")
     return LaunchBox(
         release_lo=rl,
         release_hi=rh,
@@ -291,6 +443,45 @@ def paper(
     ``snr_db`` in dB, ``switch_samples`` in samples); any
     :class:`StaticConfig` field (``memory``, ``horizon_steps``, ``noise``,
     ...) may be overridden by name.
+
+    Accepted values (a wrong type raises :class:`ConfigTypeError`, a value
+    outside its range ``ValueError``; "int" means an integer, not a bool nor
+    20.0; "number" a finite real, not a bool):
+
+    ===============  ========  ==========  ===========================================
+    field            unit      default     accepted
+    ===============  ========  ==========  ===========================================
+    snr_db           dB        40          number in [-100, 300]
+    vmax_deg_s       deg/s     135         number in (0, 36000]
+    switch_samples   samples   20          int S in [1, horizon_steps]
+    noise_pos_m      m         0           number in [0, 10] (noise_mode "absolute")
+    noise_vel_m_s    m/s       0           number in [0, 100] (noise_mode "absolute")
+    catch_radius_m   m         0.02        number in (0, 1]
+    hold_tol_m       m         0.002       number in (0, 1]
+    g                m/s^2     9.81        number in (0, 100]
+    robot            -         paper arm   a :class:`RobotParams` (:func:`make_robot`)
+    launch           -         paper box   a :class:`LaunchBox` (:func:`make_launch_box`)
+    dt               s         0.01        number in [1e-4, 1]
+    throw_samples    samples   36          int T in [2, 1000]
+    memory           samples   20          int L in [1, T - 1]
+    horizon_steps    samples   150         int H in [2, 10000]
+    lookahead_steps  instants  120         int in [1, H]
+    reach_grid       points    512         int in [16, 65536]
+    noise            -         "gaussian"  "gaussian" or "uniform"
+    noise_mode       -         "snr"       "snr" or "absolute"
+    search           -         "fast"      "fast" or "full"
+    coarse           -         16          int in [2, 256]
+    fine             -         5           odd int in [1, 255]
+    attempts         -         8           int in [1, 1024]
+    chunk            episodes  4096        int in [1, 2**20]
+    ===============  ========  ==========  ===========================================
+
+    Jointly, ``attempts * reach_grid <= 2**18`` (the launch sampler holds
+    that many time points per launch) and ``chunk * horizon_steps <= 2**25``
+    (a chunk holds (chunk, H, 3) noise draws). The bounds keep every shape
+    far from hanging XLA or exhausting memory (see the constants above
+    :class:`ConfigTypeError`); the physical ones are far outside any
+    meaningful value.
 
     >>> cfg = paper(snr_db=30.0, vmax_deg_s=90.0, switch_samples=10)
     >>> round(float(cfg.params.vmax), 4), cfg.static.memory
@@ -329,25 +520,18 @@ def make_params(
     robot: RobotParams | None = None,
     launch: LaunchBox | None = None,
 ) -> Params:
-    """Validated traced parameters for a given static configuration."""
-    for name, v in (("snr_db", snr_db), ("vmax_deg_s", vmax_deg_s), ("g", g)):
-        _check(
-            isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool),
-            f"{name} must be a number, got {v!r}",
-        )
-        _check(math.isfinite(float(v)), f"{name} must be finite, got {v}")
-    _check(vmax_deg_s > 0, f"vmax_deg_s must be > 0 deg/s, got {vmax_deg_s}")
-    _check(g > 0, f"g must be > 0 m/s^2, got {g}")
-    _check(
-        isinstance(switch_samples, (int, np.integer)) and not isinstance(switch_samples, bool),
-        f"switch_samples must be an integer number of samples, got {switch_samples!r}",
-    )
-    _check(
-        1 <= switch_samples <= static.horizon_steps,
-        f"switch_samples S must satisfy 1 <= S <= horizon ({static.horizon_steps}), got {switch_samples}",
-    )
-    _check(noise_pos_m >= 0 and noise_vel_m_s >= 0, "absolute noise levels must be >= 0")
-    _check(catch_radius_m > 0 and hold_tol_m > 0, "catch_radius_m and hold_tol_m must be > 0 m")
+    """Validated traced parameters for a given static configuration (ranges: the table in :func:`paper`)."""
+    if not isinstance(static, StaticConfig):
+        raise ConfigTypeError(f"static must be a rals_jax.StaticConfig, got {type(static).__name__}")
+    snr_db, vmax_deg_s = check_value("snr_db", snr_db), check_value("vmax_deg_s", vmax_deg_s)
+    noise_pos_m, noise_vel_m_s = check_value("noise_pos_m", noise_pos_m), check_value("noise_vel_m_s", noise_vel_m_s)
+    catch_radius_m, hold_tol_m = check_value("catch_radius_m", catch_radius_m), check_value("hold_tol_m", hold_tol_m)
+    g = check_value("g", g)
+    switch_samples = _integer("switch_samples", switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
+    if robot is not None and not isinstance(robot, RobotParams):
+        raise ConfigTypeError(f"robot must be a rals_jax.RobotParams (make_robot), got {type(robot).__name__}")
+    if launch is not None and not isinstance(launch, LaunchBox):
+        raise ConfigTypeError(f"launch must be a rals_jax.LaunchBox (make_launch_box), got {type(launch).__name__}")
     return Params(
         snr_db=float(snr_db),
         vmax=math.radians(float(vmax_deg_s)),
@@ -360,3 +544,41 @@ def make_params(
         robot=paper_robot() if robot is None else robot,
         launch=make_launch_box() if launch is None else launch,
     )
+
+
+# (paper() name, Params field, factor paper units -> SI, SI unit)
+_SI_SCALARS = (
+    ("snr_db", "snr_db", 1.0, "dB"),
+    ("vmax_deg_s", "vmax", math.pi / 180.0, "rad/s"),
+    ("noise_pos_m", "noise_pos_m", 1.0, "m"),
+    ("noise_vel_m_s", "noise_vel_m_s", 1.0, "m/s"),
+    ("catch_radius_m", "catch_radius", 1.0, "m"),
+    ("hold_tol_m", "hold_tol", 1.0, "m"),
+    ("g", "g", 1.0, "m/s^2"),
+)
+_ROBOT_SHAPES = {"base": (3,), "links": (3,), "lower": (3,), "upper": (3,), "q0": (3,), "dls_lambda": (), "dls_w0": ()}
+_BOX_SHAPES = {"release_lo": (3,), "release_hi": (3,), "landing_lo": (2,), "landing_hi": (2,)} | {
+    f: () for f in ("tf_lo", "tf_hi", "apex_max", "tof_min", "tof_max")
+}
+
+
+def check_params(params: Params, static: StaticConfig) -> None:
+    """Refuse traced parameters (SI) outside the ranges of :func:`paper`'s table.
+
+    For values that did not come through :func:`make_params`
+    (:meth:`Config.replace_params`, ``Params.replace``, a hand-built
+    :class:`Config`): the scalars' types and ranges, S within the horizon,
+    and the robot's and launch box's leaves finite with their shapes.
+    """
+    if not isinstance(params, Params):
+        raise TypeError(f"config.params must be a rals_jax.Params, got {type(params).__name__}")
+    for name, field, factor, unit in _SI_SCALARS:
+        _, lo, hi, lo_open = TRACED_RANGES[name]
+        _real(f"params.{field}", getattr(params, field), lo * factor, hi * factor, lo_open, unit)
+    _integer("params.switch_samples", params.switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
+    for part, cls, shapes in (("robot", RobotParams, _ROBOT_SHAPES), ("launch", LaunchBox, _BOX_SHAPES)):
+        obj = getattr(params, part)
+        if not isinstance(obj, cls):
+            raise TypeError(f"params.{part} must be a rals_jax.{cls.__name__}, got {type(obj).__name__}")
+        for field, shape in shapes.items():
+            _arr(getattr(obj, field), shape, f"params.{part}.{field}")

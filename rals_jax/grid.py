@@ -40,7 +40,7 @@ import numpy as np
 
 from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained, make_predictor
-from rals_jax.config import Config, StaticConfig
+from rals_jax.config import Config, StaticConfig, check_params, check_seed, check_value
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
 from rals_jax.rollout import (
     CAUSES,
@@ -49,6 +49,8 @@ from rals_jax.rollout import (
     CellParams,
     _check_launches,
     _exit_times,
+    check_predictor,
+    check_release_states,
     release_estimates,
     run_chunks,
 )
@@ -268,10 +270,9 @@ class _Plan:
 
 
 def _key_data(key) -> np.ndarray:
-    if _is_number(key):
-        if int(key) != key or key < 0:
-            raise ValueError(f"a seed must be a non-negative integer, got {key!r}")
-        key = jax.random.key(int(key))
+    if _is_number(key) or isinstance(key, (bool, np.bool_)):
+        # Floats, bools and seeds past 32 bits are refused (jax.random.key wraps 2**32 to 0).
+        key = jax.random.key(check_seed(key, "seed (key)"))
     if not (isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key) and key.shape == ()):
         raise TypeError("key must be an int seed or a scalar typed PRNG key (jax.random.key)")
     return np.asarray(jax.random.key_data(key))
@@ -284,7 +285,11 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
         raise TypeError(f"grid must be a rals_jax.Grid or a dict of its axes, got {type(grid).__name__}")
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config, got {type(config).__name__}")
+    check_params(config.params, config.static)
     grid.check(config.static)
+    for axis in ("snr_db", "vmax_deg_s"):
+        for v in getattr(grid, axis):
+            check_value(axis, v)
     key_data = _key_data(key)
     seed = int(key) if _is_number(key) else None
     predict, rows = _rals_predictor(grid, config, models, model_snr_db)
@@ -292,6 +297,8 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
         _check_launches(launches)
         if len(launches) != grid.n_launches:
             raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
+    if predict is not None and not isinstance(models, Trained):
+        check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
     # Everything above is validation: nothing has been compiled yet.
     key = jax.random.wrap_key_data(jnp.asarray(key_data))
     if launches is None:
@@ -306,9 +313,8 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     else:
         snrs = jnp.asarray(grid.snr_db, dtype)
         table = _rals_table(k_noise, launches, snrs, jnp.asarray(rows), config.params, config.static, predict)
+        check_release_states(table, host.index)
         release = np.concatenate([truth, np.asarray(table, dtype)], axis=0)
-        if not np.all(np.isfinite(release)):
-            raise ValueError("the model predicted a non-finite release state")
         cell_row = np.where(cells["method"] == "rals", 1 + cells["snr_db_index"], 0).astype(np.int32)
     t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, config.params))
     # Launch by launch in order of exit time (each chunk's loop stops early);

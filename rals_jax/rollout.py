@@ -23,7 +23,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from rals_jax.catchpoint import select_catch_point_c
-from rals_jax.config import Config, Params, StaticConfig
+from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.control import integrate, joint_velocity_c
 from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
 from rals_jax.kinematics import ArmKin, arm_kin
@@ -617,32 +617,146 @@ def trace_episodes(key, launches: Launches, config: Config, method: str = "class
     Returns:
       (Outcome (n,), Trace (n, K)).
     """
-    _check_call(launches, method, predictor)
+    _check_call(key, launches, config, method, predictor)
+    _check_predictions(key, launches, config, method, predictor)
     return _trace_jit(key, launches, config.params, config.static, method, predictor)
 
 
-def _check_call(launches: Launches, method: str, predictor) -> None:
+def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
+    """Refuse, before anything compiles, a predictor that cannot map one (L, 6) input to a (6,) release state.
+
+    The predictor is traced once on an abstract (L, 6) input of ``dtype``
+    (``jax.eval_shape``: nothing runs or compiles); its output must be one
+    (6,) floating array. It is also a static argument of the jitted rollout,
+    so it must be hashable.
+
+    Raises:
+      TypeError: not callable, or not hashable.
+      ValueError: it fails on an (L, 6) input, or returns anything but (6,) floating.
+    """
+    if not callable(predictor):
+        raise TypeError(f"predictor must be a function (L, 6) -> (6,), got {type(predictor).__name__}")
+    try:
+        hash(predictor)
+    except TypeError:
+        raise TypeError(
+            f"predictor must be hashable (a static argument of the jitted rollout), got {type(predictor).__name__}"
+        ) from None
+    L = static.memory
+    obs = jax.ShapeDtypeStruct((L, 6), jnp.zeros(()).dtype if dtype is None else dtype)
+    try:
+        out = jax.eval_shape(predictor, obs)
+    except Exception as e:  # any failure: report it as the predictor's, with the input it got
+        raise ValueError(
+            f"the predictor fails on one ({L}, 6) {obs.dtype} input (the first L = memory = {L} noisy throw "
+            f"samples [p m, v m/s]); check that it was made for memory L = {L}: {type(e).__name__}: {e}"
+        ) from e
+    ok = isinstance(out, jax.ShapeDtypeStruct) and out.shape == (6,) and jnp.issubdtype(out.dtype, jnp.floating)
+    if not ok:
+        got = jax.tree_util.tree_map(lambda a: f"{a.dtype}{list(a.shape)}", out)
+        raise ValueError(
+            f"the predictor must return one (6,) floating array (release state [p m, v m/s]) "
+            f"for a ({L}, 6) input, got {got}"
+        )
+
+
+def check_release_states(est, index=None) -> None:
+    """Refuse predicted release states that are not all finite (the predictor's output, n launches).
+
+    Args:
+      est: (..., n, 6) release states, m and m/s.
+      index: (n,) stable launch indices, named in the message.
+
+    Raises:
+      ValueError: some state is NaN or infinite.
+    """
+    est = np.asarray(est)
+    bad = ~np.all(np.isfinite(est), axis=-1)
+    if bad.any():
+        first = np.argwhere(bad)[0][-1]
+        name = int(np.asarray(index)[first]) if index is not None else int(first)
+        raise ValueError(
+            f"the predictor predicted a non-finite release state (NaN or inf) for {int(bad.sum())} of "
+            f"{bad.size} launches (first: launch index {name}); its outcome would be meaningless"
+        )
+
+
+def _check_predictions(key, launches: Launches, config: Config, method: str, predictor) -> None:
+    """For "rals", run the predictor alone and refuse non-finite release states before the rollout compiles.
+
+    The rollout recomputes the same states inside its own program (so its
+    compiled code and outcomes are those without the check).
+    """
+    if method == "rals":
+        none = jnp.zeros((1, 6), launches.p0.dtype)  # as simulate passes it: one compiled program for both
+        est = _release_jit(key, launches, none, config.params, config.static, method, predictor)
+        check_release_states(est, launches.index)
+
+
+def _check_key(key) -> None:
+    if isinstance(key, (jax.Array, np.ndarray)):
+        typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+        if (typed and key.shape == ()) or (not typed and key.dtype == np.uint32 and key.shape == (2,)):
+            return
+        got = f"{key.dtype} array of shape {key.shape}"
+    else:
+        got = f"{type(key).__name__} {key!r}"
+    raise TypeError(
+        f"key must be one PRNG key: jax.random.key(seed) (shape ()) or a legacy uint32 (2,) "
+        f"jax.random.PRNGKey(seed), got {got}"
+    )
+
+
+def _check_call(key, launches: Launches, config: Config, method: str, predictor) -> None:
+    """Every argument check of :func:`simulate` and :func:`trace_episodes`, before anything compiles."""
+    _check_key(key)
+    _check_launches(launches)
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (from rals_jax.paper), got {type(config).__name__}")
+    check_params(config.params, config.static)
+    if not isinstance(method, str):
+        raise TypeError(f"method must be one of {METHODS}, got {type(method).__name__} {method!r}")
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
-    _check_launches(launches)
     if method == "rals":
         if predictor is None or not callable(predictor):
             raise ValueError('method "rals" needs a predictor: fn((L, 6) noisy samples) -> (6,) release state')
+        check_predictor(predictor, config.static)  # on JAX's default float, the dtype the launches run in
     elif predictor is not None:
         raise ValueError(f"a predictor is only used by method 'rals', not {method!r}")
 
 
 def _check_launches(launches: Launches) -> None:
+    """Types, shapes, dtypes and finiteness of a :class:`Launches` (simulate's and evaluate_grid's)."""
     if not isinstance(launches, Launches):
         raise TypeError(f"launches must be a rals_jax.Launches (from sample_launches), got {type(launches).__name__}")
+    for name in ("p0", "v0", "tof", "t_ground", "index"):
+        a = getattr(launches, name)
+        if not (hasattr(a, "shape") and hasattr(a, "dtype")):
+            raise TypeError(f"launches.{name} must be an array, got {type(a).__name__}")
+    if len(launches.index.shape) != 1:
+        raise ValueError(f"launches.index must have shape (n,), got {tuple(launches.index.shape)}")
     n = launches.index.shape[0]
+    if n == 0:
+        raise ValueError("launches is empty")
     shapes = {"p0": (n, 3), "v0": (n, 3), "tof": (n,), "t_ground": (n,), "index": (n,)}
     for name, shape in shapes.items():
         got = tuple(getattr(launches, name).shape)
         if got != shape:
             raise ValueError(f"launches.{name} must have shape {shape}, got {got}")
-    if n == 0:
-        raise ValueError("launches is empty")
+    if not jnp.issubdtype(launches.index.dtype, jnp.integer):
+        raise TypeError(f"launches.index must be integers (stable launch indices), got {launches.index.dtype}")
+    for name in ("p0", "v0", "tof", "t_ground"):
+        a = getattr(launches, name)
+        if not jnp.issubdtype(a.dtype, jnp.floating):
+            raise TypeError(f"launches.{name} must be a floating array (m, m/s, s), got {a.dtype}")
+        # A NaN or inf launch would be scored as an ordinary miss.
+        finite = np.isfinite(np.asarray(a))
+        if not finite.all():
+            first = int(np.argwhere(~finite)[0][0])
+            raise ValueError(
+                f"launches.{name} must be finite: {int((~finite).sum())} NaN/inf value(s), first at launch {first}"
+            )
 
 
 def simulate(
@@ -668,8 +782,18 @@ def simulate(
 
     Returns:
       :class:`Outcome` with leading axis n.
+
+    Raises:
+      TypeError, ValueError: a bad argument, before anything compiles: key
+        not one PRNG key; launches not a :class:`Launches` of (n, 3) / (n,)
+        finite floating arrays and integer indices; config not a :class:`Config` or
+        its parameters out of range (:func:`rals_jax.config.check_params`);
+        an unknown method; a predictor that does not map one (L, 6) input to
+        a (6,) floating state (:func:`check_predictor`).
+      ValueError: after the predictor ran, a non-finite predicted release
+        state (:func:`check_release_states`); no outcome is returned.
     """
-    _check_call(launches, method, predictor)
+    _check_call(key, launches, config, method, predictor)
     n = launches.index.shape[0]
     if release_error is None:
         release_error = np.zeros((1, 6))
@@ -687,6 +811,7 @@ def simulate(
     release_error = jnp.asarray(release_error, dtype)
     size = config.static.chunk
     if n <= size:
+        _check_predictions(key, launches, config, method, predictor)
         return _simulate_jit(key, launches, release_error, config.params, config.static, method, predictor)
     # Host-side chunks bound the memory. Episodes that end at about the same
     # time share a chunk, so each chunk's loop stops early. Every episode's
@@ -695,6 +820,8 @@ def simulate(
     # devices each chunk is sharded over them.
     params, static = config.params, config.static
     est = np.asarray(_release_jit(key, launches, release_error, params, static, method, predictor))
+    if method == "rals":
+        check_release_states(est, launches.index)
     host = jax.tree_util.tree_map(np.asarray, launches)
     t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, params))
     order = np.argsort(t_exit, kind="stable")
