@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import glob
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+
+#: Prefix of :func:`atomic_write`'s temporary files (hidden, so a half-written file never looks like a result).
+TMP_PREFIX = ".tmp-"
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: str = "") -> None:
@@ -17,7 +21,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: 
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=suffix, dir=folder)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -31,3 +35,27 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: 
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_stale_temps(folder: str | os.PathLike, suffixes: Iterable[str]) -> list[str]:
+    """Delete the temporary files :func:`atomic_write` left in ``folder`` (``.tmp-*<suffix>``) when it was killed.
+
+    Only our own naming with one of ``suffixes`` is touched, and only in
+    ``folder`` itself. A results directory is used by one run at a time, so
+    any such file there is the remains of a killed write, never one in
+    progress.
+
+    Returns:
+      the paths removed.
+    """
+    removed = []
+    for suffix in suffixes:
+        for p in glob.glob(os.path.join(glob.escape(os.fspath(folder)), f"{TMP_PREFIX}*{suffix}")):
+            if not os.path.isfile(p) or os.path.islink(p):
+                continue
+            try:
+                os.unlink(p)
+            except FileNotFoundError:
+                continue
+            removed.append(p)
+    return removed

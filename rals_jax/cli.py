@@ -1,13 +1,97 @@
-"""Command line: ``rals-jax demo | bench | train | sweep | reproduce``."""
+"""Command line: ``rals-jax demo | bench | train | sweep | reproduce``.
+
+Bad arguments end in one line ``rals-jax: error: ...`` on stderr and exit
+status 2, before any work: argparse's own errors (numbers are parsed by
+:func:`int_arg`, :func:`real_arg`, :func:`seed_arg`, which state the allowed
+range) and every ValueError / TypeError the library raises for bad input.
+Other exceptions are bugs and keep their traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import os
 import sys
 import time
 
 import numpy as np
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block), as the library's are."""
+
+    def error(self, message: str):
+        self.exit(2, f"rals-jax: error: {message} (see {self.prog} -h)\n")
+
+
+def int_arg(lo: int, hi: int):
+    """argparse type: an integer in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi:,}], got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi:,}], got {text!r}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def real_arg(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False):
+    """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``)."""
+    span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
+            raise argparse.ArgumentTypeError(f"must be a finite number in {span}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+#: argparse type of a PRNG seed: jax.random.key keeps 32 bits, so 2**32 would be seed 0 again.
+seed_arg = int_arg(0, 2**32 - 1)
+#: Upper bounds of the commands' sizes (what one call may ask to allocate or loop over).
+MAX_LAUNCHES = 10_000_000
+MAX_REPEATS = 1000
+
+
+def _out_path(out: str, default_name: str) -> str:
+    """The image file ``--out`` names: inside it if it is a directory, ``.png`` added if it has no extension."""
+    from matplotlib.figure import Figure
+
+    if os.path.isdir(out):
+        out = os.path.join(out, default_name)
+    root, ext = os.path.splitext(out)
+    if not ext:
+        out, ext = out + ".png", ".png"
+    formats = Figure().canvas.get_supported_filetypes()
+    if ext[1:].lower() not in formats:
+        raise ValueError(f"--out {out!r}: unknown image format {ext!r}; use one of {sorted(formats)}")
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise ValueError(f"--out {out!r}: the folder {folder!r} does not exist")
+    return out
+
+
+def _check_json_out(path: str | None) -> None:
+    if path is None:
+        return
+    if os.path.isdir(path):
+        raise ValueError(f"--json {path!r} is a directory; give a file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(f"--json {path!r}: the folder {folder!r} does not exist")
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -22,9 +106,13 @@ def _demo(args: argparse.Namespace) -> int:
     import jax
 
     import rals_jax
+    from rals_jax._io import atomic_write
     from rals_jax.plots import plot_episode
     from rals_jax.rollout import CAUSES, trace_episodes
 
+    out_path = _out_path(args.out, "demo_episode.png")
+    if args.launches > MAX_LAUNCHES:
+        raise ValueError(f"--launches must be an integer in [1, {MAX_LAUNCHES:,}], got {args.launches}")
     cfg = rals_jax.paper(snr_db=args.snr, vmax_deg_s=args.vmax, switch_samples=args.switch)
     t0 = time.perf_counter()
     launches = rals_jax.sample_launches(jax.random.key(args.seed), args.launches, cfg)
@@ -57,13 +145,26 @@ def _demo(args: argparse.Namespace) -> int:
         f"launch #{i}: classical {'caught' if ep['classical'].caught else 'missed'}, "
         f"oracle {'caught' if ep['oracle'].caught else 'missed'} ({args.snr} dB, {args.vmax} deg/s, S={args.switch})"
     )
-    plot_episode(args.out, cfg, np.asarray(one.p0[0]), np.asarray(one.v0[0]), float(one.t_ground[0]), traces, ep, title)
-    print(f"wrote {args.out} (episode #{i})")
+    p0, v0, tg = np.asarray(one.p0[0]), np.asarray(one.v0[0]), float(one.t_ground[0])
+    # matplotlib picks the format from the name: the temporary file keeps the extension.
+    ext = os.path.splitext(out_path)[1]
+    atomic_write(out_path, lambda tmp: plot_episode(tmp, cfg, p0, v0, tg, traces, ep, title), ext)
+    print(f"wrote {out_path} (episode #{i})")
     return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
+    _check_json_out(args.json)
+    if not args.grid:
+        extra = [
+            f for f, given in (("--full", args.full), ("--launches", args.launches), ("--models", args.models)) if given
+        ]
+        if extra:
+            raise ValueError(f"{', '.join(extra)}: only with --grid (the grid benchmark)")
     if args.grid:
+        if args.models is not None and not os.path.isfile(args.models):
+            raise ValueError(f"--models: no model file {args.models!r}")
+        args.launches = 1000 if args.launches is None else args.launches
         from rals_jax.bench_grid import run_grid_bench
 
         run_grid_bench(
@@ -82,12 +183,17 @@ def _sweep(args: argparse.Namespace) -> int:
     import jax
 
     from rals_jax.results import format_summary
-    from rals_jax.sweep import load_sweep, run_sweep
+    from rals_jax.sweep import load_sweep, model_snrs, run_sweep
 
     sweep = load_sweep(args.sweep_file)
     if args.launches is not None:
         sweep = sweep.with_launches(args.launches)
     if args.models is not None:
+        if not model_snrs(sweep):
+            raise ValueError(
+                f"--models: sweep {sweep.name!r} has no rals cells (methods {list(sweep.grid.method)}), "
+                "so it uses no models; drop --models"
+            )
         sweep = dataclasses.replace(sweep, model=sweep.model | {"file": args.models})
     g = sweep.grid
     print(
@@ -118,31 +224,38 @@ def _use_every_core() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rals-jax`` console script."""
     _use_every_core()
-    parser = argparse.ArgumentParser(prog="rals-jax", description=__doc__)
+    parser = _Parser(prog="rals-jax", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="classical vs oracle on the paper's defaults, plus one episode as a PNG")
     d.add_argument("--launches", type=int, default=1000)
-    d.add_argument("--snr", type=float, default=40.0, help="dB")
-    d.add_argument("--vmax", type=float, default=135.0, help="deg/s")
+    d.add_argument("--snr", type=real_arg(), default=40.0, help="dB")
+    d.add_argument("--vmax", type=real_arg(0.0, lo_open=True), default=135.0, help="deg/s")
     d.add_argument("--switch", type=int, default=20, help="S, flight samples")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", default="demo_episode.png")
+    d.add_argument("--seed", type=seed_arg, default=0, help="PRNG seed, 0 .. 2**32 - 1")
+    d.add_argument(
+        "--out",
+        default="demo_episode.png",
+        help="image file (.png added if there is no extension; a directory: demo_episode.png in it)",
+    )
     d.set_defaults(func=_demo)
     b = sub.add_parser("bench", help="episodes/s of the JAX rollout vs the numpy reference")
-    b.add_argument("--sizes", type=int, nargs="+", default=[1000, 10_000, 100_000])
+    b.add_argument("--sizes", type=int_arg(1, MAX_LAUNCHES), nargs="+", default=[1000, 10_000, 100_000])
     b.add_argument("--method", default="classical", choices=["classical", "oracle"])
-    b.add_argument("--repeats", type=int, default=3)
-    b.add_argument("--ref-episodes", type=int, default=10)
+    b.add_argument("--repeats", type=int_arg(1, MAX_REPEATS), default=3)
+    # The reference runs on the benchmark's 1000 sampled launches.
+    b.add_argument("--ref-episodes", type=int_arg(1, 1000), default=10)
     b.add_argument("--json", default=None, help="also write the results as JSON")
     b.add_argument("--grid", action="store_true", help="time the paper's figure slices through the grid engine")
     b.add_argument("--full", action="store_true", help="with --grid: also run the full Cartesian grid once")
-    b.add_argument("--launches", type=int, default=1000, help="with --grid: launches per cell")
+    b.add_argument(
+        "--launches", type=int_arg(1, 1_000_000), default=None, help="with --grid: launches per cell (default 1000)"
+    )
     b.add_argument("--models", default=None, help="with --grid: model file (default: train them first)")
     b.set_defaults(func=_bench)
     w = sub.add_parser("sweep", help="evaluate a sweep file's grid into a (resumable) results directory")
     w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/)")
     w.add_argument("--out", required=True, help="results directory (rerun to resume)")
-    w.add_argument("--launches", type=int, default=None, help="override the launches per cell")
+    w.add_argument("--launches", type=int_arg(1, 10**9), default=None, help="override the launches per cell")
     w.add_argument("--models", default=None, help="model file to load instead of training")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=_sweep)
@@ -151,11 +264,16 @@ def main(argv: list[str] | None = None) -> int:
 
     add_train_parser(sub)
     add_reproduce_parser(sub)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # -h, or a bad argument (already reported in one line): an exit status, in-process too
+        return 0 if e.code is None else e.code if isinstance(e.code, int) else 2
     try:
         return int(args.func(args) or 0)
-    except ValueError as err:
-        print(f"rals-jax: error: {err}", file=sys.stderr)
+    except (ValueError, TypeError) as err:
+        # Bad input, refused by the library before any work; other exceptions are bugs and keep their traceback.
+        msg = " ".join(str(err).split())
+        print(f"rals-jax: error: {msg}", file=sys.stderr)
         return 2
 
 

@@ -8,8 +8,20 @@ where ``body`` is itself a msgpack map with the weights, the scaler, the
 configuration as a plain dict (static fields, scalar params, robot, launch
 box), a hash of that dict, the grid axes, metrics, curves and training
 options. The checksum covers ``body``, so a truncated or corrupted file
-is reported as such instead of loading garbage. Writes are atomic: a
-temporary file in the same folder, then ``os.replace``.
+is reported as such instead of loading garbage; every field is then
+checked (:func:`check_trained`: kinds, ranges, shapes, finite weights and
+scaler), so a well-formed file with bad content is a ValueError naming the
+file and the field. Writes are atomic: a temporary file in the same
+folder, then ``os.replace``.
+
+Training settings: ``options`` (JSON) holds what :func:`rals_jax.training.train_models`
+was called with (optimizer, max_iter, patience, split sizes, ...); files
+written by ``rals-jax sweep`` / ``train`` also record the training key as
+``options["key_data"]`` (the key's uint32 words). That is a new optional
+entry of the same map, so the format stays version 1 and older files load
+unchanged; a file without ``key_data`` is accepted wherever the key is not
+compared (an explicit model file) and refused as a sweep directory's cached
+``models.msgpack`` (:func:`rals_jax.sweep.models_for` says so).
 """
 
 from __future__ import annotations
@@ -31,6 +43,8 @@ from rals_jax.config import Config, make_launch_box, make_robot, paper
 
 FORMAT = "rals_jax.anticipation"
 VERSION = 1
+#: Largest padded hidden width a file may hold (a bound on what a file can make us allocate).
+MAX_HIDDEN = 10_000
 #: Static fields that fix what the model's inputs mean; a file must match them.
 COMPAT_FIELDS = ("dt", "throw_samples", "memory")
 _SCALARS = ("snr_db", "vmax", "switch_samples", "noise_pos_m", "noise_vel_m_s", "catch_radius", "hold_tol", "g")
@@ -87,7 +101,20 @@ def _np_tree(t):
 
 
 def save_models(path: str | os.PathLike, trained: Trained) -> None:
-    """Write ``trained`` to ``path`` atomically (msgpack; see the module docstring)."""
+    """Write ``trained`` to ``path`` atomically (msgpack; see the module docstring).
+
+    Raises:
+      ValueError: ``path`` is a directory, or ``trained`` fails :func:`check_trained`
+        (a file :func:`load_models` would refuse is never written).
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise ValueError(f"model file {path!r} is a directory; give a file name (e.g. models.msgpack)")
+    check_trained(trained, f"models for {path!r}")
+    try:
+        options = json.dumps(trained.options, sort_keys=True)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"models for {path!r}: field 'options' is not JSON-serialisable ({e})") from None
     cfg = config_to_dict(trained.config)
     body = {
         "config": cfg,
@@ -101,7 +128,7 @@ def save_models(path: str | os.PathLike, trained: Trained) -> None:
         "scaler": {k: np.asarray(getattr(trained.scaler, k)) for k in ("x_min", "x_max", "y_min", "y_max")},
         "metrics": _np_tree(trained.metrics),
         "curves": _np_tree(trained.curves),
-        "options": json.dumps(trained.options, sort_keys=True),
+        "options": options,
     }
     body_bytes = serialization.msgpack_serialize(body)
     blob = serialization.msgpack_serialize(
@@ -122,8 +149,20 @@ def _restore(data: bytes, what: str) -> Any:
         raise ValueError(f"{what} is not a valid msgpack payload (truncated or corrupt file?): {e}") from None
 
 
+def _read_file(path: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as e:
+        raise ValueError(f"cannot read model file {path!r}: {e.strerror or e}") from None
+
+
 def load_models(path: str | os.PathLike, config: Config | None = None, memory: int | None = None) -> Trained:
     """Read a file written by :func:`save_models`.
+
+    Every field is checked before anything is built from it (see
+    :func:`check_trained`): a bad file is a ValueError naming the file and
+    the field, never a shape error later in the predictor.
 
     Args:
       path: the model file.
@@ -136,13 +175,12 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
       the :class:`rals_jax.anticipation.Trained`, with the configuration stored in the file.
 
     Raises:
-      ValueError: not a model file, unsupported version, truncated/corrupt
-        file, or a file made for another configuration / L.
+      ValueError: unreadable, not a model file, unsupported version,
+        truncated/corrupt file, a missing or malformed field, or a file made
+        for another configuration / L.
     """
     path = os.fspath(path)
-    with open(path, "rb") as f:
-        data = f.read()
-    outer = _restore(data, f"model file {path!r}")
+    outer = _restore(_read_file(path), f"model file {path!r}")
     if not isinstance(outer, dict) or outer.get("format") != FORMAT:
         raise ValueError(f"{path!r} is not a rals_jax anticipation model file")
     if outer.get("version") != VERSION:
@@ -151,29 +189,56 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
     if not isinstance(body_bytes, bytes) or hashlib.sha256(body_bytes).hexdigest() != outer.get("sha256"):
         raise ValueError(f"{path!r} is corrupt: checksum mismatch")
     body = _restore(body_bytes, f"body of {path!r}")
+    if not isinstance(body, dict):
+        raise ValueError(f"{path!r}: the body is not a map of fields")
+    where = repr(path)
+
+    def field(name: str):
+        if name not in body:
+            raise ValueError(f"{where}: missing field {name!r}")
+        return body[name]
+
+    cfg, want_hash = field("config"), field("config_hash")
     try:
-        cfg = body["config"]
-        if config_hash(cfg) != body["config_hash"]:
-            raise ValueError(f"{path!r} is corrupt: configuration hash mismatch")
+        ok = isinstance(cfg, dict) and config_hash(cfg) == want_hash
+    except (TypeError, ValueError) as e:  # json.dumps of a tampered map
+        raise ValueError(f"{where}: field 'config' is malformed ({e})") from None
+    if not ok:
+        raise ValueError(f"{where} is corrupt: configuration hash mismatch (field 'config')")
+    try:
         stored = config_from_dict(cfg)
-        _check_compat(path, stored, config, memory)
-        trained = Trained(
-            model=str(body["model"]),
-            config=stored,
-            snr_db=np.asarray(body["snr_db"], np.float64).reshape(-1),
-            hidden=np.asarray(body["hidden"], np.int64).reshape(-1),
-            seeds=np.asarray(body["seeds"], np.int64).reshape(-1),
-            h_max=int(body["h_max"]),
-            params=body["params"],
-            scaler=Scaler(**body["scaler"]),
-            metrics=body["metrics"],
-            curves=body["curves"],
-            options=json.loads(body["options"]),
-        )
-    except (KeyError, TypeError) as e:
-        raise ValueError(f"{path!r} is missing or has malformed field {e}") from None
-    _check_shapes(path, trained)
-    return trained
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        raise ValueError(f"{where}: field 'config' is malformed ({type(e).__name__}: {e})") from None
+    _check_compat(path, stored, config, memory)
+    options = field("options")
+    try:
+        options = json.loads(options) if isinstance(options, (str, bytes)) else options
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{where}: field 'options' is not JSON ({e})") from None
+    scaler = _map(where, "scaler", field("scaler"), _SCALER)
+    trained = Trained(
+        model=field("model"),
+        config=stored,
+        snr_db=field("snr_db"),
+        hidden=field("hidden"),
+        seeds=field("seeds"),
+        h_max=field("h_max"),
+        params=field("params"),
+        scaler=Scaler(**scaler),
+        metrics=field("metrics"),
+        curves=field("curves"),
+        options=options,
+    )
+    check_trained(trained, where)
+    # Checked above: these conversions cannot fail or change a value.
+    return dataclasses.replace(
+        trained,
+        model=str(trained.model),
+        snr_db=np.asarray(trained.snr_db, np.float64),
+        hidden=np.asarray(trained.hidden, np.int64),
+        seeds=np.asarray(trained.seeds, np.int64),
+        h_max=int(trained.h_max),
+    )
 
 
 def _check_compat(path, stored: Config, config: Config | None, memory: int | None) -> None:
@@ -189,19 +254,98 @@ def _check_compat(path, stored: Config, config: Config | None, memory: int | Non
             raise ValueError(f"{path!r} was trained for another configuration ({'; '.join(bad)})")
 
 
-def _check_shapes(path, t: Trained) -> None:
-    if t.model not in HEADS:
-        raise ValueError(f"{path!r}: unknown model kind {t.model!r}")
-    grid = (len(t.snr_db), len(t.hidden), len(t.seeds), len(HEADS[t.model]))
-    n_in = 6 * t.memory
+_SCALER = ("x_min", "x_max", "y_min", "y_max")
+_METRICS = ("train_mse", "val_mse", "test_mse")
+_CURVES = ("train_loss", "val_loss", "stop_iter", "best_iter", "best_val")
+
+
+def _map(where: str, name: str, value, keys) -> dict:
+    """``value`` as a map with exactly ``keys`` (field ``name``)."""
+    if not isinstance(value, dict) or set(value) != set(keys):
+        got = sorted(value) if isinstance(value, dict) else type(value).__name__
+        raise ValueError(f"{where}: field {name!r} must be a map with keys {sorted(keys)}, got {got}")
+    return value
+
+
+def _array(where: str, name: str, value, kinds: str, shape: tuple | None = None, finite: bool = True) -> np.ndarray:
+    """``value`` as a numeric array of dtype kind in ``kinds`` (and ``shape``, finite), else a ValueError naming it."""
     try:
-        w1 = np.asarray(t.params["params"]["hidden"]["kernel"])
-        w2 = np.asarray(t.params["params"]["out"]["kernel"])
-    except (KeyError, TypeError):
-        raise ValueError(f"{path!r}: weights have an unexpected structure") from None
-    if w1.shape != (*grid, n_in, t.h_max) or w2.shape[:-1] != (*grid, t.h_max):
-        raise ValueError(
-            f"{path!r}: weight shapes {w1.shape}, {w2.shape} do not match grid {grid}, 6L = {n_in}, h_max = {t.h_max}"
-        )
-    if np.asarray(t.scaler.x_min).shape != (grid[0], n_in):
-        raise ValueError(f"{path!r}: scaler shape {np.asarray(t.scaler.x_min).shape} != {(grid[0], n_in)}")
+        a = np.asarray(value)
+    except (TypeError, ValueError):
+        a = np.asarray(None)
+    if a.dtype.kind not in kinds or a.dtype == np.bool_:
+        raise ValueError(f"{where}: field {name!r} must be a numeric array ({kinds!r} dtype), got {a.dtype}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{where}: field {name!r} has shape {a.shape}, expected {shape}")
+    if finite and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        raise ValueError(f"{where}: field {name!r} has non-finite (NaN or inf) values")
+    return a
+
+
+def check_trained(t: Trained, where: str = "the models") -> None:
+    """Check every field of a :class:`Trained` (kinds, ranges, shapes, finite values); ValueError names the field.
+
+    :func:`load_models` runs it on every file and :func:`save_models` before
+    writing one (so a file that would be refused is never written). Checked:
+    ``model`` a known kind; ``h_max`` an integer in [1, :data:`MAX_HIDDEN`];
+    ``snr_db`` (n_snr,) finite, distinct; ``hidden`` (n_hidden,) integers in
+    [1, h_max]; ``seeds`` (n_seeds,) distinct integers >= 0; the weights
+    (``params``) and the scaler of the shapes the grid and L give, finite,
+    each scaler range max > min; ``metrics`` (n_snr, n_hidden, n_seeds, 3);
+    ``curves`` led by (n_snr, n_hidden, n_seeds, n_heads), ``best_val``
+    finite; ``options`` a map.
+    """
+    if not isinstance(t.model, str) or t.model not in HEADS:
+        raise ValueError(f"{where}: field 'model' must be one of {tuple(HEADS)}, got {t.model!r}")
+    h_max = t.h_max
+    if isinstance(h_max, (bool, np.bool_)) or not isinstance(h_max, (int, np.integer)) or not 1 <= h_max <= MAX_HIDDEN:
+        raise ValueError(f"{where}: field 'h_max' must be an integer in [1, {MAX_HIDDEN}], got {h_max!r}")
+    snr = _array(where, "snr_db", t.snr_db, "fiu")
+    hidden = _array(where, "hidden", t.hidden, "iu")
+    seeds = _array(where, "seeds", t.seeds, "iu")
+    for name, a in (("snr_db", snr), ("hidden", hidden), ("seeds", seeds)):
+        if a.ndim != 1 or a.size == 0:
+            raise ValueError(f"{where}: field {name!r} must be a non-empty 1-D array, got shape {a.shape}")
+    if len(np.unique(np.round(snr.astype(np.float64), 6))) != snr.size:
+        raise ValueError(f"{where}: field 'snr_db' has repeated SNRs {snr.tolist()}")
+    if np.any(hidden < 1) or np.any(hidden > h_max):
+        raise ValueError(f"{where}: field 'hidden' must hold widths in [1, h_max = {h_max}], got {hidden.tolist()}")
+    if np.any(seeds < 0) or len(np.unique(seeds)) != seeds.size:
+        raise ValueError(f"{where}: field 'seeds' must hold distinct indices >= 0, got {seeds.tolist()}")
+    heads = HEADS[t.model]
+    grid = (snr.size, hidden.size, seeds.size, len(heads))
+    n_in, n_out = 6 * t.memory, heads[0][1] - heads[0][0]
+    p = _map(where, "params", t.params, ("params",))["params"]
+    p = _map(where, "params.params", p, ("hidden", "out"))
+    want = {
+        "hidden": {"kernel": (*grid, n_in, h_max), "bias": (*grid, h_max)},
+        "out": {"kernel": (*grid, h_max, n_out), "bias": (*grid, n_out)},
+    }
+    for layer, leaves in want.items():
+        got = _map(where, f"params.{layer}", p[layer], leaves)
+        for leaf, shape in leaves.items():
+            _array(where, f"params.{layer}.{leaf} (weights)", got[leaf], "f", shape)
+    n_snr = snr.size
+    sc = {k: getattr(t.scaler, k) for k in _SCALER}
+    for k, shape in (("x_min", (n_snr, n_in)), ("x_max", (n_snr, n_in)), ("y_min", (n_snr, 6)), ("y_max", (n_snr, 6))):
+        sc[k] = _array(where, f"scaler.{k}", sc[k], "fiu", shape)
+    for lo, hi in (("x_min", "x_max"), ("y_min", "y_max")):
+        bad = np.argwhere(~(sc[hi] > sc[lo]))
+        if bad.size:
+            raise ValueError(
+                f"{where}: field 'scaler.{hi}' must exceed 'scaler.{lo}' (a zero or negative range cannot be "
+                f"scaled); first bad (SNR row, column): {tuple(int(i) for i in bad[0])}"
+            )
+    m = _map(where, "metrics", t.metrics, _METRICS)
+    for k in _METRICS:
+        _array(where, f"metrics.{k}", m[k], "f", (*grid[:3], 3), finite=False)
+    c = _map(where, "curves", t.curves, _CURVES)
+    for k in ("stop_iter", "best_iter"):
+        _array(where, f"curves.{k}", c[k], "iu", grid)
+    _array(where, "curves.best_val", c["best_val"], "f", grid)
+    for k in ("train_loss", "val_loss"):
+        a = _array(where, f"curves.{k}", c[k], "f", finite=False)
+        if a.shape[:-1] != grid or a.ndim != len(grid) + 1:
+            raise ValueError(f"{where}: field 'curves.{k}' has shape {a.shape}, expected {grid} + (iterations,)")
+    if not isinstance(t.options, dict):
+        raise ValueError(f"{where}: field 'options' must be a map, got {type(t.options).__name__}")

@@ -110,6 +110,8 @@ def save_results(ds, path: str | os.PathLike) -> None:
     path = os.fspath(path)
     if not path.endswith(".nc"):
         raise ValueError(f"results are saved as netCDF: the path must end in .nc, got {path!r}")
+    if os.path.isdir(path):
+        raise ValueError(f"results file {path!r} is a directory")
     out = ds.copy()
     out.attrs = dict(ds.attrs) | {"format": FORMAT, "format_version": FORMAT_VERSION}
     encoding = {v: {"zlib": True, "complevel": 1} for v in out.data_vars}
@@ -120,20 +122,30 @@ def load_results(path: str | os.PathLike):
     """Read a file written by :func:`save_results` (fully loaded, file closed).
 
     Raises:
-      ValueError: not a rals_jax grid result, or an unreadable file.
+      ValueError: not a rals_jax grid result, or an unreadable or truncated
+        file (the message names it).
     """
     import xarray as xr
 
     path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ValueError(f"no results file {path!r}")
     try:
         with xr.open_dataset(path, engine="netcdf4") as f:
             ds = f.load()
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path!r} is not a readable netCDF file: {e}") from None
+    except (OSError, ValueError, RuntimeError, KeyError, TypeError, IndexError) as e:
+        # netCDF4/HDF5 report a truncated or foreign file in several ways.
+        raise ValueError(f"{path!r} is not a readable netCDF file (truncated or corrupt?): {e}") from None
     if ds.attrs.get("format") != FORMAT:
         raise ValueError(f"{path!r} is not a rals_jax grid result")
-    if int(ds.attrs.get("format_version", -1)) != FORMAT_VERSION:
-        raise ValueError(f"{path!r} has format version {ds.attrs.get('format_version')}; expected {FORMAT_VERSION}")
+    version = ds.attrs.get("format_version")
+    if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
+        raise ValueError(f"{path!r} has format version {version!r}; expected {FORMAT_VERSION}")
+    from rals_jax.rollout import OUTCOME_VARS
+
+    missing = [v for v in OUTCOME_VARS if v not in ds.data_vars]
+    if missing:
+        raise ValueError(f"{path!r} is not a complete grid result: variable(s) {missing} missing")
     for v in ("caught", "has_target"):
         ds[v] = ds[v].astype(bool)
     return ds

@@ -17,6 +17,7 @@ A sweep file::
     kind = "model2"                # or "model1"
     hidden = 5
     seeds = 1                      # restarts; the best validation loss is kept
+    optimizer = "lbfgs"            # or "adam"
     max_iter = 5000
     patience = 250
     # fixed_snr_db = 40.0          # one model for every cell, instead of one per SNR
@@ -26,6 +27,27 @@ A sweep file::
     # catch_radius_m = 0.02
 
 Any axis is a list or an inclusive ``{start, stop, step}`` range.
+
+Bad input is refused before anything is expanded, trained or compiled, with
+a ValueError naming the file, the key and the allowed range: an axis has
+at most :data:`MAX_AXIS_VALUES` values (a range's length is computed from
+start/stop/step before it is built), a grid at most :data:`MAX_EPISODES`
+episodes, ``seed`` is in [0, 2**32), the ``[model]`` integers are in
+:data:`MODEL_INT_RANGES`, and ``[config]`` values have the types of
+:func:`rals_jax.paper`'s keywords (``robot`` / ``launch``: tables of
+:func:`rals_jax.config.make_robot` / :func:`~rals_jax.config.make_launch_box` arguments).
+
+Models (:func:`models_for`): a model file must be the model the sweep asks
+for, or it is refused with the fields that differ. Always compared: the
+kind, the hidden width (one), the SNRs (covered), and the configuration
+the training data came from (every :func:`rals_jax.model_io.config_to_dict`
+field except the grid axes and the evaluation-only ones,
+:data:`EVAL_ONLY_FIELDS`; L included). An explicit file (``[model] file``,
+``--models``) must also match the training-run settings (``seeds``,
+``optimizer``, ``max_iter``, ``patience``) that the sweep file states; a
+directory's cached ``models.msgpack`` must match all of them, defaults
+included, plus the split sizes and the training key, or the sweep is
+refused before any training (delete the file to retrain).
 """
 
 from __future__ import annotations
@@ -39,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from rals_jax._io import atomic_write
-from rals_jax.config import Config, paper
+from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
 from rals_jax.grid import GRID_AXES, Grid, check_sweep_dir
 
 #: Keys of the [model] table, with defaults.
@@ -47,11 +69,35 @@ MODEL_DEFAULTS = {
     "kind": "model2",
     "hidden": 5,
     "seeds": 1,
+    "optimizer": "lbfgs",
     "max_iter": 5000,
     "patience": 250,
     "fixed_snr_db": None,
     "file": None,
 }
+#: Allowed (inclusive) ranges of the [model] integers.
+MODEL_INT_RANGES = {"hidden": (1, 1000), "seeds": (1, 1000), "max_iter": (1, 1_000_000), "patience": (1, 1_000_000)}
+#: [model] keys of how a net was fit (compared with an explicit model file only where the sweep file states them).
+RUN_KEYS = ("seeds", "optimizer", "max_iter", "patience")
+#: Most values of one grid axis (a range's length is checked before it is built).
+MAX_AXIS_VALUES = 100_000
+#: Most episodes (cells x launches) of one sweep.
+MAX_EPISODES = 10**9
+#: Seeds are in [0, SEED_LIMIT): jax.random.key keeps 32 bits of a seed, so 2**32 would be seed 0 again.
+SEED_LIMIT = 2**32
+#: config_to_dict fields that do not change the trained models (grid axes, evaluation-only settings).
+EVAL_ONLY_FIELDS = (
+    "params.snr_db",
+    "params.vmax",
+    "params.switch_samples",
+    "params.catch_radius",
+    "params.hold_tol",
+    "static.chunk",
+    "static.search",
+    "static.coarse",
+    "static.fine",
+    "static.lookahead_steps",
+)
 #: fold_in tag of the training key derived from the sweep seed.
 TRAIN_TAG = 2
 
@@ -65,8 +111,11 @@ class Sweep:
       grid: the :class:`rals_jax.Grid`.
       seed: PRNG seed of the grid (and of the training of its models).
       model: the [model] table with defaults filled in.
-      config_overrides: keyword arguments of :func:`rals_jax.paper`.
+      config_overrides: keyword arguments of :func:`rals_jax.paper` (``robot`` /
+        ``launch`` may be tables of make_robot / make_launch_box arguments).
       path: the file it came from (None if built in code).
+      model_keys: the [model] keys the sweep file states (an explicit model
+        file must match those of :data:`RUN_KEYS`); None: every key of ``model``.
     """
 
     name: str
@@ -76,14 +125,31 @@ class Sweep:
     model: dict = dataclasses.field(default_factory=lambda: dict(MODEL_DEFAULTS))
     config_overrides: dict = dataclasses.field(default_factory=dict)
     path: str | None = None
+    model_keys: tuple | None = None
 
     def config(self) -> Config:
         """The sweep's configuration (validated by :func:`rals_jax.paper`)."""
-        return paper(**self.config_overrides)
+        kw = dict(self.config_overrides)
+        for name, make in (("robot", make_robot), ("launch", make_launch_box)):
+            if isinstance(kw.get(name), dict):
+                kw[name] = make(**kw[name])
+        return paper(**kw)
 
     def with_launches(self, n: int) -> Sweep:
-        """The same sweep with ``n`` launches per cell."""
-        return dataclasses.replace(self, grid=Grid(**{**self.grid.to_dict(), "n_launches": n}))
+        """The same sweep with ``n`` launches per cell (1 <= n, at most :data:`MAX_EPISODES` episodes in all)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"launches per cell must be an integer >= 1, got {n!r}")
+        grid = Grid(**{**self.grid.to_dict(), "n_launches": int(n)})
+        _check_size(grid, "launches per cell")
+        return dataclasses.replace(self, grid=grid)
+
+
+def _check_size(grid: Grid, where: str) -> None:
+    if grid.n_episodes > MAX_EPISODES:
+        raise ValueError(
+            f"{where}: the grid has {grid.n_cells:,} cells x {grid.n_launches:,} launches = {grid.n_episodes:,} "
+            f"episodes; at most {MAX_EPISODES:,} are allowed"
+        )
 
 
 def _expand(name: str, value: Any, where: str) -> list:
@@ -97,23 +163,110 @@ def _expand(name: str, value: Any, where: str) -> list:
                 raise ValueError(f"{where}: {name}.{k} must be a number, got {v!r}")
         if step <= 0 or stop < start:
             raise ValueError(f"{where}: range for {name!r} needs step > 0 and stop >= start")
-        n = int(math.floor((stop - start) / step + 1e-9)) + 1
+        # The length first: a tiny step must not build billions of values before a check.
+        q = (stop - start) / step
+        if not math.isfinite(q) or q + 1 > MAX_AXIS_VALUES:
+            raise ValueError(
+                f"{where}: range for {name!r} ({start} to {stop} in steps of {step}) has more than "
+                f"{MAX_AXIS_VALUES:,} values; at most {MAX_AXIS_VALUES:,} per axis are allowed"
+            )
+        n = int(math.floor(q + 1e-9)) + 1
         vals = [start + i * step for i in range(n)]
         if all(isinstance(v, int) for v in (start, stop, step)):
             return [int(v) for v in vals]
         return [round(float(v), 9) for v in vals]
     if isinstance(value, list):
+        if len(value) > MAX_AXIS_VALUES:
+            raise ValueError(
+                f"{where}: axis {name!r} has {len(value):,} values; at most {MAX_AXIS_VALUES:,} are allowed"
+            )
         return value
     return [value]
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_model_table(model: dict, where: str = "[model]") -> dict:
+    """Validate a [model] table (defaults filled in); returns it normalised.
+
+    Raises:
+      ValueError: an unknown key, or a value of the wrong type or out of its
+        range (:data:`MODEL_INT_RANGES`; kind in ``rals_jax.anticipation.MODELS``,
+        optimizer in ``rals_jax.training.OPTIMIZERS``, ``fixed_snr_db`` a finite
+        number of dB or absent, ``file`` a path or absent).
+    """
+    from rals_jax.anticipation import MODELS
+    from rals_jax.training import OPTIMIZERS
+
+    if not isinstance(model, dict):
+        raise ValueError(f"{where} must be a table, got {type(model).__name__}")
+    unknown = set(model) - set(MODEL_DEFAULTS)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; keys are {sorted(MODEL_DEFAULTS)}")
+    m = dict(MODEL_DEFAULTS) | model
+    for k, choices in (("kind", MODELS), ("optimizer", OPTIMIZERS)):
+        if not isinstance(m[k], str) or m[k] not in choices:
+            raise ValueError(f"{where}: {k} must be one of {list(choices)}, got {m[k]!r}")
+    for k, (lo, hi) in MODEL_INT_RANGES.items():
+        if not _is_int(m[k]) or not lo <= m[k] <= hi:
+            raise ValueError(f"{where}: {k} must be an integer in [{lo}, {hi:,}], got {m[k]!r}")
+        m[k] = int(m[k])
+    f = m["fixed_snr_db"]
+    if f is not None:
+        if not _is_real(f) or not math.isfinite(f):
+            raise ValueError(f"{where}: fixed_snr_db must be a finite number (dB), got {f!r}")
+        m["fixed_snr_db"] = float(f)
+    if m["file"] is not None:
+        if not isinstance(m["file"], (str, os.PathLike)) or not os.fspath(m["file"]):
+            raise ValueError(f"{where}: file must be a path (a string), got {m['file']!r}")
+        m["file"] = os.fspath(m["file"])
+    return m
+
+
+_PAPER_REALS = ("snr_db", "vmax_deg_s", "noise_pos_m", "noise_vel_m_s", "catch_radius_m", "hold_tol_m", "g")
+_PAPER_TABLES = {"robot": "rals_jax.config.make_robot", "launch": "rals_jax.config.make_launch_box"}
+
+
+def _check_config_table(c: Any, where: str) -> dict:
+    """[config]: known :func:`rals_jax.paper` keywords with values of their types (before paper() sees them)."""
+    if not isinstance(c, dict):
+        raise ValueError(f"{where}: [config] must be a table of rals_jax.paper() keyword arguments, got {c!r}")
+    static = {f.name: f.type for f in dataclasses.fields(StaticConfig)}
+    kinds = {k: "float" for k in _PAPER_REALS} | {"switch_samples": "int"} | static
+    kinds |= {k: "table" for k in _PAPER_TABLES}
+    unknown = set(c) - set(kinds)
+    if unknown:
+        raise ValueError(f"{where}: unknown [config] key(s) {sorted(unknown)}; keys are {sorted(kinds)}")
+    for k, v in c.items():
+        kind = kinds[k]
+        if kind == "float" and not (_is_real(v) and math.isfinite(v)):
+            raise ValueError(f"{where}: [config] {k} must be a finite number, got {v!r}")
+        # Types only: the ranges are paper()'s (docs/model.md), checked right after.
+        if kind == "int" and not _is_int(v):
+            raise ValueError(f"{where}: [config] {k} must be an integer, got {v!r}")
+        if kind == "str" and not isinstance(v, str):
+            raise ValueError(f"{where}: [config] {k} must be a string, got {v!r}")
+        if kind == "table" and not isinstance(v, dict):
+            raise ValueError(f"{where}: [config] {k} must be a table of {_PAPER_TABLES[k]}() arguments, got {v!r}")
+    return dict(c)
 
 
 def parse_sweep(text: str, path: str | None = None) -> Sweep:
     """Parse the TOML text of a sweep file (see the module docstring).
 
     Raises:
-      ValueError: bad TOML, unknown keys, or invalid grid values.
+      ValueError: bad TOML, unknown keys, values of the wrong type or out of
+        range, or a grid too large (all before anything is built).
     """
     where = path or "<sweep>"
+    if not isinstance(text, str):
+        raise TypeError(f"parse_sweep needs the TOML text as a str, got {type(text).__name__}")
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -121,6 +274,9 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
     unknown = set(d) - {"name", "description", "seed", "grid", "model", "config"}
     if unknown:
         raise ValueError(f"{where}: unknown top-level key(s) {sorted(unknown)}")
+    for k in ("name", "description"):
+        if k in d and not isinstance(d[k], str):
+            raise ValueError(f"{where}: {k} must be a string, got {d[k]!r}")
     if "grid" not in d or not isinstance(d["grid"], dict):
         raise ValueError(f"{where}: a [grid] table is required")
     g = dict(d["grid"])
@@ -131,35 +287,39 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
     if missing:
         raise ValueError(f"{where}: [grid] needs {sorted(missing)}")
     axes = {a: _expand(a, g[a], where) for a in GRID_AXES}
+    n_launches = g.get("n_launches", 1000)
+    if not _is_int(n_launches) or not 1 <= n_launches <= MAX_EPISODES:
+        raise ValueError(f"{where}: [grid] n_launches must be an integer in [1, {MAX_EPISODES:,}], got {n_launches!r}")
     try:
-        grid = Grid(**axes, n_launches=g.get("n_launches", 1000))
+        grid = Grid(**axes, n_launches=n_launches)
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
-    model = dict(MODEL_DEFAULTS)
+    _check_size(grid, where)
     m = d.get("model", {})
-    unknown = set(m) - set(MODEL_DEFAULTS)
-    if unknown:
-        raise ValueError(f"{where}: unknown [model] key(s) {sorted(unknown)}")
-    model |= m
+    model = check_model_table(m, f"{where}: [model]")
     if model["file"] is not None and path is not None and not os.path.isabs(model["file"]):
         model["file"] = os.path.join(os.path.dirname(os.path.abspath(path)), model["file"])
     seed = d.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"{where}: seed must be a non-negative integer, got {seed!r}")
+    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{where}: seed must be an integer in [0, 2**32 - 1], got {seed!r}")
     sweep = Sweep(
         name=str(d.get("name", os.path.splitext(os.path.basename(where))[0])),
         description=str(d.get("description", "")),
         grid=grid,
         seed=seed,
         model=model,
-        config_overrides=dict(d.get("config", {})),
+        config_overrides=_check_config_table(d.get("config", {}), where),
         path=path,
+        model_keys=tuple(sorted(m)),
     )
     try:
         cfg = sweep.config()
     except (TypeError, ValueError) as e:
         raise ValueError(f"{where}: [config]: {e}") from None
-    grid.check(cfg.static)
+    try:
+        grid.check(cfg.static)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
     return sweep
 
 
@@ -185,75 +345,216 @@ def get_models(sweep: Sweep, out_dir: str | None = None, log=print):
     snrs = model_snrs(sweep)
     if not snrs:
         return None
-    return models_for(snrs, sweep.config(), sweep.seed, sweep.model, out_dir, log)
+    asked = sweep.model if sweep.model_keys is None else sweep.model_keys
+    return models_for(snrs, sweep.config(), sweep.seed, sweep.model, out_dir, log, asked=asked)
 
 
-def models_for(snrs, config: Config, seed: int = 0, model: dict | None = None, out_dir: str | None = None, log=print):
+def _training_key_data(seed: int) -> list[int]:
+    """The uint32 words of the training key ``fold_in(key(seed), TRAIN_TAG)``."""
+    import jax
+
+    key = jax.random.fold_in(jax.random.key(seed), TRAIN_TAG)
+    return [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _flat(v, f"{prefix}{k}.")
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _same(a, b) -> bool:
+    """Equal, numbers to 1e-9 relative (a file rebuilds its angles from degrees: last-bit changes)."""
+    if isinstance(a, str) or isinstance(b, str) or a is None or b is None:
+        return a == b
+    try:
+        x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    except (TypeError, ValueError):
+        return a == b
+    return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-9, atol=1e-12))
+
+
+def model_mismatch(tr, snrs, config: Config, model: dict, compare=(), key_data=None, sizes=None) -> list[str]:
+    """What keeps ``tr`` from being the models a sweep asks for: "field: file X, sweep Y" items (empty: it is).
+
+    Args:
+      tr: the :class:`rals_jax.Trained`.
+      snrs: training SNRs needed, dB (``tr`` must cover them).
+      config: the sweep's configuration; the training-relevant fields
+        (all but :data:`EVAL_ONLY_FIELDS`) must equal the file's.
+      model: the [model] table (:func:`check_model_table`); kind and hidden
+        are always compared.
+      compare: further [model] keys to compare (of :data:`RUN_KEYS`).
+      key_data: if given, the training key's words the file must record.
+      sizes: if given, the (train, val, test) split sizes the file must have.
+    """
+    from rals_jax.model_io import config_to_dict
+
+    diffs = []
+    if tr.model != model["kind"]:
+        diffs.append(f"kind: file {tr.model!r}, sweep {model['kind']!r}")
+    hidden = np.asarray(tr.hidden).tolist()
+    if hidden != [model["hidden"]]:
+        diffs.append(f"hidden: file {hidden}, sweep {model['hidden']}")
+    missing = tr.missing_snrs(snrs)
+    if missing:
+        diffs.append(f"snr_db: file {np.asarray(tr.snr_db).tolist()} dB lacks {missing} dB")
+    have, want = _flat(config_to_dict(tr.config)), _flat(config_to_dict(config))
+    bad = [
+        k for k in sorted(set(have) | set(want)) if k not in EVAL_ONLY_FIELDS and not _same(have.get(k), want.get(k))
+    ]
+    for k in bad[:4]:
+        diffs.append(f"config {k.split('.', 1)[-1]}: file {have.get(k)}, sweep {want.get(k)}")
+    if len(bad) > 4:
+        diffs.append(f"config: {len(bad) - 4} more field(s)")
+    opts = tr.options if isinstance(tr.options, dict) else {}
+    for k in compare:
+        if k == "seeds":
+            got, need = np.asarray(tr.seeds).tolist(), list(range(model["seeds"]))
+            if got != need:
+                diffs.append(f"seeds: file {len(got)} restart(s) {got}, sweep {model['seeds']}")
+        elif opts.get(k) != model[k]:
+            diffs.append(f"{k}: file {opts.get(k, 'not recorded')!r}, sweep {model[k]!r}")
+    if sizes is not None and opts.get("sizes") != list(sizes):
+        diffs.append(f"split sizes: file {opts.get('sizes', 'not recorded')}, sweep {list(sizes)}")
+    if key_data is not None and opts.get("key_data") != list(key_data):
+        if "key_data" not in opts:
+            diffs.append("training key: not recorded in the file (written by an older rals_jax)")
+        else:
+            diffs.append(f"training key: file {opts['key_data']}, sweep {list(key_data)} (another seed)")
+    return diffs
+
+
+def _cached(cache: str, snrs, config: Config, m: dict, seed: int):
+    """The out-dir cache if it is exactly what this sweep would train; None if absent; ValueError if it differs."""
+    from rals_jax.datasets import PAPER_SPLITS
+    from rals_jax.model_io import load_models
+
+    if not os.path.exists(cache):
+        return None
+    try:
+        tr = load_models(cache)
+    except ValueError as e:
+        raise ValueError(f"{e}; delete it (the models are then retrained) or use a new --out") from None
+    diffs = model_mismatch(tr, snrs, config, m, RUN_KEYS, _training_key_data(seed), PAPER_SPLITS)
+    if diffs:
+        raise ValueError(
+            f"{cache} holds models trained with other settings ({'; '.join(diffs)}); delete it (the models are "
+            "then retrained), use a new --out, or pass it as --models to use it as it is"
+        )
+    return tr
+
+
+def _make_dir(out_dir: str) -> None:
+    """Create the results directory (before any work), or say why it cannot be."""
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"--out {out_dir!r} is an existing file, not a directory; give a directory")
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot create the results directory {out_dir!r}: {e.strerror or e}") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise ValueError(f"the results directory {out_dir!r} is not writable")
+
+
+def models_for(
+    snrs,
+    config: Config,
+    seed: int = 0,
+    model: dict | None = None,
+    out_dir: str | None = None,
+    log=print,
+    *,
+    asked=(),
+):
     """The models at ``snrs`` (dB) as a [model] table describes them: loaded, reused or trained.
 
-    With ``model["file"]`` the file is loaded (it must cover the SNRs and the
-    hidden width). Otherwise ``out_dir/models.msgpack`` is reused if it
-    covers them, else the models are trained (one vmapped call over the
-    SNRs, key ``fold_in(key(seed), TRAIN_TAG)``) and saved there.
+    With ``model["file"]`` the file is loaded; it must match the table (see
+    :func:`model_mismatch`: kind, hidden, SNRs, training configuration, and
+    the keys of :data:`RUN_KEYS` named in ``asked``). Otherwise
+    ``out_dir/models.msgpack`` is reused if it is exactly what would be
+    trained (every setting, the split sizes and the training key; a cache
+    that differs is refused, never silently replaced), else the models are
+    trained (one vmapped call over the SNRs, key
+    ``fold_in(key(seed), TRAIN_TAG)``, recorded in the file) and saved there.
 
     Args:
       snrs: training SNRs, dB. config: the configuration (L, noise).
-      seed: the sweep seed. model: the [model] table (defaults :data:`MODEL_DEFAULTS`).
+      seed: the sweep seed, in [0, 2**32). model: the [model] table (defaults :data:`MODEL_DEFAULTS`).
       out_dir: cache folder, or None.
+      asked: the [model] keys the caller states (a sweep file's; those of
+        :data:`RUN_KEYS` are compared with an explicit file).
+
+    Raises:
+      ValueError: a bad table, SNR or seed, or a model file that does not
+        match (all before any training).
     """
     import jax
 
     from rals_jax.model_io import load_models, save_models
     from rals_jax.training import train_models
 
-    m = dict(MODEL_DEFAULTS) | dict(model or {})
+    m = check_model_table(dict(model or {}))
+    snrs = list(snrs) if not isinstance(snrs, (str, bytes)) and np.ndim(snrs) == 1 else [snrs]
+    if not snrs or not all(_is_real(s) and math.isfinite(s) for s in snrs):
+        raise ValueError(f"snrs must be finite numbers (dB), got {snrs!r}")
     snrs = [float(s) for s in snrs]
-
-    def covers(tr) -> bool:
-        return not tr.missing_snrs(snrs) and int(m["hidden"]) in tr.hidden.tolist()
-
+    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"seed must be an integer in [0, 2**32 - 1], got {seed!r}")
     if m["file"] is not None:
         if not os.path.isfile(m["file"]):
-            raise ValueError(f"no model file {os.fspath(m['file'])!r}")
+            raise ValueError(f"no model file {m['file']!r}")
         tr = load_models(m["file"], config=config)
-        if not covers(tr):
-            raise ValueError(
-                f"{m['file']} has models for SNR {tr.snr_db.tolist()} dB, hidden {tr.hidden.tolist()}; "
-                f"needed: SNR {snrs} dB, hidden {m['hidden']}"
-            )
+        diffs = model_mismatch(tr, snrs, config, m, [k for k in RUN_KEYS if k in set(asked)])
+        if diffs:
+            raise ValueError(f"model file {m['file']!r} is not the model the sweep asks for: {'; '.join(diffs)}")
         log(f"models: loaded {m['file']}")
         return tr
-    cache = None if out_dir is None else os.path.join(out_dir, "models.msgpack")
-    if cache is not None and os.path.exists(cache):
-        tr = load_models(cache, config=config)
-        if covers(tr) and tr.model == m["kind"]:
+    cache = None if out_dir is None else os.path.join(os.fspath(out_dir), "models.msgpack")
+    if cache is not None:
+        tr = _cached(cache, snrs, config, m, seed)
+        if tr is not None:
             log(f"models: reusing {cache}")
             return tr
+        _make_dir(os.fspath(out_dir))  # before training: a bad --out must not cost a training
     log(f"models: training {m['kind']} (H = {m['hidden']}, {m['seeds']} seed(s)) at {snrs} dB ...")
     key = jax.random.fold_in(jax.random.key(seed), TRAIN_TAG)
     tr = train_models(
         key,
         config,
         snrs,
-        hidden=int(m["hidden"]),
-        seeds=int(m["seeds"]),
+        hidden=m["hidden"],
+        seeds=m["seeds"],
         model=m["kind"],
-        max_iter=int(m["max_iter"]),
-        patience=int(m["patience"]),
+        optimizer=m["optimizer"],
+        max_iter=m["max_iter"],
+        patience=m["patience"],
     )
+    tr = dataclasses.replace(tr, options=tr.options | {"key_data": _training_key_data(seed)})
     if cache is not None:
-        os.makedirs(out_dir, exist_ok=True)
         save_models(cache, tr)
     return tr
 
 
 def check_out_dir(sweep: Sweep, out_dir: str) -> None:
-    """Refuse, before any training, a directory that holds another sweep's results."""
+    """Refuse, before any training, a directory that is a file, holds another sweep's results or other models."""
+    out_dir = os.fspath(out_dir)
     check_sweep_dir(out_dir, sweep.grid, sweep.config(), sweep.seed)
+    snrs = model_snrs(sweep)
+    if snrs and sweep.model["file"] is None:
+        m = check_model_table(dict(sweep.model))
+        _cached(os.path.join(out_dir, "models.msgpack"), snrs, sweep.config(), m, sweep.seed)
 
 
 def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw):
     """Train/load models, evaluate the grid resumably into ``out_dir``, write a summary.
+
+    Everything that can be checked (the sweep, the directory, a model file)
+    is checked before any training or compiling.
 
     Returns:
       the result ``xarray.Dataset`` (also ``out_dir/results.nc``); the
@@ -262,12 +563,14 @@ def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw
     from rals_jax.grid import evaluate_grid
     from rals_jax.results import summarize
 
+    if not isinstance(sweep, Sweep):
+        raise TypeError(f"sweep must be a rals_jax.sweep.Sweep, got {type(sweep).__name__}")
+    out_dir = os.fspath(out_dir)
     cfg = sweep.config()
     check_out_dir(sweep, out_dir)
     models = get_models(sweep, out_dir, log)
-    if models is not None and len(models.hidden) > 1:
-        raise ValueError("a sweep uses one hidden width; the model file has several")
     fixed = sweep.model["fixed_snr_db"] if models is not None else None
+    _make_dir(out_dir)
     ds = evaluate_grid(
         sweep.grid, cfg, sweep.seed, models, model_snr_db=fixed, out_dir=out_dir, progress=progress, **kw
     )

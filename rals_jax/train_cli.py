@@ -14,6 +14,7 @@ writes ``models.msgpack`` and ``models.metrics.json`` (train/val/test MSE).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -22,7 +23,9 @@ import time
 import jax
 import numpy as np
 
+from rals_jax._io import atomic_write
 from rals_jax.anticipation import MODELS
+from rals_jax.cli import int_arg, real_arg, seed_arg
 from rals_jax.config import paper
 from rals_jax.datasets import PAPER_SPLITS, make_splits
 from rals_jax.model_io import save_models
@@ -32,17 +35,19 @@ from rals_jax.training import OPTIMIZERS, check_train_args, train_models
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``train`` sub-command to an argparse ``subparsers`` object."""
     p = subparsers.add_parser("train", help="train the anticipation model(s) (docs/model.md §6)")
-    p.add_argument("--snr", type=float, action="append", help="training SNR in dB (repeatable; default 40)")
-    p.add_argument("--hidden", type=int, action="append", help="hidden units H (repeatable; default 5)")
+    p.add_argument("--snr", type=real_arg(), action="append", help="training SNR in dB (repeatable; default 40)")
+    p.add_argument("--hidden", type=int_arg(1, 1000), action="append", help="hidden units H (repeatable; default 5)")
     p.add_argument("--memory", type=int, default=20, help="input memory L, samples (default 20)")
-    p.add_argument("--seeds", type=int, default=1, help="restarts per cell (default 1)")
+    p.add_argument("--seeds", type=int_arg(1, 1000), default=1, help="restarts per cell (default 1)")
     p.add_argument("--model", choices=MODELS, default="model2")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs")
-    p.add_argument("--max-iter", type=int, default=5000)
-    p.add_argument("--patience", type=int, default=250)
+    p.add_argument("--max-iter", type=int_arg(1, 1_000_000), default=5000)
+    p.add_argument("--patience", type=int_arg(1, 1_000_000), default=250)
     p.add_argument("--noise", choices=("gaussian", "uniform"), default="gaussian")
-    p.add_argument("--splits", type=int, nargs=3, default=list(PAPER_SPLITS), metavar=("TRAIN", "VAL", "TEST"))
-    p.add_argument("--key", type=int, default=0, help="PRNG seed of the data and the initial weights")
+    p.add_argument(
+        "--splits", type=int_arg(1, 10_000_000), nargs=3, default=list(PAPER_SPLITS), metavar=("TRAIN", "VAL", "TEST")
+    )
+    p.add_argument("--key", type=seed_arg, default=0, help="PRNG seed of the data and the initial weights (< 2**32)")
     p.add_argument("--out", default="models.msgpack", help="output model file")
     p.set_defaults(func=run_train)
     return p
@@ -54,12 +59,25 @@ def metrics_path(out: str) -> str:
     return root + ".metrics.json"
 
 
+def _check_out(out: str) -> None:
+    """The model file and its metrics file can be written (checked before training, which they would outlive)."""
+    for path in (out, metrics_path(out)):
+        if os.path.isdir(path):
+            raise ValueError(f"--out: {path!r} is a directory; give a file name (e.g. models.msgpack)")
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise ValueError(f"--out: the folder {folder!r} does not exist")
+        if not os.access(folder, os.W_OK):
+            raise ValueError(f"--out: the folder {folder!r} is not writable")
+
+
 def run_train(args: argparse.Namespace) -> int:
     """Run ``rals-jax train``; returns the exit status (2 on bad arguments)."""
     snrs = args.snr or [40.0]
     hidden = args.hidden or [5]
     try:
         # Validate everything before the (slow) dataset generation.
+        _check_out(args.out)
         check_train_args(
             snrs, hidden, args.seeds, args.model, args.optimizer, args.max_iter, args.patience, 1e-2, 10, None
         )
@@ -85,12 +103,15 @@ def run_train(args: argparse.Namespace) -> int:
             args.patience,
             splits=splits,
         )
-    except ValueError as e:
-        print(f"rals-jax train: error: {e}", file=sys.stderr)
+        # The key, so a sweep can tell these models from others (rals_jax.model_io: options["key_data"]).
+        key_data = [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
+        trained = dataclasses.replace(trained, options=trained.options | {"key_data": key_data})
+        t2 = time.perf_counter()
+        print(f"[3/3] writing {args.out} ... (training {t2 - t1:.1f} s)", flush=True)
+        save_models(args.out, trained)
+    except (ValueError, TypeError) as e:
+        print(f"rals-jax train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    t2 = time.perf_counter()
-    print(f"[3/3] writing {args.out} ... (training {t2 - t1:.1f} s)", flush=True)
-    save_models(args.out, trained)
     summary = {
         "model": trained.model,
         "memory": trained.memory,
@@ -102,8 +123,13 @@ def run_train(args: argparse.Namespace) -> int:
     }
     summary |= {k: np.asarray(v).tolist() for k, v in trained.metrics.items()}
     mpath = metrics_path(args.out)
-    with open(mpath, "w") as f:
-        json.dump(summary, f, indent=1)
+    text = json.dumps(summary, indent=1)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            f.write(text)
+
+    atomic_write(mpath, write, ".json")
     for i, s in enumerate(trained.snr_db):
         _, pos, vel = np.asarray(trained.metrics["test_mse"])[i].min(axis=(0, 1))
         print(f"  {s:g} dB: best test MSE position {pos:.3g} m^2, velocity {vel:.3g} (m/s)^2")
