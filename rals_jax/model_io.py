@@ -329,12 +329,23 @@ def check_trained(t: Trained, where: str = "the models") -> None:
     sc = {k: getattr(t.scaler, k) for k in _SCALER}
     for k, shape in (("x_min", (n_snr, n_in)), ("x_max", (n_snr, n_in)), ("y_min", (n_snr, 6)), ("y_max", (n_snr, 6))):
         sc[k] = _array(where, f"scaler.{k}", sc[k], "fiu", shape)
-    for lo, hi in (("x_min", "x_max"), ("y_min", "y_max")):
-        bad = np.argwhere(~(sc[hi] > sc[lo]))
+    # A constant *input* feature is legitimate (mapminmax keeps its gain at 1,
+    # see anticipation._gain), but a negative range, a constant target or an
+    # input scaler that is constant in every feature is a corrupt file.
+    for lo, hi, allow_zero in (("x_min", "x_max", True), ("y_min", "y_max", False)):
+        ok = sc[hi] >= sc[lo] if allow_zero else sc[hi] > sc[lo]
+        bad = np.argwhere(~ok)
         if bad.size:
             raise ValueError(
-                f"{where}: field 'scaler.{hi}' must exceed 'scaler.{lo}' (a zero or negative range cannot be "
-                f"scaled); first bad (SNR row, column): {tuple(int(i) for i in bad[0])}"
+                f"{where}: field 'scaler.{hi}' must {'not be below' if allow_zero else 'exceed'} 'scaler.{lo}' "
+                f"(a {'negative' if allow_zero else 'zero or negative'} range cannot be scaled); first bad "
+                f"(SNR row, column): {tuple(int(i) for i in bad[0])}"
+            )
+        flat = np.flatnonzero(np.all(sc[hi] == sc[lo], axis=-1))
+        if flat.size:
+            raise ValueError(
+                f"{where}: field 'scaler.{hi}' equals 'scaler.{lo}' in every column of SNR row {int(flat[0])} "
+                "(a zero range everywhere: the scaler is corrupt)"
             )
     m = _map(where, "metrics", t.metrics, _METRICS)
     for k in _METRICS:

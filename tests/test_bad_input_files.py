@@ -124,9 +124,10 @@ def _drop_robot(body):
         (_set("params", "params", value=lambda p: {"hidden": p["hidden"]}), "params.params.*keys"),
         (_set("scaler", "x_min", value=_nan_first), "scaler.x_min.*non-finite"),
         (
-            _set("scaler", "x_max", value=lambda a: -np.ones_like(a)),
-            "scaler.x_max.*must exceed.*zero or negative range",
+            _set("scaler", "x_max", value=lambda a: np.asarray(a) - 1e9),
+            "scaler.x_max.*must not be below.*negative range",
         ),
+        (_set("scaler", "y_max", value=lambda a: np.asarray(a) * 0 - 1e9), "scaler.y_max.*must exceed"),
         (_set("scaler", "y_min", value=np.zeros((2, 6))), "scaler.y_min.*shape"),
         (_set("hidden", value=np.asarray([0])), "'hidden'.*\\[1, h_max = 5\\]"),
         (_set("hidden", value=np.asarray([6])), "'hidden'.*\\[1, h_max = 5\\]"),
@@ -153,6 +154,25 @@ def test_bad_model_file_fields_are_a_value_error_naming_file_and_field(tmp_path,
     with pytest.raises(ValueError, match=match) as err:
         load_models(path)
     assert "m.msgpack" in str(err.value)
+
+
+def test_constant_input_feature_loads_but_a_constant_scaler_is_refused(tmp_path):
+    def flatten(columns):
+        def edit(body):
+            sc = body["scaler"]
+            x_min, x_max = np.asarray(sc["x_min"], float), np.array(sc["x_max"], float)
+            x_max[..., columns] = x_min[..., columns]
+            sc["x_max"] = x_max
+
+        return edit
+
+    path = tmp_path / "m.msgpack"
+    save_models(path, fake_trained())
+    _rewrite(path, flatten([0]))  # one constant feature: mapminmax keeps its gain at 1
+    load_models(path)
+    _rewrite(path, flatten(slice(None)))
+    with pytest.raises(ValueError, match="scaler.x_max.*every column.*corrupt"):
+        load_models(path)
 
 
 def test_unreadable_model_files_and_refused_saves(tmp_path):
