@@ -490,6 +490,9 @@ def evaluate_grid(
 
     if on_chunk is not None and not callable(on_chunk):
         raise TypeError("on_chunk must be callable")
+    if out_dir is not None:
+        # Before planning, which compiles the release-state table.
+        _check_dir_entries(os.fspath(out_dir))
     plan = _plan(grid, config, key, models, launches, model_snr_db)
     grid = plan.grid
     note = _models_note(models, model_snr_db)

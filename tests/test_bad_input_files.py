@@ -548,3 +548,17 @@ def test_results_files_bad_paths_and_contents(tmp_path, fast):
     with pytest.raises(ValueError, match="part.nc' is not a complete grid result.*cause"):
         load_results(tmp_path / "part.nc")
     assert sorted(os.listdir(tmp_path)) == ["d.nc", "part.nc"]
+
+
+def test_evaluate_grid_refuses_a_file_as_out_dir_before_planning(tmp_path, monkeypatch):
+    import rals_jax.grid as grid_mod
+
+    def no_plan(*args, **kwargs):
+        raise AssertionError("planned (and compiled) before checking out_dir")
+
+    monkeypatch.setattr(grid_mod, "_plan", no_plan)
+    f = tmp_path / "results"
+    f.write_text("not a directory")
+    g = grid_mod.Grid(("classical",), (40.0,), (135.0,), (20,), 4)
+    with pytest.raises(ValueError, match="is an existing file, not a results directory"):
+        grid_mod.evaluate_grid(g, rals_jax.paper(), 0, out_dir=f)
