@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import glob
+import json
 import os
 import tempfile
 from collections.abc import Callable, Iterable
+from typing import Any
 
 #: Prefix of :func:`atomic_write`'s temporary files (hidden, so a half-written file never looks like a result).
 TMP_PREFIX = ".tmp-"
@@ -59,3 +61,14 @@ def remove_stale_temps(folder: str | os.PathLike, suffixes: Iterable[str]) -> li
                 continue
             removed.append(p)
     return removed
+
+
+def write_json(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (:func:`atomic_write`)."""
+    text = json.dumps(obj, indent=indent)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    atomic_write(path, write, ".json")

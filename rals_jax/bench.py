@@ -10,13 +10,14 @@ episodes/s on the same launches.
 
 from __future__ import annotations
 
-import json
 import resource
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from rals_jax._io import write_json
 
 
 def _peak_rss_mib() -> float:
@@ -192,8 +193,7 @@ def run_bench(
         f"{achieved_bw:.2f} GB/s ({achieved_bw / ceil['gbytes_s']:.0%})"
     )
     if json_out:
-        with open(json_out, "w") as f:
-            json.dump(results, f, indent=2)
+        write_json(json_out, results)
     return results
 
 

@@ -11,12 +11,12 @@ median of ``repeats`` runs, episodes/s, and peak resident memory; with
 
 from __future__ import annotations
 
-import json
 import time
 
 import jax
 import numpy as np
 
+from rals_jax._io import write_json
 from rals_jax.bench import _peak_rss_mib
 
 
@@ -123,6 +123,5 @@ def run_grid_bench(
             f"peak RSS {res['full']['peak_rss_mib']:.0f} MiB"
         )
     if json_out:
-        with open(json_out, "w") as f:
-            json.dump(res, f, indent=2)
+        write_json(json_out, res)
     return res
