@@ -3,10 +3,17 @@
     python notebooks/run.py                      # every notebook, full size, figures in notebooks/out/
     python notebooks/run.py --small --out /tmp/f  # tiny CI size
     python notebooks/run.py fig04_launch_validity.ipynb --executed /tmp/nb   # also keep the executed copies
-    python notebooks/run.py --strip notebooks/*.ipynb   # clear outputs in place before committing
+    python notebooks/run.py --in-place notebooks/*.ipynb   # execute and save the outputs for committing
+    python notebooks/run.py --strip notebooks/*.ipynb   # clear outputs in place
 
-Sizes are set by the RALS_NB_* environment variables (see notebooks/README.md);
+A notebook is named by its path or by its file name in ``notebooks/`` (so
+``fig04_launch_validity.ipynb`` works from the repository root too). Sizes are
+set by the RALS_NB_* environment variables (see notebooks/README.md);
 ``--small`` sets RALS_NB_SMALL=1 and ``--out`` sets RALS_NB_OUT for the kernels.
+
+Executed notebooks are written without anything volatile (:func:`clean_executed`):
+no cell timings, no kernel version or widget state, no stderr streams (warnings
+carry the machine's paths), execution counts 1, 2, ... in cell order.
 """
 
 from __future__ import annotations
@@ -21,20 +28,92 @@ import nbclient
 import nbformat
 
 HERE = Path(__file__).resolve().parent
+#: Notebook metadata kept in executed notebooks; everything else (e.g. ``widgets``) is dropped.
+NOTEBOOK_METADATA = ("kernelspec", "language_info", "rals")
+#: Cell metadata kept in executed notebooks (nbclient's ``execution`` timestamps and the like are dropped).
+CELL_METADATA = ("tags",)
 
 
-def run_notebook(path: Path, timeout: int = 3600, executed: Path | None = None) -> float:
-    """Execute one notebook in its own directory; return the wall time, s. Raises on a cell error."""
+def resolve(name: str | os.PathLike) -> Path:
+    """A notebook path as given, or else the file of that name in ``notebooks/``.
+
+    Raises:
+      FileNotFoundError: neither exists.
+    """
+    p = Path(name)
+    for cand in (p, HERE / p, HERE / p.name):
+        if cand.is_file():
+            return cand.resolve()
+    raise FileNotFoundError(f"no notebook {os.fspath(name)!r} (looked in the current directory and in {HERE})")
+
+
+def clean_executed(nb) -> None:
+    """Drop what changes from run to run or machine to machine from an executed notebook, in place.
+
+    Keeps the outputs (text, images), joins consecutive stdout chunks into one
+    stream (how the kernel flushed them varies from run to run), numbers the
+    executed code cells 1, 2, ..., drops stderr streams, cell metadata other
+    than tags, the kernel's ``language_info`` details (Python version) and
+    notebook metadata other than kernelspec / language_info / rals.
+    """
+    nb.metadata = nbformat.from_dict({k: v for k, v in nb.metadata.items() if k in NOTEBOOK_METADATA})
+    nb.metadata["language_info"] = {"name": "python"}
+    count = 0
+    for cell in nb.cells:
+        cell.metadata = nbformat.from_dict({k: v for k, v in cell.metadata.items() if k in CELL_METADATA})
+        if cell.cell_type != "code":
+            continue
+        outputs = []
+        for o in cell.outputs:
+            if o.output_type == "stream" and o.name == "stderr":
+                continue
+            if o.output_type == "stream" and outputs and outputs[-1].output_type == "stream":
+                # One stream, however the kernel happened to flush it.
+                outputs[-1].text += o.text
+                continue
+            outputs.append(o)
+        cell.outputs = outputs
+        for o in cell.outputs:
+            if "execution_count" in o:
+                o.execution_count = count + 1
+            if "data" in o:
+                o.data = {k: v for k, v in o.data.items() if "widget" not in k}
+        if cell.execution_count is not None:
+            count += 1
+            cell.execution_count = count
+
+
+def run_notebook(
+    path: Path, timeout: int = 3600, executed: Path | None = None, *, in_place: bool = False
+) -> tuple[float, Path | None]:
+    """Execute one notebook in its own directory. Raises on a cell error.
+
+    Args:
+      path: the notebook.
+      timeout: per-cell limit, s.
+      executed: a folder to write the executed (cleaned) copy into, or None.
+      in_place: write the executed, cleaned notebook over ``path`` instead.
+
+    Returns:
+      (wall time, s; the file written or None).
+    """
     nb = nbformat.read(path, as_version=4)
     t0 = time.perf_counter()
     client = nbclient.NotebookClient(
-        nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        record_timing=False,
+        resources={"metadata": {"path": str(path.parent)}},
     )
     client.execute()
-    if executed is not None:
-        executed.mkdir(parents=True, exist_ok=True)
-        nbformat.write(nb, executed / path.name)
-    return time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    target = path if in_place else (None if executed is None else executed / path.name)
+    if target is not None:
+        clean_executed(nb)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        nbformat.write(nb, target)
+    return seconds, target
 
 
 def strip_outputs(path: Path) -> None:
@@ -49,24 +128,32 @@ def strip_outputs(path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("notebooks", nargs="*", help="notebook files (default: notebooks/*.ipynb)")
+    ap.add_argument("notebooks", nargs="*", help="notebook files or names in notebooks/ (default: all)")
     ap.add_argument("--small", action="store_true", help="tiny CI size (RALS_NB_SMALL=1)")
     ap.add_argument("--out", help="figure directory (RALS_NB_OUT; default notebooks/out)")
-    ap.add_argument("--executed", type=Path, help="also write the executed notebooks (with outputs) here")
-    ap.add_argument("--strip", action="store_true", help="clear the outputs in place instead of running")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--executed", type=Path, help="also write the executed notebooks (with outputs) here")
+    mode.add_argument("--in-place", action="store_true", help="write the executed notebooks over the originals")
+    mode.add_argument("--strip", action="store_true", help="clear the outputs in place instead of running")
     ap.add_argument("--timeout", type=int, default=3600, help="per-cell timeout, s")
     args = ap.parse_args(argv)
     if args.small:
         os.environ["RALS_NB_SMALL"] = "1"
     if args.out:
         os.environ["RALS_NB_OUT"] = str(Path(args.out).resolve())
-    paths = [Path(p).resolve() for p in args.notebooks] or sorted(HERE.glob("*.ipynb"))
+    try:
+        paths = [resolve(p) for p in args.notebooks] or sorted(HERE.glob("*.ipynb"))
+    except FileNotFoundError as err:
+        print(f"run.py: error: {err}", file=sys.stderr)
+        return 2
     if args.strip:
         for p in paths:
             strip_outputs(p)
         return 0
+    executed = None if args.executed is None else args.executed.resolve()
     for p in paths:
-        print(f"{p.name}: {run_notebook(p, args.timeout, args.executed):.1f} s", flush=True)
+        seconds, written = run_notebook(p, args.timeout, executed, in_place=args.in_place)
+        print(f"{p.name}: {seconds:.1f} s" + (f" -> {written}" if written else ""), flush=True)
     return 0
 
 

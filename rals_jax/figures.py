@@ -42,8 +42,10 @@ from rals_jax.results import paired_split, summarize, wilson_interval
 
 #: Cell axes of a result (the grid's, without "launch").
 CELL_DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples")
-#: Line colour of each method (the same as :func:`rals_jax.plots.plot_episode`).
+#: Line colour of each method (also used by :func:`rals_jax.plots.plot_episode`).
 METHOD_COLORS = {"classical": "tab:orange", "rals": "tab:blue", "oracle": "tab:green"}
+#: Marker of each method's lines where a figure has at most 20 points per line.
+METHOD_MARKERS = {"classical": "s", "rals": "o", "oracle": "^"}
 #: Methods drawn as a dashed reference line without an interval band.
 REFERENCE_METHODS = ("oracle",)
 #: Legend label of each method.
@@ -150,14 +152,39 @@ def _context(s, skip: Sequence[str]) -> str:
 
 
 def _band(
-    ax, x, rate, n: int, color: str, label: str, ls: str = "-", marker: str | None = None, band: bool = True
+    ax,
+    x,
+    rate,
+    n: int,
+    color: str,
+    label: str,
+    ls: str = "-",
+    marker: str | None = None,
+    band: bool = True,
+    lw: float = 1.5,
+    alpha: float = 1.0,
 ) -> None:
     """A rate (fraction) as a line in percent with (``band``) its 95 % Wilson band."""
     rate = np.asarray(rate, np.float64)
     if band:
         lo, hi = wilson_interval(np.rint(rate * n), n)
         ax.fill_between(x, 100 * lo, 100 * hi, color=color, alpha=0.18, lw=0)
-    ax.plot(x, 100 * rate, ls=ls, color=color, label=label, marker=marker, ms=4)
+    ax.plot(x, 100 * rate, ls=ls, color=color, label=label, marker=marker, ms=4 if lw < 2 else 6, lw=lw, alpha=alpha)
+
+
+def _coinciding(s, methods: Sequence[str], variables: Sequence[str]) -> dict[tuple[str, str], list[str]]:
+    """(method, variable) -> the other methods whose line of that variable is identical in every panel.
+
+    Two methods failing for the same cause on the same launches (e.g. the
+    bad-prediction rate of classical and RALS after the switch to the same
+    least-squares estimate) give identical lines; one would hide the other.
+    """
+    same: dict[tuple[str, str], list[str]] = {}
+    for var in variables:
+        vals = {m: np.asarray(s.sel({"method": m})[var].values) for m in methods}
+        for m in methods:
+            same[(m, var)] = [o for o in methods if o != m and np.array_equal(vals[m], vals[o])]
+    return same
 
 
 def _rate_panels(
@@ -180,13 +207,19 @@ def _rate_panels(
     panels = s[panel_dim].values if panel_dim in s.dims else [None]
     fig, axes = _new_figure(len(panels), width, height)
     x = np.asarray(s[x_dim].values, np.float64)
+    same = _coinciding(s, methods, list(variables))
     for ax, pv, letter in zip(axes, panels, "abcdefghijklmnopqrstuvwxyz", strict=False):
         cell = s if pv is None else s.sel({panel_dim: pv})
-        for m in methods:
+        for order, m in enumerate(methods):
             c = cell.sel({"method": m})
             color = METHOD_COLORS.get(m, "tab:gray")
             for var, (what, ls) in variables.items():
                 label = METHOD_LABELS.get(m, m) + (f": {what}" if what else "")
+                # A line identical to a later method's is drawn wide and pale under it, and the legend says so.
+                under = [o for o in same[(m, var)] if methods.index(o) > order]
+                over = [o for o in same[(m, var)] if methods.index(o) < order]
+                if over:
+                    label += " (coincides with " + ", ".join(METHOD_LABELS.get(o, o) for o in over) + ")"
                 # The oracle is a reference ceiling: dashed, without a band, so the two methods stay readable.
                 ref = m in REFERENCE_METHODS
                 _band(
@@ -197,8 +230,10 @@ def _rate_panels(
                     color,
                     label,
                     ls="--" if ref and not what else ls,
-                    marker="o" if x.size <= 20 else None,
+                    marker=METHOD_MARKERS.get(m, "o") if x.size <= 20 else None,
                     band=not ref,
+                    lw=4.0 if under else 1.5,
+                    alpha=0.55 if under else 1.0,
                 )
         if pv is not None:
             ax.set_title(f"({letter}) " + PANEL_TITLES[panel_dim].format(float(pv)))
@@ -249,7 +284,20 @@ def plot_failures_vs_switching(ds, *, fixed: Mapping | None = None, path: str | 
 
     Returns:
       the Figure (y: failures of each cause, % of launches; the paper's Fig. 12
-      shows the no-time rate, the solid lines).
+      shows the no-time rate, the solid lines). A line identical to an
+      earlier method's (classical and RALS fail by bad prediction on the same
+      launches once both use the least-squares estimate) is drawn over a wide
+      pale copy of it, and its legend entry says that they coincide.
+
+    >>> import numpy as np, xarray as xr
+    >>> cause = np.full((2, 1, 1, 2, 10), 2, "int8"); cause[..., :2] = 1; cause[1, ..., 5:] = 0
+    >>> dims = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+    >>> ds = xr.Dataset({"caught": (dims, cause == 0), "cause": (dims, cause)},
+    ...     coords={"method": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [135.0],
+    ...             "switch_samples": [1, 20]})
+    >>> legend = plot_failures_vs_switching(ds).axes[0].get_legend()
+    >>> [t.get_text() for t in legend.get_texts()][2]
+    'RALS: bad prediction (coincides with classical)'
     """
     return _rate_panels(
         ds,

@@ -40,6 +40,7 @@ from rals_jax.anticipation import Trained
 from rals_jax.config import Config, paper
 from rals_jax.grid import Grid, evaluate_grid
 from rals_jax.results import load_results, paired_split, wilson_interval
+from rals_jax.rollout import CAUSES
 from rals_jax.sweep import models_for, paper_grids
 
 #: The grid slices of the paper's figures, in the order they run.
@@ -208,6 +209,65 @@ def _near(values, lo: float, hi: float) -> np.ndarray:
     return (v >= lo - 1e-6) & (v <= hi + 1e-6)
 
 
+def _reachable_time_s(p0, v0, t_ground, config: Config, step_s: float = 1e-3) -> np.ndarray:
+    """Time each true ball path spends in the arm's reachable workspace, s (on a ``step_s`` grid).
+
+    Args:
+      p0, v0: (n, 3) release states, m and m/s; t_ground: (n,) landing times, s.
+    """
+    import jax.numpy as jnp
+
+    from rals_jax.kinematics import is_reachable
+
+    p0, v0, t_ground = (np.asarray(a, np.float64) for a in (p0, v0, t_ground))
+    ts = np.arange(0.0, float(t_ground.max()) + step_s, step_s)
+    drop = np.array([0.0, 0.0, -0.5 * float(config.params.g)])
+    p = p0[:, None] + v0[:, None] * ts[None, :, None] + drop * ts[None, :, None] ** 2
+    inside = np.asarray(is_reachable(jnp.asarray(p, jnp.float32), config.params.robot)) & (ts <= t_ground[:, None])
+    return inside.sum(axis=1) * step_s
+
+
+def bad_prediction_note(ds, config: Config) -> str | None:
+    """One sentence on the bad-prediction failures of a result (Fig. 15), checked on its own launches.
+
+    In Fig. 15 the bad-prediction rate is the same in every cell: the same
+    launches fail that way for both methods at every vmax. The note says how
+    many, whether they are the same launches everywhere, and how long their
+    true paths stay in the reachable workspace against the median launch.
+
+    Args:
+      ds: a grid result with ``cause``, ``p0``, ``v0``, ``t_ground``.
+      config: its configuration (robot, g).
+
+    Returns:
+      the sentence, or None when no episode failed by bad prediction.
+    """
+    bad = np.asarray(ds["cause"].values == CAUSES.index("bad_prediction")).reshape(-1, ds.sizes["launch"])
+    if not bad.any():
+        return None
+    n = ds.sizes["launch"]
+    ids = np.flatnonzero(bad.any(axis=0))
+    span_ms = 1000 * _reachable_time_s(ds["p0"].values, ds["v0"].values, ds["t_ground"].values, config)
+    counts = bad.sum(axis=1)
+    if (bad == bad[0]).all():
+        head = (
+            f"Bad prediction is the same {len(ids)} launches ({100 * len(ids) / n:.1f} % of {n}) in all "
+            f"{bad.shape[0]} cells, both methods and every vmax: "
+        )
+    else:
+        head = (
+            f"Bad prediction is {counts.min()}-{counts.max()} launches per cell, {len(ids)} different ones "
+            "over the cells: "
+        )
+    return (
+        head + f"their true paths stay in the reachable workspace for at most {span_ms[ids].max():.0f} ms of "
+        f"flight (median launch: {np.median(span_ms):.0f} ms), so the least-squares estimate, the same for "
+        "both methods after the switch whatever vmax, has a reachable candidate at only a few instants or "
+        "none, and the last target is one fixed from an early estimate more than 2 cm off the path, or "
+        "there never is one (docs/model.md §8, §9); a faster arm cannot change that."
+    )
+
+
 def summarize_claims(
     results: Mapping, fig4: Mapping | None, config: Config, model_studies: Mapping | None = None
 ) -> str:
@@ -367,22 +427,34 @@ def summarize_claims(
 
     # Details per figure.
     lines += ["", "## Fig. 15: success vs joint-velocity limit (40 dB, S = 20)", ""]
-    head = "| vmax (deg/s) | classical | RALS | gain (points) | only RALS | only classical | both | neither |"
+    head = (
+        "| vmax (deg/s) | classical | RALS | gain (points) | only RALS | only classical | both | neither | "
+        "bad pred. classical | bad pred. RALS |"
+    )
     if oracle is not None:
         head += " oracle |"
     lines += [head, "|" + "---|" * (head.count("|") - 1)]
     split = paired_split(ds15, "rals", "classical").squeeze()
+    bad_code = CAUSES.index("bad_prediction")
     for c in g15:
         vm = c["vmax_deg_s"]
         sp = split.sel({"vmax_deg_s": vm})
+        bad = {
+            m: np.asarray(ds15["cause"].sel({"method": m, "vmax_deg_s": vm}).values == bad_code)
+            for m in ("classical", "rals")
+        }
         row = (
             f"| {vm:g} | {_pct(*_cell(ds15, 'classical', vmax_deg_s=vm))} | {_pct(*_cell(ds15, 'rals', vmax_deg_s=vm))}"
             f" | {c['gain']:+.1f} [{c['low']:+.1f}, {c['high']:+.1f}] | {int(sp['only_rals'])} | "
-            f"{int(sp['only_classical'])} | {int(sp['both'])} | {int(sp['neither'])} |"
+            f"{int(sp['only_classical'])} | {int(sp['both'])} | {int(sp['neither'])} | "
+            f"{100 * bad['classical'].mean():.1f} % | {100 * bad['rals'].mean():.1f} % |"
         )
         if oracle is not None:
             row += f" {_pct(*_cell(oracle, 'oracle', vmax_deg_s=vm))} |"
         lines.append(row)
+    note = bad_prediction_note(ds15, config)
+    if note is not None:
+        lines += ["", note]
 
     lines += ["", "## Fig. 13: success vs SNR (S = 20)", ""]
     vms = [float(v) for v in ds13["vmax_deg_s"].values]
@@ -980,6 +1052,7 @@ __all__ = [
     "SLICES",
     "SMALL_STUDIES",
     "add_reproduce_parser",
+    "bad_prediction_note",
     "draw_model_studies",
     "launch_class_shares",
     "reproduce",

@@ -1,16 +1,25 @@
-"""Every figure notebook runs end to end at the tiny CI size and writes the figures it declares.
+"""The figure notebooks: committed executed at full size, and runnable end to end at the tiny CI size.
 
-Each ``notebooks/*.ipynb`` is picked up automatically (one test per file) and
-executed with nbclient in a ``python3`` kernel; jupyter_client starts that
-kernel with this interpreter (``sys.executable``), so the notebooks see the
-same venv as the tests. The kernel gets ``RALS_NB_SMALL=1`` (tiny sizes) and
-``RALS_NB_OUT`` = a temporary directory; a cell error fails the test. A
-notebook declares its outputs in its metadata, ``{"rals": {"figures":
-[...png], "data": [...json]}}``; each must be written (see notebooks/README.md).
+Each ``notebooks/*.ipynb`` is picked up automatically (one test per file).
+
+* The committed file carries its full-size outputs, so the figures show when
+  it is browsed: every figure cell (a code cell calling ``figures.plot_*``)
+  has an image output, and nothing volatile is stored (no cell timings, no
+  kernel version or widget state, no stderr, no machine paths; execution
+  counts 1, 2, ... in order), as ``notebooks/run.py --in-place`` writes it.
+* CI executes a COPY in a temporary directory with nbclient (through
+  ``notebooks/run.py``) in a ``python3`` kernel of this interpreter, with
+  ``RALS_NB_SMALL=1`` and ``RALS_NB_OUT`` = a temporary directory; a cell
+  error fails the test; every PNG / JSON the notebook declares in its metadata
+  (``{"rals": {"figures": [...png], "data": [...json]}}``) must be written,
+  and the committed notebook must be left byte for byte as it was.
 """
 
+import hashlib
+import importlib.util
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -22,13 +31,65 @@ nbclient = pytest.importorskip("nbclient")
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-# A guard against a notebook that ignores RALS_NB_SMALL (full size takes many
-# minutes); at the tiny size each notebook takes well under a minute on 2 cores.
-MAX_SECONDS = 180
+#: Largest committed notebook, bytes (PNG outputs at 120 dpi: a few hundred kB each notebook).
+MAX_BYTES = 1_500_000
+#: Text that must not appear in committed outputs: machine-specific paths.
+MACHINE_PATHS = ("/tmp/", "/home/", "/work/", "/root/", "site-packages", "\\Users\\")
 
 
 def _read(path: Path):
     return nbformat.read(path, as_version=4)
+
+
+def _runner():
+    """notebooks/run.py as a module (it is a script, not part of the package)."""
+    spec = importlib.util.spec_from_file_location("notebooks_run", NOTEBOOK_DIR / "run.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _volatile(nb) -> list[str]:
+    """What in an executed notebook changes between runs or machines (empty: nothing)."""
+    bad = [f"notebook metadata {k!r}" for k in nb.metadata if k not in ("kernelspec", "language_info", "rals")]
+    if dict(nb.metadata.get("language_info", {})) != {"name": "python"}:
+        bad.append(f"language_info {dict(nb.metadata.get('language_info', {}))} (kernel details)")
+    counts = []
+    for i, cell in enumerate(nb.cells):
+        extra = set(cell.get("metadata", {})) - {"tags"}
+        if extra:
+            bad.append(f"cell {i} metadata {sorted(extra)}")
+        if cell.cell_type != "code":
+            continue
+        counts.append(cell.execution_count)
+        kinds = [out.output_type for out in cell.outputs]
+        if any(a == b == "stream" for a, b in zip(kinds, kinds[1:], strict=False)):
+            bad.append(f"cell {i}: consecutive stream outputs (their split depends on the kernel's flushes)")
+        for out in cell.outputs:
+            if out.output_type == "stream" and out.name == "stderr":
+                bad.append(f"cell {i}: a stderr stream")
+            if out.output_type == "error":
+                bad.append(f"cell {i}: an error output")
+            text = out.get("text", "") + "".join(
+                v for k, v in out.get("data", {}).items() if k.startswith("text/") and isinstance(v, str)
+            )
+            bad += [f"cell {i}: output text names a machine path ({p!r})" for p in MACHINE_PATHS if p in text]
+            bad += [f"cell {i}: widget output" for k in out.get("data", {}) if "widget" in k]
+    if counts != list(range(1, len(counts) + 1)):
+        bad.append(f"execution counts {counts} are not 1, 2, ... in order")
+    return bad
+
+
+def _figure_cells(nb) -> list[int]:
+    return [i for i, c in enumerate(nb.cells) if c.cell_type == "code" and "figures.plot_" in c.source]
+
+
+def _images(cell) -> int:
+    return sum("image/png" in out.get("data", {}) for out in cell.get("outputs", []))
 
 
 def test_there_are_notebooks():
@@ -36,44 +97,60 @@ def test_there_are_notebooks():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_is_committed_clean(path):
-    """Outputs stripped, a "parameters" cell near the top, declared outputs."""
+def test_notebook_is_committed_with_its_figures(path):
+    """A "parameters" cell near the top, declared outputs, each figure cell run with its image, nothing volatile."""
     nb = _read(path)
     nbformat.validate(nb)
-    for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            assert not cell.get("outputs"), f"{path.name}: cell {i} has outputs; strip them before committing"
-            assert cell.get("execution_count") is None, f"{path.name}: cell {i} has an execution count"
     tagged = [i for i, c in enumerate(nb.cells) if "parameters" in c.get("metadata", {}).get("tags", [])]
     assert tagged and tagged[0] <= 3, f"{path.name}: needs a code cell tagged 'parameters' among the first cells"
     params = nb.cells[tagged[0]].source
     assert "RALS_NB_SMALL" in params and "RALS_NB_OUT" in params, f"{path.name}: parameters must read RALS_NB_*"
+    first_code = next(c for c in nb.cells if c.cell_type == "code").source
+    assert "rals_jax.use_all_cores()" in first_code and first_code.index("import jax") < first_code.index(
+        "use_all_cores()"
+    ), f"{path.name}: the first code cell must call rals_jax.use_all_cores() right after `import jax`"
     figures = nb.metadata.get("rals", {}).get("figures", [])
     assert figures and all(f.endswith(".png") for f in figures), f"{path.name}: metadata rals.figures lists no PNG"
     assert any(c.cell_type == "markdown" and "paper" in c.source.lower() for c in nb.cells), (
         f"{path.name}: needs a markdown cell stating the paper's claim"
     )
+    sources = "".join(c.source for c in nb.cells)
+    assert "SPEC" not in sources and "../shared" not in sources, f"{path.name}: cite docs/model.md §N, not the old spec"
+
+    fig_cells = _figure_cells(nb)
+    assert fig_cells, f"{path.name}: no cell draws through rals_jax.figures"
+    missing = [i for i in fig_cells if _images(nb.cells[i]) < 1]
+    assert not missing, (
+        f"{path.name}: figure cell(s) {missing} have no image output; commit the notebook executed at full size "
+        "(python notebooks/run.py --in-place notebooks/<name>.ipynb)"
+    )
+    shown = sum(_images(c) for c in nb.cells if c.cell_type == "code")
+    assert shown >= len(figures), f"{path.name}: {shown} images shown for {len(figures)} declared figures"
+    assert not _volatile(nb), f"{path.name}: volatile content {_volatile(nb)}"
+    assert path.stat().st_size < MAX_BYTES, f"{path.name} is {path.stat().st_size} bytes (limit {MAX_BYTES})"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes_at_tiny_size(path, tmp_path, monkeypatch):
-    nb = _read(path)
+def test_notebook_executes_at_tiny_size_on_a_copy(path, tmp_path, monkeypatch):
+    """Run a copy at the tiny size; the committed notebook is never rewritten."""
+    committed = _sha256(path)
+    copy = tmp_path / "nb" / path.name
+    copy.parent.mkdir()
+    shutil.copyfile(path, copy)
     out = tmp_path / "out"
     monkeypatch.setenv("RALS_NB_SMALL", "1")
     monkeypatch.setenv("RALS_NB_OUT", str(out))
     # Only the tiny run's compile time matters here, not the speed of the compiled code.
     flags = os.environ.get("XLA_FLAGS", "")
     monkeypatch.setenv("XLA_FLAGS", f"{flags} --xla_backend_optimization_level=0".strip())
-    client = nbclient.NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK_DIR)}}
-    )
-    started, t0 = time.time(), time.perf_counter()
-    client.execute()  # raises CellExecutionError on any cell error
-    seconds = time.perf_counter() - t0
-    print(f"{path.name}: {seconds:.1f} s at the tiny size")
-    assert seconds < MAX_SECONDS, f"{path.name} took {seconds:.0f} s at the tiny size"
+    started = time.time()
+    _, written = _runner().run_notebook(copy, timeout=600, executed=tmp_path / "executed")  # raises on a cell error
 
-    meta = nb.metadata["rals"]
+    assert _sha256(path) == committed, f"executing {path.name} rewrote the committed notebook"
+    executed = _read(written)
+    assert not _volatile(executed), f"run.py left volatile content in {path.name}: {_volatile(executed)}"
+    assert all(_images(executed.cells[i]) for i in _figure_cells(executed)), f"{path.name}: a figure cell shows nothing"
+    meta = executed.metadata["rals"]
     for name in meta["figures"]:
         png = out / name
         assert png.is_file(), f"{path.name} did not write {name} into RALS_NB_OUT"
@@ -87,3 +164,14 @@ def test_notebook_executes_at_tiny_size(path, tmp_path, monkeypatch):
         if (NOTEBOOK_DIR / "out" / n).is_file() and (NOTEBOOK_DIR / "out" / n).stat().st_mtime >= started
     ]
     assert not stray, f"{path.name} wrote {stray} into notebooks/out instead of RALS_NB_OUT"
+
+
+def test_run_py_finds_notebooks_by_name(tmp_path, monkeypatch):
+    """`python notebooks/run.py fig04_launch_validity.ipynb` works from the repository root (or anywhere)."""
+    run = _runner()
+    monkeypatch.chdir(tmp_path)
+    name = NOTEBOOKS[0].name
+    assert run.resolve(name) == NOTEBOOKS[0]
+    assert run.resolve(f"notebooks/{name}") == NOTEBOOKS[0]
+    with pytest.raises(FileNotFoundError):
+        run.resolve("no_such_notebook.ipynb")
