@@ -1,11 +1,24 @@
-"""Launches: the ballistic release states and their validity (docs/model.md §3)."""
+"""Launches: the ballistic release states and their validity (docs/model.md §3).
+
+Sampling is rejection by launch index: launch i of a stream is the first
+valid attempt a = 0, 1, 2, ... of the draws keyed
+``fold_in(fold_in(fold_in(key, stream), i), a)``, whatever n, the batch or
+the device count. The draws are float32 in every dtype mode, so a float64
+run (``jax.enable_x64``) sees the same unit draws as a float32 one.
+"""
 
 from __future__ import annotations
+
+import collections
+import functools
+import numbers
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from rals_jax.config import Config, LaunchBox, Params, StaticConfig
 from rals_jax.kinematics import components, is_reachable
@@ -15,6 +28,38 @@ VALID, TOO_HIGH, OUT_OF_REACH, TOO_SHORT, TOO_LONG = range(5)
 
 EVAL_STREAM = 0
 TRAIN_STREAM = 1
+
+#: Attempts per launch before sampling gives up. A launch needs more with
+#: probability (1 - p)^4096 at acceptance p: 1e-18 at p = 1 % (the paper's
+#: box accepts about 1 draw in 3). Bounds the time a box without valid
+#: launches takes to fail.
+MAX_ATTEMPTS = 4096
+#: Launches per :func:`sample_launches` call: the result takes 36 bytes a
+#: launch in float32 (3.6 GB at the cap); draw more with ``start``.
+MAX_LAUNCHES = 10**8
+#: Launch indices are int32 (:attr:`Launches.index`).
+MAX_INDEX = 2**31 - 1
+#: Launch indices per device and kernel call. Fixed, so one compiled program
+#: serves every n (idle slots pad the last call); results never depend on it.
+CHUNK = 4096
+#: Indices one iteration of the rejection loop works on, per device: the
+#: first SLOTS unfinished ones of the chunk (fewer wastes less at the end of
+#: a chunk, more spends less per-iteration overhead).
+SLOTS = 256
+#: Slack of the cheap pre-tests, m and s: they reject only attempts this far
+#: past a bound, so rounding differences between them and the full check
+#: (about 1e-6 m in float32) can never reject an attempt it would accept.
+_PRETEST_SLACK = 1e-3
+#: Pieces of the reach window in the sphere pre-test (its bound is loose by
+#: at most g e^2 / 2, 5 mm for the paper box's longest window).
+_SPHERE_SEGMENTS = 8
+#: How often the sampling kernel has been traced (a test counts compilations).
+TRACES: collections.Counter = collections.Counter()
+
+
+def working_dtype() -> np.dtype:
+    """JAX's default float dtype: float32, or float64 under ``jax.enable_x64``."""
+    return np.dtype(jax.dtypes.canonicalize_dtype(jnp.float64))
 
 
 @struct.dataclass
@@ -42,6 +87,26 @@ class Launches:
     def take(self, idx: np.ndarray | slice) -> Launches:
         """A sub-batch (host-side indexing)."""
         return jax.tree_util.tree_map(lambda a: a[idx], self)
+
+    def cast(self, dtype=None) -> Launches:
+        """These launches with float fields in ``dtype`` (default :func:`working_dtype`), index int32.
+
+        :func:`rals_jax.simulate` runs in the working dtype and casts its
+        launches with this: float32 launches in x64 mode widen exactly,
+        float64 ones in float32 mode round to nearest.
+        """
+        dtype = working_dtype() if dtype is None else np.dtype(dtype)
+        if all(getattr(self, f).dtype == dtype for f in ("p0", "v0", "tof", "t_ground")) and (
+            self.index.dtype == np.int32
+        ):
+            return self
+        return Launches(
+            p0=jnp.asarray(self.p0, dtype),
+            v0=jnp.asarray(self.v0, dtype),
+            tof=jnp.asarray(self.tof, dtype),
+            t_ground=jnp.asarray(self.t_ground, dtype),
+            index=jnp.asarray(self.index, jnp.int32),
+        )
 
 
 def ground_time(p0: jnp.ndarray, v0: jnp.ndarray, g: float) -> jnp.ndarray:
@@ -118,8 +183,11 @@ def _classify_one(p0, v0, params: Params, static: StaticConfig):
     ts = t_lo + (t_hi - t_lo) * frac
     pts = ball_position(p0, v0, ts, g)
     ok = is_reachable(pts, params.robot) & has_window
-    rho = jnp.hypot(pts[:, 0], pts[:, 1])
-    best = jnp.argmin(jnp.where(ok, rho, jnp.inf))
+    rho = jnp.where(ok, jnp.hypot(pts[:, 0], pts[:, 1]), jnp.inf)
+    # argmin as two plain min-reductions (the smallest rho, then the first
+    # index that has it): the same index as jnp.argmin, about 5x faster on
+    # XLA CPU, whose variadic (value, index) reduction does not vectorise.
+    best = jnp.min(jnp.where(rho == jnp.min(rho), jnp.arange(static.reach_grid), static.reach_grid))
     any_ok = jnp.any(ok)
     tof = jnp.where(any_ok, ts[best], -1.0)
     code = jnp.where(
@@ -138,8 +206,11 @@ _classify_batch = jax.jit(jax.vmap(_classify_one, in_axes=(0, 0, None, None)), s
 
 
 def _check_launch_arrays(p0, v0):
-    p0 = np.asarray(p0)
-    v0 = np.asarray(v0)
+    try:
+        p0 = np.asarray(p0, dtype=np.float64)
+        v0 = np.asarray(v0, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError("p0 and v0 must be numeric arrays of shape (n, 3)") from None
     if p0.ndim == 1:
         p0 = p0[None]
     if v0.ndim == 1:
@@ -149,6 +220,11 @@ def _check_launch_arrays(p0, v0):
     if not (np.all(np.isfinite(p0)) and np.all(np.isfinite(v0))):
         raise ValueError("p0 and v0 must be finite")
     return p0, v0
+
+
+def _check_config(config) -> None:
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (from rals_jax.paper()), got {type(config).__name__}")
 
 
 def classify_launches(p0, v0, config: Config, return_tof: bool = False):
@@ -167,17 +243,27 @@ def classify_launches(p0, v0, config: Config, return_tof: bool = False):
       return_tof: also return the time of flight (n,), s (-1 when none).
 
     Returns:
-      (n,) int32 codes, and the tof when asked.
+      (n,) int32 codes, and the tof when asked; computed in
+      :func:`working_dtype`.
     """
+    _check_config(config)
     p0, v0 = _check_launch_arrays(p0, v0)
-    code, tof, _ = _classify_batch(jnp.asarray(p0), jnp.asarray(v0), config.params, config.static)
+    dtype = working_dtype()
+    code, tof, _ = _classify_batch(jnp.asarray(p0, dtype), jnp.asarray(v0, dtype), config.params, config.static)
     return (code, tof) if return_tof else code
 
 
-def _draw_one(key, box: LaunchBox, g):
-    u = jax.random.uniform(key, (6,))
-    rl, rh = jnp.asarray(box.release_lo), jnp.asarray(box.release_hi)
-    ll, lh = jnp.asarray(box.landing_lo), jnp.asarray(box.landing_hi)
+def _draw_one(key, box: LaunchBox, g, dtype=None):
+    """One attempt of the box sampler (docs/model.md §3): (p0 (3,) m, v0 (3,) m/s).
+
+    The six unit draws are float32 in every dtype mode and then cast to
+    ``dtype`` (default :func:`working_dtype`), so a float64 run pairs with a
+    float32 one: the same unit draws, float64 arithmetic from there on.
+    """
+    dtype = working_dtype() if dtype is None else dtype
+    u = jax.random.uniform(key, (6,), jnp.float32).astype(dtype)
+    rl, rh = jnp.asarray(box.release_lo, dtype), jnp.asarray(box.release_hi, dtype)
+    ll, lh = jnp.asarray(box.landing_lo, dtype), jnp.asarray(box.landing_hi, dtype)
     p_i = rl + u[:3] * (rh - rl)
     p_f = ll + u[3:5] * (lh - ll)
     t_f = box.tf_lo + u[5] * (box.tf_hi - box.tf_lo)
@@ -186,23 +272,183 @@ def _draw_one(key, box: LaunchBox, g):
     return p_i, jnp.concatenate([v_xy, v_z[None]])
 
 
-def _attempt_round(key, index, first_attempt, params: Params, static: StaticConfig):
-    """Draws ``static.attempts`` attempts for each index; first valid one wins."""
+def _may_enter_reach(p0, v0, t_lo, t_hi, params: Params):
+    """False only if the ball stays out of reach over [t_lo, t_hi]; p0, v0 (3,), times () s.
 
-    def one(i):
-        k_i = jax.random.fold_in(key, i)
-        attempts = first_attempt + jnp.arange(static.attempts)
-        keys = jax.vmap(lambda a: jax.random.fold_in(k_i, a))(attempts)
-        p0, v0 = jax.vmap(_draw_one, in_axes=(0, None, None))(keys, params.launch, params.g)
-        code, tof, t_ground = jax.vmap(_classify_one, in_axes=(0, 0, None, None))(p0, v0, params, static)
-        ok = code == VALID
-        j = jnp.argmax(ok)
-        return p0[j], v0[j], tof[j], t_ground[j], jnp.any(ok)
+    Every reachable point lies strictly inside the sphere of radius l2 + l3
+    about the shoulder (q3 > 0). The window is cut into
+    :data:`_SPHERE_SEGMENTS` pieces of half-length e; on each piece the
+    parabola is its centre's tangent line minus at most g e^2 / 2 in z, so
+    the line segment's distance to the shoulder minus g e^2 / 2 bounds the
+    ball's distance from below. About 19 in 20 of the paper box's
+    out-of-reach draws that get past the reach window fail this test.
+    """
+    robot = params.robot
+    sh = robot.shoulder
+    radius = robot.links[1] + robot.links[2]
+    g = params.g
+    m = _SPHERE_SEGMENTS
+    e = 0.5 * (t_hi - t_lo) / m
+    tc = t_lo + (2 * jnp.arange(m, dtype=p0.dtype) + 1) * e
+    dx = p0[0] + v0[0] * tc - sh[0]
+    dy = p0[1] + v0[1] * tc - sh[1]
+    dz = p0[2] + (v0[2] - 0.5 * g * tc) * tc - sh[2]
+    vz = v0[2] - g * tc
+    vv = v0[0] ** 2 + v0[1] ** 2 + vz**2
+    u = jnp.clip(-(dx * v0[0] + dy * v0[1] + dz * vz) / jnp.maximum(vv, 1e-12), -e, e)
+    dist = jnp.sqrt((dx + v0[0] * u) ** 2 + (dy + v0[1] * u) ** 2 + (dz + vz * u) ** 2) - 0.5 * g * e**2
+    return jnp.any(dist < radius + _PRETEST_SLACK)
 
-    return jax.vmap(one)(index)
+
+def _may_be_valid(p0, v0, params: Params):
+    """Cheap necessary condition for :func:`_classify_one` to say VALID; p0, v0 (3,).
+
+    The apex, the reach window, its overlap with [tof_min, tof_max] (the
+    time of flight lies in the window) and :func:`_may_enter_reach` cost a
+    few hundred flops, against the full check's ``reach_grid``
+    reachability tests; they reject 4 in 5 of the paper box's invalid
+    draws. Each test carries :data:`_PRETEST_SLACK`, so it only rejects what
+    the full check rejects too.
+    """
+    g = params.g
+    box = params.launch
+    eps = _PRETEST_SLACK
+    t_ground = ground_time(p0, v0, g)
+    apex = p0[2] + jnp.maximum(v0[2], 0.0) ** 2 / (2 * g)
+    t_lo, t_hi = reach_window(p0, v0, params)
+    t_lo = jnp.maximum(t_lo, 0.0)
+    t_hi = jnp.minimum(t_hi, t_ground)
+    return (
+        (apex <= box.apex_max + eps)
+        & (t_hi >= t_lo - eps)
+        & (t_lo <= box.tof_max + eps)
+        & (t_hi >= box.tof_min - eps)
+        & _may_enter_reach(p0, v0, t_lo, t_hi, params)
+    )
 
 
-_attempt_round_jit = jax.jit(_attempt_round, static_argnums=4)
+def _sample_chunk(key, index, live, params: Params, static: StaticConfig, slots: int = SLOTS):
+    """First valid attempt of each live index, by rejection inside one ``while_loop``.
+
+    Each iteration takes the first :data:`SLOTS` unfinished indices, draws
+    their next ``static.attempts`` attempts, and runs the full check
+    (:func:`_classify_one`) on the first one that passes the pre-tests
+    (:func:`_may_be_valid`). Valid: the index is done with that attempt.
+    Invalid: it goes on from the attempt after. Attempts are therefore
+    visited in order a = 0, 1, ... and the first valid one wins, exactly as
+    a one-by-one sampler would find it.
+
+    Args:
+      key: the stream's key, ``fold_in(key, stream)``.
+      index: (C,) int32 launch indices.
+      live: (C,) bool; idle (padding) slots cost nothing but their share of
+        the loop's fixed-size work.
+
+    Returns:
+      (p0 (C, 3) m, v0 (C, 3) m/s, tof (C,) s, t_ground (C,) s, status
+      (C,) int32: -1 done (or idle), >= :data:`MAX_ATTEMPTS` for an index
+      that found no valid attempt (the loop stops at the first), iterations
+      (1,) int32 of the loop).
+    """
+    TRACES["sampler"] += 1
+    dtype = working_dtype()
+    c = index.shape[0]
+    w = min(slots, c)
+    k = static.attempts
+    rows = jnp.arange(w)
+    steps = jnp.arange(k, dtype=jnp.int32)
+
+    def draw(i, a):
+        return _draw_one(jax.random.fold_in(jax.random.fold_in(key, i), a), params.launch, params.g, dtype)
+
+    draws = jax.vmap(jax.vmap(draw, in_axes=(None, 0)))
+    pretest = jax.vmap(jax.vmap(_may_be_valid, in_axes=(0, 0, None)), in_axes=(0, 0, None))
+    classify = jax.vmap(_classify_one, in_axes=(0, 0, None, None))
+
+    def cond(state):
+        status, _, failed, _ = state
+        return ~failed & jnp.any(status >= 0)
+
+    def body(state):
+        status, out, failed, it = state
+        # The first w unfinished indices; the sentinel c marks empty slots
+        # (clamped in gathers, dropped by scatters).
+        sel = jnp.nonzero(status >= 0, size=w, fill_value=c)[0]
+        use = sel < c
+        at = jnp.minimum(sel, c - 1)
+        a0 = status[at]
+        tries = a0[:, None] + steps[None, :]
+        p, v = draws(index[at], tries)
+        passes = pretest(p, v, params) & (tries < MAX_ATTEMPTS)
+        j = jnp.argmax(passes, axis=1).astype(jnp.int32)
+        any_pass = jnp.any(passes, axis=1)
+        pc, vc = p[rows, j], v[rows, j]
+        code, tof, t_ground = classify(pc, vc, params, static)
+        ok = use & any_pass & (code == VALID)
+        nxt = jnp.where(any_pass, a0 + j + 1, a0 + k)
+        failed = failed | jnp.any(use & ~ok & (nxt >= MAX_ATTEMPTS))
+        row = jnp.concatenate([pc, vc, tof[:, None], t_ground[:, None]], axis=1)
+        return (
+            status.at[sel].set(jnp.where(ok, -1, nxt), mode="drop"),
+            out.at[jnp.where(ok, sel, c)].set(row, mode="drop"),
+            failed,
+            it + 1,
+        )
+
+    # status: the next attempt of an unfinished index, -1 once done (or idle).
+    init = (
+        jnp.where(live, 0, -1).astype(jnp.int32),
+        jnp.zeros((c, 8), dtype),
+        jnp.array(False),
+        jnp.array(0, jnp.int32),
+    )
+    status, out, _, it = jax.lax.while_loop(cond, body, init)
+    return out[:, :3], out[:, 3:6], out[:, 6], out[:, 7], status, it[None]
+
+
+@functools.cache
+def _sampler(devices: tuple, static: StaticConfig):
+    """:func:`_sample_chunk` jitted with its index axis sharded over ``devices``.
+
+    Every device runs its own rejection loop on its shard (no communication),
+    as :func:`rals_jax.rollout.sharded_core` does for episodes. Returns
+    ``(fn(key, index, live, params), NamedSharding of the per-index inputs)``.
+    """
+    mesh = Mesh(np.asarray(devices), ("i",))
+
+    def run(key, index, live, params):
+        return _sample_chunk(key, index, live, params, static)
+
+    shard, rep = P("i"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, shard, shard, rep), out_specs=shard, check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, shard)
+
+
+def _check_int(name: str, value, lo: int, hi: int, why: str = "") -> int:
+    """``value`` as an int, refused unless an integer (not bool) in [lo, hi]; ``why`` explains the range."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {value}")
+    return value
+
+
+def _check_key(key) -> jax.Array:
+    """One PRNG key as a typed key: ``jax.random.key(seed)``, or a raw uint32 (2,) ``jax.random.PRNGKey(seed)``."""
+    if isinstance(key, (jax.Array, np.ndarray)):
+        typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+        if typed and key.shape == ():
+            return key
+        if not typed and key.dtype == np.uint32 and key.shape == (2,):
+            return jax.random.wrap_key_data(jnp.asarray(key))
+        got = f"{key.dtype} array of shape {key.shape}"
+    else:
+        got = f"{type(key).__name__} {key!r}"
+    raise TypeError(
+        f"key must be one PRNG key: jax.random.key(seed) (shape ()) or a legacy uint32 (2,) "
+        f"jax.random.PRNGKey(seed), got {got}"
+    )
 
 
 def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_STREAM, start: int = 0) -> Launches:
@@ -210,51 +456,91 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
 
     Launch i (i = start .. start + n - 1) is the first valid attempt of the
     draws keyed ``fold_in(fold_in(fold_in(key, stream), i), attempt)``, so
-    it does not depend on n, on the batch, or on the other launches.
+    it does not depend on n, on the batch, on the device count or on the
+    other launches. Sampling runs in fixed-size chunks of :data:`CHUNK`
+    indices per local device, the rejection rounds inside one jitted loop
+    per chunk (one compiled program for every n).
 
     Args:
       key: PRNG key.
-      n: number of launches (> 0).
+      n: number of launches, 1 <= n <= :data:`MAX_LAUNCHES` (10**8 a call,
+        3.6 GB of float32 results; draw more with ``start``).
       config: the configuration (launch box, robot, g).
-      stream: 0 for evaluation, 1 for training (disjoint launches).
-      start: index of the first launch.
+      stream: 0 for evaluation, 1 for training (disjoint launches); any
+        integer in [0, 2**31).
+      start: index of the first launch, >= 0 with start + n <= 2**31 - 1
+        (launch indices are int32).
 
     Returns:
-      :class:`Launches` with arrays of leading size n.
+      :class:`Launches` with arrays of leading size n, floats in
+      :func:`working_dtype`.
+
+    Raises:
+      TypeError: key is not one PRNG key, config not a Config, or n,
+        start, stream not integers.
+      ValueError: n, start or stream out of range.
+      RuntimeError: some launch has no valid attempt in :data:`MAX_ATTEMPTS`
+        (the launch box yields almost no valid launches).
     """
-    if not isinstance(n, (int, np.integer)) or n <= 0:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    if start < 0:
-        raise ValueError(f"start must be >= 0, got {start}")
-    static, params = config.static, config.params
+    key = _check_key(key)
+    _check_config(config)
+    if isinstance(n, numbers.Integral) and not isinstance(n, (bool, np.bool_)) and n < 1:
+        raise ValueError(f"n must be a positive integer, got {n}")
+    n = _check_int("n", n, 1, MAX_LAUNCHES, " (launches a call, 36 bytes each; draw more with start=)")
+    start = _check_int(
+        "start", start, 0, MAX_INDEX - n, f" (launch indices are int32: start + n <= 2**31 - 1, n = {n})"
+    )
+    stream = _check_int("stream", stream, 0, 2**31 - 1)
     k_s = jax.random.fold_in(key, stream)
-    index = np.arange(start, start + n, dtype=np.int64)
-    out_p0 = np.zeros((n, 3), np.float64)
-    out_v0 = np.zeros((n, 3), np.float64)
-    out_tof = np.zeros(n, np.float64)
-    out_tg = np.zeros(n, np.float64)
-    todo = np.arange(n)
-    first = 0
-    while todo.size:
-        if first > 10_000:
-            raise RuntimeError("launch box yields (almost) no valid launches")
-        # Pad to a power of two so later rounds reuse few compiled shapes.
-        size = max(64, 1 << int(np.ceil(np.log2(todo.size))))
-        idx = np.resize(index[todo], size) if todo.size < size else index[todo]
-        p0, v0, tof, tg, ok = jax.device_get(
-            _attempt_round_jit(k_s, jnp.asarray(idx, jnp.int32), first, params, static)
-        )
-        ok = ok[: todo.size]
-        done = todo[ok]
-        out_p0[done], out_v0[done] = p0[: todo.size][ok], v0[: todo.size][ok]
-        out_tof[done], out_tg[done] = tof[: todo.size][ok], tg[: todo.size][ok]
-        todo = todo[~ok]
-        first += static.attempts
-    dtype = jnp.zeros(()).dtype
+    devices = tuple(jax.local_devices())
+    kernel, sharding = _sampler(devices, config.static)
+    n_dev = len(devices)
+    per_call = CHUNK * n_dev
+    dtype = working_dtype()
+    out = {
+        "p0": np.empty((n, 3), dtype),
+        "v0": np.empty((n, 3), dtype),
+        "tof": np.empty(n, dtype),
+        "t_ground": np.empty(n, dtype),
+    }
+    inflight: collections.deque = collections.deque()
+
+    def fetch():
+        lo, pos, res = inflight.popleft()
+        p0, v0, tof, tg, status, _ = jax.device_get(res)
+        status = status[pos]
+        if np.any(status != -1):
+            first = start + lo + int(np.flatnonzero(status >= MAX_ATTEMPTS)[0])
+            raise RuntimeError(
+                f"launch box yields (almost) no valid launches: launch {first} (stream {stream}) has none "
+                f"in its first {MAX_ATTEMPTS} attempts; check config.params.launch (acceptance below about 1 %?)"
+            )
+        hi = lo + pos.size
+        out["p0"][lo:hi], out["v0"][lo:hi] = p0[pos], v0[pos]
+        out["tof"][lo:hi], out["t_ground"][lo:hi] = tof[pos], tg[pos]
+
+    for lo in range(0, n, per_call):
+        m = min(per_call, n - lo)
+        # Spread the chunk's indices evenly over the devices (each one's loop
+        # then has the same work); idle slots fill the rest.
+        counts = m // n_dev + (np.arange(n_dev) < m % n_dev)
+        pos = np.concatenate([d * CHUNK + np.arange(cnt) for d, cnt in enumerate(counts)])
+        index = np.full(per_call, start + lo, np.int32)
+        index[pos] = start + lo + np.arange(m, dtype=np.int32)
+        live = np.zeros(per_call, bool)
+        live[pos] = True
+        index, live = jax.device_put((index, live), sharding)
+        inflight.append((lo, pos, kernel(k_s, index, live, config.params)))
+        # One chunk in flight behind the one being fetched: the host's copy
+        # overlaps the device's work, and a failing box stops after a chunk.
+        if len(inflight) > 1:
+            fetch()
+    while inflight:
+        fetch()
     return Launches(
-        p0=jnp.asarray(out_p0, dtype),
-        v0=jnp.asarray(out_v0, dtype),
-        tof=jnp.asarray(out_tof, dtype),
-        t_ground=jnp.asarray(out_tg, dtype),
-        index=jnp.asarray(index, jnp.int32),
+        p0=jnp.asarray(out["p0"]),
+        v0=jnp.asarray(out["v0"]),
+        tof=jnp.asarray(out["tof"]),
+        t_ground=jnp.asarray(out["t_ground"]),
+        index=jnp.arange(start, start + n, dtype=jnp.int32),
     )

@@ -10,7 +10,8 @@ position noise is about 3.6 cm in the throw (the hand stays near x = 3.6 m)
 and about 2 cm in flight, but only millimetres in y.
 
 Unit draws depend only on (key, launch index, phase): an SNR sweep scales
-the same draws and never re-draws them.
+the same draws and never re-draws them. They are float32 in every dtype
+mode (cast to the working dtype), so float32 and float64 runs share them.
 """
 
 from __future__ import annotations
@@ -29,9 +30,13 @@ _SQRT3 = math.sqrt(3.0)
 
 
 def _unit(key, shape, static: StaticConfig, dtype):
+    # Drawn in float32 whatever the working dtype, then cast: a float64 run
+    # (jax.enable_x64) sees the same draws as a float32 one, so the two pair.
     if static.noise == "uniform":
-        return jax.random.uniform(key, shape, dtype, -_SQRT3, _SQRT3)
-    return jax.random.normal(key, shape, dtype)
+        z = jax.random.uniform(key, shape, jnp.float32, -_SQRT3, _SQRT3)
+    else:
+        z = jax.random.normal(key, shape, jnp.float32)
+    return z.astype(dtype)
 
 
 def unit_noise(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtype=None):
@@ -40,6 +45,9 @@ def unit_noise(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtype=N
     Args:
       key: the noise key of the run.
       index: () int, the launch's stable index.
+      static: sizes (T, H) and the noise kind.
+      dtype: of the result (default JAX's default float dtype); the draws
+        themselves are float32 and cast.
 
     Returns:
       (z_a (T, 6), z_b (H, 3)); flight sample k (1..H) uses z_b[k - 1].

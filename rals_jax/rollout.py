@@ -618,6 +618,7 @@ def trace_episodes(key, launches: Launches, config: Config, method: str = "class
       (Outcome (n,), Trace (n, K)).
     """
     _check_call(key, launches, config, method, predictor)
+    launches = launches.cast()  # one working dtype: JAX's default float (Launches.cast)
     _check_predictions(key, launches, config, method, predictor)
     return _trace_jit(key, launches, config.params, config.static, method, predictor)
 
@@ -772,7 +773,10 @@ def simulate(
     Args:
       key: the noise key; with the same key and launches every method sees
         the same noise draws (per launch index).
-      launches: from :func:`rals_jax.sample_launches`.
+      launches: from :func:`rals_jax.sample_launches`; run in JAX's default
+        float dtype (float32, or float64 under ``jax.enable_x64``), cast to
+        it first (:meth:`Launches.cast`: float32 launches widen exactly in
+        x64 mode, float64 ones round to float32 otherwise).
       config: configuration (:func:`rals_jax.paper`).
       method: "classical", "rals" or "oracle".
       predictor: for "rals", a pure function (L, 6) noisy throw samples ->
@@ -794,6 +798,7 @@ def simulate(
         state (:func:`check_release_states`); no outcome is returned.
     """
     _check_call(key, launches, config, method, predictor)
+    launches = launches.cast()  # one working dtype: JAX's default float (Launches.cast)
     n = launches.index.shape[0]
     if release_error is None:
         release_error = np.zeros((1, 6))
