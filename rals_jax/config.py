@@ -45,13 +45,13 @@ MAX_HORIZON_STEPS = 10_000
 MAX_REACH_GRID = 65_536
 #: Candidates per episode and instant of the fast search (paper 16 and 5).
 MAX_COARSE, MAX_FINE = 256, 255
-#: Rejection attempts per launch and round (paper 8; about 3 draws give a valid launch).
+#: Rejection attempts drawn per launch and sampler-loop iteration (paper 8; about 3 draws give a valid launch).
 MAX_ATTEMPTS = 1024
 #: Episodes per device and chunk (paper 4096).
 MAX_CHUNK = 2**20
-#: A sampling round holds (>= 64 launches) x attempts x reach_grid time points at
-#: once (about 9 bytes each, measured): 2**18 per launch (64 x the paper's
-#: 8 x 512) keeps a round near 150 MB.
+#: The sampler's loop draws ``attempts`` cheap pre-tests for each of its slots
+#: and runs the reach_grid-point check on one of them; the product bounds the
+#: per-slot work and memory of one iteration (64 x the paper's 8 x 512).
 MAX_ATTEMPTS_X_REACH_GRID = 2**18
 #: A chunk holds its flight noise (chunk, H, 3), and with search "full"
 #: (chunk, lookahead) candidates per instant: 2**25 (55 x the paper's
@@ -162,7 +162,9 @@ class StaticConfig:
         "full" (every lookahead instant; slow, for cross-checks).
       coarse: candidates of the coarse pass of the fast search.
       fine: candidates of the refinement pass (odd).
-      attempts: rejection-sampling attempts per launch and round.
+      attempts: rejection-sampling attempts drawn per launch and iteration of
+        the sampler's loop (the first that passes the cheap pre-tests gets the
+        full check; the result does not depend on it).
       chunk: episodes simulated together; larger batches are sorted by the
         time their ball leaves reach and run chunk by chunk (bounded memory,
         early stop per chunk). Outcomes do not depend on it.
@@ -207,7 +209,7 @@ class StaticConfig:
         set_("chunk", _integer("chunk", self.chunk, 1, MAX_CHUNK, "episodes"))
         _check(
             self.attempts * self.reach_grid <= MAX_ATTEMPTS_X_REACH_GRID,
-            f"attempts x reach_grid must be <= {MAX_ATTEMPTS_X_REACH_GRID} (the sampler's memory), "
+            f"attempts x reach_grid must be <= {MAX_ATTEMPTS_X_REACH_GRID} (the sampler's work per iteration), "
             f"got {self.attempts} x {self.reach_grid} = {self.attempts * self.reach_grid}",
         )
         _check(

@@ -295,6 +295,9 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     predict, rows = _rals_predictor(grid, config, models, model_snr_db)
     if launches is not None:
         _check_launches(launches)
+        # The grid runs in JAX's working dtype, as simulate does (float32
+        # launches widen exactly in x64 mode).
+        launches = launches.cast()
         if len(launches) != grid.n_launches:
             raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
     if predict is not None and not isinstance(models, Trained):

@@ -266,6 +266,9 @@ def test_float64_pairs_with_float32():
         assert la64.p0.dtype == jnp.float64 and z64[0].dtype == jnp.float64
         out = rals_jax.simulate(jax.random.key(1), la32.take(slice(0, 4)), CFG, "classical")
         assert out.min_distance_m.dtype == jnp.float64  # float32 launches run in the working dtype
+        grid = rals_jax.Grid(("classical",), (40.0,), (135.0,), (20,), 4)
+        ds = rals_jax.evaluate_grid(grid, CFG, 0, launches=la32.take(slice(0, 4)))
+        assert ds["min_distance_m"].dtype == np.float64  # so do the grid's
     for a, b in zip(z32, z64, strict=True):
         np.testing.assert_array_equal(np.asarray(a, np.float64), np.asarray(b))
     d = np.abs(np.asarray(la64.p0) - np.asarray(la32.p0, np.float64)).max(axis=1)
