@@ -404,9 +404,7 @@ def summarize_claims(
                 "compute it yet), so the paper's ≈ 80 % cannot be reproduced under its own stated setup; its "
                 f"numbers fit an arm that starts near the release instant. Starting {lead_s:.2f} s *before* "
                 "release, as RALS does, lifts that estimated ceiling to 86-98 %, in line with the paper's RALS "
-                "figures."
-                + orc
-                + " We did not bend the physics toward the paper."
+                "figures." + orc + " We did not bend the physics toward the paper."
             )
             if oracle is not None and 135.0 in oracle["vmax_deg_s"].values:
                 ko, no = _cell(oracle, "oracle", vmax_deg_s=135.0)
