@@ -11,7 +11,7 @@ The paper's 3000 episodes split, in launch-index order, into 1500 train /
 1000 validation / 500 test.
 
 Randomness: launches come from ``sample_launches(key, ..., TRAIN_STREAM)``;
-the noise key is ``fold_in(key, NOISE_TAG)``, so the unit noise draws depend
+the noise key is ``fold_in(key, DATASET_NOISE)``, so the unit noise draws depend
 on (key, launch index) only and a change of SNR only rescales them.
 """
 
@@ -25,11 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Config
-from rals_jax.launches import TRAIN_STREAM, Launches, sample_launches
+from rals_jax.keys import DATASET_NOISE, TRAIN_STREAM
+from rals_jax.launches import Launches, sample_launches
 from rals_jax.noise import noisy_throws
 
-#: fold_in tag of the training-noise key (any constant distinct from the stream ids works).
-NOISE_TAG = 7
 #: The paper's split of its 3000 episodes: train, validation, test.
 PAPER_SPLITS = (1500, 1000, 500)
 
@@ -101,7 +100,7 @@ def dataset_from_launches(
     """Features and targets of given launches at one SNR.
 
     Args:
-      key: the dataset key (the noise key is ``fold_in(key, NOISE_TAG)``).
+      key: the dataset key (the noise key is ``fold_in(key, DATASET_NOISE)``).
       launches: n launches.
       config: configuration (L = ``config.static.memory``, noise kind/mode).
       snr_db: SNR of the phase-A noise, dB.
@@ -109,7 +108,7 @@ def dataset_from_launches(
     Returns:
       inputs (n, 6L), targets (n, 6).
     """
-    obs = noisy_throws(jax.random.fold_in(key, NOISE_TAG), launches, config, snr_db=snr_db)
+    obs = noisy_throws(jax.random.fold_in(key, DATASET_NOISE), launches, config, snr_db=snr_db)
     return features(obs, config.static.memory), release_targets(launches)
 
 

@@ -41,6 +41,7 @@ import numpy as np
 from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained, make_predictor
 from rals_jax.config import Config, StaticConfig, check_params, check_seed, check_value
+from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
 from rals_jax.rollout import (
     CAUSES,
@@ -57,8 +58,6 @@ from rals_jax.rollout import (
 
 #: Cell axes of a grid, in the order of the result's dimensions (then "launch").
 GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
-#: fold_in tags of the grid key: launches and noise.
-LAUNCH_TAG, NOISE_TAG = 0, 1
 
 
 def _is_number(v) -> bool:
@@ -249,7 +248,7 @@ class _Plan:
     config: Config
     key_data: np.ndarray  # the grid's key
     seed: int | None  # the int seed it came from, if any
-    noise_key_data: np.ndarray  # fold_in(key, NOISE_TAG): the episodes' noise draws
+    noise_key_data: np.ndarray  # fold_in(key, GRID_NOISE): the episodes' noise draws
     launches: Launches  # numpy leaves
     cell_params: CellParams  # (n_cells,) numpy leaves, SI units
     cell_row: np.ndarray  # (n_cells,) row of ``release`` each cell uses
@@ -305,8 +304,8 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     # Everything above is validation: nothing has been compiled yet.
     key = jax.random.wrap_key_data(jnp.asarray(key_data))
     if launches is None:
-        launches = sample_launches(jax.random.fold_in(key, LAUNCH_TAG), grid.n_launches, config, stream=EVAL_STREAM)
-    k_noise = jax.random.fold_in(key, NOISE_TAG)
+        launches = sample_launches(jax.random.fold_in(key, GRID_LAUNCHES), grid.n_launches, config, stream=EVAL_STREAM)
+    k_noise = jax.random.fold_in(key, GRID_NOISE)
     host = jax.tree_util.tree_map(np.asarray, launches)
     dtype = host.p0.dtype
     truth = np.concatenate([host.p0, host.v0], axis=-1)[None]
@@ -469,8 +468,8 @@ def evaluate_grid(
       config: the configuration of everything not swept (:func:`rals_jax.paper`);
         its own snr/vmax/S are ignored.
       key: an int seed or a PRNG key. Launches come from
-        ``sample_launches(fold_in(key, 0), n_launches)`` (evaluation stream),
-        the noise draws from ``fold_in(key, 1)``.
+        ``sample_launches(fold_in(key, GRID_LAUNCHES = 0), n_launches)`` (evaluation stream),
+        the noise draws from ``fold_in(key, GRID_NOISE = 1)`` (:mod:`rals_jax.keys`).
       models: for rals cells, a :class:`rals_jax.Trained` (each cell uses the
         model trained at its SNR) or a predictor ``fn((L, 6) obs) -> (6,)``
         (one fixed model).

@@ -21,13 +21,12 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from rals_jax.config import Config, LaunchBox, Params, StaticConfig
+from rals_jax.keys import EVAL_STREAM
 from rals_jax.kinematics import components, is_reachable
 
 LAUNCH_CLASSES = ("valid", "too_high", "out_of_reach", "too_short", "too_long")
 VALID, TOO_HIGH, OUT_OF_REACH, TOO_SHORT, TOO_LONG = range(5)
 
-EVAL_STREAM = 0
-TRAIN_STREAM = 1
 
 #: Attempts per launch before sampling gives up. A launch needs more with
 #: probability (1 - p)^4096 at acceptance p: 1e-18 at p = 1 % (the paper's

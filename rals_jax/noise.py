@@ -22,10 +22,10 @@ import jax
 import jax.numpy as jnp
 
 from rals_jax.config import Config, Params, StaticConfig
+from rals_jax.keys import PHASE_A, PHASE_B
 from rals_jax.launches import Launches, ball_position
 from rals_jax.throws import synthesize_throw
 
-PHASE_A, PHASE_B = 0, 1
 _SQRT3 = math.sqrt(3.0)
 
 

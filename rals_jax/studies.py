@@ -28,7 +28,6 @@ import numpy as np
 from rals_jax.anticipation import Scaler, Trained, make_predictor
 from rals_jax.config import Config, paper
 from rals_jax.datasets import (
-    NOISE_TAG,
     PAPER_SPLITS,
     Split,
     Splits,
@@ -36,7 +35,8 @@ from rals_jax.datasets import (
     split_dataset,
     training_launches,
 )
-from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
+from rals_jax.keys import DATASET_NOISE, EVAL_STREAM
+from rals_jax.launches import Launches, sample_launches
 from rals_jax.noise import noisy_throws
 from rals_jax.training import train_models
 
@@ -158,7 +158,7 @@ def noisy_copies_prediction(
         raise ValueError(f"config has L = {config.static.memory} but the model was trained for L = {trained.memory}")
     ref = sample_launches(key, 1, config, stream=EVAL_STREAM, start=int(launch_index))
     copies = copies_of_throw(ref.p0[0], ref.v0[0], int(n_copies))
-    obs = noisy_throws(jax.random.fold_in(key, NOISE_TAG), copies, config, snr_db=snr_db)[:, : trained.memory]
+    obs = noisy_throws(jax.random.fold_in(key, DATASET_NOISE), copies, config, snr_db=snr_db)[:, : trained.memory]
     if snr_index is None:
         snr_index = int(np.argmin(np.abs(trained.snr_db - snr_db)))
     pred = np.asarray(jax.jit(jax.vmap(make_predictor(trained, snr_index=snr_index)))(obs))

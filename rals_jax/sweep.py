@@ -63,6 +63,7 @@ import numpy as np
 from rals_jax._io import atomic_write
 from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
 from rals_jax.grid import GRID_AXES, Grid, check_sweep_dir
+from rals_jax.keys import SWEEP_TRAINING
 
 #: Keys of the [model] table, with defaults.
 MODEL_DEFAULTS = {
@@ -98,8 +99,6 @@ EVAL_ONLY_FIELDS = (
     "static.fine",
     "static.lookahead_steps",
 )
-#: fold_in tag of the training key derived from the sweep seed.
-TRAIN_TAG = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -350,10 +349,10 @@ def get_models(sweep: Sweep, out_dir: str | None = None, log=print):
 
 
 def _training_key_data(seed: int) -> list[int]:
-    """The uint32 words of the training key ``fold_in(key(seed), TRAIN_TAG)``."""
+    """The uint32 words of the training key ``fold_in(key(seed), SWEEP_TRAINING)``."""
     import jax
 
-    key = jax.random.fold_in(jax.random.key(seed), TRAIN_TAG)
+    key = jax.random.fold_in(jax.random.key(seed), SWEEP_TRAINING)
     return [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
 
 
@@ -480,7 +479,7 @@ def models_for(
     trained (every setting, the split sizes and the training key; a cache
     that differs is refused, never silently replaced), else the models are
     trained (one vmapped call over the SNRs, key
-    ``fold_in(key(seed), TRAIN_TAG)``, recorded in the file) and saved there.
+    ``fold_in(key(seed), SWEEP_TRAINING)``, recorded in the file) and saved there.
 
     Args:
       snrs: training SNRs, dB. config: the configuration (L, noise).
@@ -522,7 +521,7 @@ def models_for(
             return tr
         _make_dir(os.fspath(out_dir))  # before training: a bad --out must not cost a training
     log(f"models: training {m['kind']} (H = {m['hidden']}, {m['seeds']} seed(s)) at {snrs} dB ...")
-    key = jax.random.fold_in(jax.random.key(seed), TRAIN_TAG)
+    key = jax.random.fold_in(jax.random.key(seed), SWEEP_TRAINING)
     tr = train_models(
         key,
         config,

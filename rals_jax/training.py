@@ -22,7 +22,7 @@ from the batch in between; see :func:`run_grid`):
 - Hidden width H: every net is padded to ``h_max`` = max(H) units and the
   unused units are masked (see :mod:`rals_jax.anticipation`), so that H is a
   traced value. Masked units contribute exactly nothing and stay exactly 0.
-- Seeds: the initial weights come from ``fold_in(fold_in(key, INIT_TAG), seed)``
+- Seeds: the initial weights come from ``fold_in(fold_in(key, TRAINING_INIT), seed)``
   (then ``fold_in(., head)``), on the seed *index*, never the batch
   position, and not on the SNR or H: a given seed starts from the same
   weights in every cell (common random numbers across the grid).
@@ -51,12 +51,11 @@ except ImportError:  # pragma: no cover - a private module; pyproject pins the o
 from rals_jax.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
 from rals_jax.config import Config
 from rals_jax.datasets import PAPER_SPLITS, Splits, make_splits
+from rals_jax.keys import TRAINING_INIT
 
 OPTIMIZERS = ("lbfgs", "adam")
 #: L-BFGS loop structures (see :func:`head_run`).
 LOOPS = ("flat", "nested")
-#: fold_in tag of the weight-initialisation keys (distinct from the dataset's tags).
-INIT_TAG = 11
 
 
 @dataclasses.dataclass(frozen=True)
@@ -396,7 +395,7 @@ def _members(hidden, seeds, n_heads) -> Members:
 
 def _grid_init(key, data: GridData, mem: Members, spec: TrainSpec) -> HeadCarry:
     """Carries of every training, leaves (n_snr, m, ...); the inputs x are shared by an SNR's members."""
-    k_init = jax.random.fold_in(key, INIT_TAG)
+    k_init = jax.random.fold_in(key, TRAINING_INIT)
 
     def member(x_tr, y_tr, x_va, y_va, h, seed, head):
         k = jax.random.fold_in(jax.random.fold_in(k_init, seed), head)
@@ -577,7 +576,7 @@ def train_models(
 
     Args:
       key: PRNG key: data from :func:`rals_jax.datasets.make_splits` (training
-        stream), initial weights from ``fold_in(key, INIT_TAG)``.
+        stream), initial weights from ``fold_in(key, TRAINING_INIT)``.
       config: configuration; L = ``config.static.memory`` (static: another L
         is another compile).
       snr_db: training SNR(s), dB; each SNR gets its own data and scaler.
