@@ -7,7 +7,9 @@ classifies the Fig. 4 launches, runs the model studies of Figs. 5-10
 each headline claim of docs/model.md §10 and of the model studies the paper's value
 next to ours (95 % Wilson intervals, or the spread over training seeds),
 computed from the saved data, and a plain statement where we disagree and
-why.
+why. The comparison itself is data: one :class:`rals_jax.claims.Claim` record
+per claim, saved to ``claims.json``, from which those tables and paragraphs
+are rendered.
 
 Layout of ``out_dir``::
 
@@ -21,14 +23,14 @@ Layout of ``out_dir``::
                               (model_studies.partial.json while it runs: finished studies, reused on a rerun)
     fig04.png fig11.png fig12.png fig13.png fig14.png fig15a.png fig15b.png
     fig05.png fig06.png fig07_08.png fig09_10.png model_baselines.png
-    summary.md
+    summary.md                the paper's claims against ours, rendered from ...
+    claims.json               ... these records (rals_jax.claims.Claim), with the numbers each rests on
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -37,14 +39,25 @@ import numpy as np
 
 from rals_jax._io import atomic_write
 from rals_jax.anticipation import Trained
+from rals_jax.claims import (
+    CLAIMS_JSON,
+    SLICES,
+    Claim,
+    build_claims,
+    by_id,
+    cell_counts,
+    in_section,
+    model_study_claims,
+    render_paragraphs,
+    render_table,
+    write_claims,
+)
 from rals_jax.config import Config, paper
 from rals_jax.grid import Grid, evaluate_grid
 from rals_jax.results import load_results, paired_split, wilson_interval
 from rals_jax.rollout import CAUSES
 from rals_jax.sweep import models_for, paper_grids
 
-#: The grid slices of the paper's figures, in the order they run.
-SLICES = ("fig11_12", "fig13_14", "fig15")
 #: Every PNG a reproduce run writes from the grids and Fig. 4.
 FIGURES = ("fig04", "fig11", "fig12", "fig13", "fig14", "fig15a", "fig15b")
 #: The PNGs of the model studies (Figs. 5-10 and the baselines), written unless they are switched off.
@@ -84,8 +97,6 @@ FIG4_RELEASE_M = (3.75, 0.0, 1.1)
 FIG4_VMAX_M_S = (20.0, 10.0)
 #: Tiny training for ``small=True`` runs (CI): the curves are then meaningless.
 SMALL_TRAINING = {"max_iter": 30, "patience": 10}
-#: Names of the methods in the summary.
-METHOD_NAMES = {"classical": "classical", "rals": "RALS", "oracle": "oracle"}
 #: Fixed values of the slices: Figs. 13-15 switch at S = 20 samples, Figs. 11/12/15 use 40 dB.
 S_FIXED, SNR_FIXED_DB = 20, 40.0
 
@@ -160,53 +171,10 @@ def _resolve_models(models, snrs: list[float], cfg: Config, out_dir: str, seed: 
 # --------------------------------------------------------------------------- numbers
 
 
-def _cell(ds, method: str, **at) -> tuple[int, int]:
-    """(successes, launches) of one cell; ``at`` selects axis values (other axes must have one value)."""
-    c = ds["caught"].sel({"method": method} | at)
-    c = c.squeeze([d for d in c.dims if d != "launch"])
-    if c.ndim != 1:
-        raise ValueError(f"cell {method} {at} is not a single cell (dims {c.dims})")
-    v = np.asarray(c.values, bool)
-    return int(v.sum()), int(v.size)
-
-
 def _pct(k: int, n: int) -> str:
     """'87.3 % [85.1, 89.2]': the rate in percent with its 95 % Wilson interval."""
     lo, hi = wilson_interval(k, n)
     return f"{100 * k / n:.1f} % [{100 * float(lo):.1f}, {100 * float(hi):.1f}]"
-
-
-def _paired_gain(ca: np.ndarray, cb: np.ndarray) -> tuple[float, float, float]:
-    """(gain, low, high) in points of success(a) - success(b), paired 95 % normal interval over launches."""
-    ca, cb = np.asarray(ca, bool), np.asarray(cb, bool)
-    n = ca.size
-    d = ca.astype(np.float64) - cb.astype(np.float64)
-    mean = d.mean()
-    half = 1.96 * d.std(ddof=1) / math.sqrt(n) if n > 1 else float("nan")
-    return 100 * mean, 100 * (mean - half), 100 * (mean + half)
-
-
-def _gains(ds) -> list[dict]:
-    """RALS - classical per cell of a result: axis values, gain (points), paired interval, rates."""
-    out = []
-    rest = [d for d in ("snr_db", "vmax_deg_s", "switch_samples") if d in ds.dims]
-    ra = ds["caught"].sel({"method": "rals"}).transpose(*rest, "launch")
-    cl = ds["caught"].sel({"method": "classical"}).transpose(*rest, "launch")
-    for idx in np.ndindex(*[ds.sizes[d] for d in rest]):
-        a, b = np.asarray(ra.values[idx], bool), np.asarray(cl.values[idx], bool)
-        g, lo, hi = _paired_gain(a, b)
-        cell = {d: ds[d].values[i].item() for d, i in zip(rest, idx, strict=True)}
-        out.append(cell | {"gain": g, "low": lo, "high": hi, "rals": a.mean(), "classical": b.mean(), "n": a.size})
-    return out
-
-
-def _where(c: Mapping) -> str:
-    return f"{c['snr_db']:g} dB, {c['vmax_deg_s']:g} deg/s, S = {c['switch_samples']}"
-
-
-def _near(values, lo: float, hi: float) -> np.ndarray:
-    v = np.asarray(values, np.float64)
-    return (v >= lo - 1e-6) & (v <= hi + 1e-6)
 
 
 def _reachable_time_s(p0, v0, t_ground, config: Config, step_s: float = 1e-3) -> np.ndarray:
@@ -268,18 +236,20 @@ def bad_prediction_note(ds, config: Config) -> str | None:
     )
 
 
-def summarize_claims(
+def build_summary(
     results: Mapping, fig4: Mapping | None, config: Config, model_studies: Mapping | None = None
-) -> str:
-    """The markdown of ``summary.md``, every number computed from ``results`` (slice name -> Dataset).
+) -> tuple[str, list[Claim]]:
+    """The markdown of ``summary.md`` (less the size banner) and the records of ``claims.json`` it shows.
 
-    ``fig4`` (:func:`launch_class_shares`) and ``model_studies``
-    (:func:`run_model_studies`) add their sections when given.
+    The claims are :mod:`rals_jax.claims` records built from ``results``
+    (slice name -> Dataset), ``fig4`` (:func:`launch_class_shares`) and
+    ``model_studies`` (:func:`run_model_studies`; each adds its section when
+    given); their tables and explanations are rendered from the records
+    alone. The per-figure tables below them list the cells' rates.
     """
+    claims = build_claims(results, fig4, config, model_studies)
     ds11, ds13, ds15 = (results[k] for k in SLICES)
     oracle = results.get("fig15_oracle")
-    dt = float(config.static.dt)
-    lead_s = (config.static.throw_samples - config.static.memory) * dt
     n = ds15.sizes["launch"]
     lines = [
         "# Reproduction of the paper's results",
@@ -291,139 +261,16 @@ def summarize_claims(
         "",
         "## Headline claims (docs/model.md §10)",
         "",
-        "| claim | paper | ours | agrees? |",
-        "|---|---|---|---|",
+        *render_table(in_section(claims, "headline")),
+        "",
+        "## Where we disagree, and why",
+        "",
     ]
+    explained = render_paragraphs(in_section(claims, "explanation"))
+    if explained:
+        lines.append("\n\n".join(explained))
 
-    # 1. RALS beats the classical method everywhere.
-    cells = [(name, c) for name in SLICES for c in _gains(results[name])]
-    higher = sum(c["gain"] > 0 for _, c in cells)
-    lower = [(name, c) for name, c in cells if c["gain"] < 0]
-    sig_lower = [(name, c) for name, c in lower if c["high"] < 0]
-    worst_name, worst = min(cells, key=lambda nc: nc[1]["gain"])
-    ours = (
-        f"RALS higher in {higher} of {len(cells)} cells of the three slices, equal in "
-        f"{len(cells) - higher - len(lower)}, lower in {len(lower)} "
-        f"({len(sig_lower)} significantly); smallest gain {worst['gain']:+.1f} points "
-        f"[{worst['low']:+.1f}, {worst['high']:+.1f}] at {_where(worst)} ({worst_name})"
-    )
-    verdict = "yes" if not lower else ("mostly (no cell significantly worse)" if not sig_lower else "no")
-    lines.append(f"| RALS beats the classical method everywhere (Figs. 11, 13, 15) | everywhere | {ours} | {verdict} |")
-
-    # 2. At 135 deg/s, RALS stays above 90 % for 36-50 dB (Fig. 13b, S = 20).
-    snr = np.asarray(ds13["snr_db"].values, np.float64)
-    band = snr[_near(snr, 36.0, 50.0)]
-    if band.size and 135.0 in ds13["vmax_deg_s"].values:
-        ks = [(_cell(ds13, "rals", snr_db=s, vmax_deg_s=135.0), s) for s in band]
-        (k_min, n_min), s_min = min(ks, key=lambda t: t[0][0] / t[0][1])
-        (k_max, n_max), s_max = max(ks, key=lambda t: t[0][0] / t[0][1])
-        above = sum(k / nn > 0.9 for (k, nn), _ in ks)
-        ours = (
-            f"lowest {_pct(k_min, n_min)} at {s_min:g} dB, highest {_pct(k_max, n_max)} at {s_max:g} dB; "
-            f"above 90 % at {above} of {len(ks)} SNRs in {band.min():g}-{band.max():g} dB"
-        )
-        hi_min = float(wilson_interval(k_min, n_min)[1])
-        if k_min / n_min > 0.9:
-            verdict = "yes"
-        elif hi_min >= 0.9:
-            verdict = "within the interval"
-        else:
-            verdict = f"no: {90 - 100 * k_max / n_max:.1f} to {90 - 100 * k_min / n_min:.1f} points below"
-        lines.append(f"| RALS at 135 deg/s, S = 20, 36-50 dB (Fig. 13b) | above 90 % | {ours} | {verdict} |")
-
-    # 3. The classical method reaches about 80 % only at high SNR (Fig. 13b, 135 deg/s).
-    if 135.0 in ds13["vmax_deg_s"].values:
-        s_hi = float(snr.max())
-        k, nn = _cell(ds13, "classical", snr_db=s_hi, vmax_deg_s=135.0)
-        rates = [(_cell(ds13, "classical", snr_db=s, vmax_deg_s=135.0), s) for s in snr]
-        (kb, nb), s_best = max(rates, key=lambda t: t[0][0] / t[0][1])
-        ours = f"{_pct(k, nn)} at {s_hi:g} dB; best {_pct(kb, nb)} at {s_best:g} dB"
-        verdict = "yes" if abs(k / nn - 0.8) <= 0.05 else "no: see below"
-        lines.append(
-            f"| classical at 135 deg/s, S = 20, high SNR (Fig. 13b) | about 80 %, only at high SNR | {ours} | "
-            f"{verdict} |"
-        )
-
-    # 4. RALS gains about 10-12 points over the whole vmax range (Fig. 15, 40 dB, S = 20).
-    g15 = _gains(ds15)
-    gains = np.array([c["gain"] for c in g15])
-    gmin, gmax = min(g15, key=lambda c: c["gain"]), max(g15, key=lambda c: c["gain"])
-    ours = (
-        f"{gmin['gain']:+.1f} [{gmin['low']:+.1f}, {gmin['high']:+.1f}] points at {gmin['vmax_deg_s']:g} deg/s "
-        f"to {gmax['gain']:+.1f} [{gmax['low']:+.1f}, {gmax['high']:+.1f}] at {gmax['vmax_deg_s']:g} deg/s; "
-        f"median {np.median(gains):+.1f}"
-    )
-    med = float(np.median(gains))
-    verdict = "yes" if 8.0 <= med <= 14.0 else ("no: larger" if med > 14.0 else "no: smaller")
-    lines.append(
-        f"| RALS gain over the vmax range 45-225 deg/s (Fig. 15) | about +10 to +12 points | {ours} | {verdict} |"
-    )
-
-    # 5. Up to 20 points overall (Fig. 13 text: an average leverage of 20 %).
-    g13 = np.array([c["gain"] for c in _gains(ds13)])
-    best_name, best = max(cells, key=lambda nc: nc[1]["gain"])
-    ours = (
-        f"mean {g13.mean():+.1f} points over the {g13.size} cells of Fig. 13; largest {best['gain']:+.1f} "
-        f"[{best['low']:+.1f}, {best['high']:+.1f}] at {_where(best)} ({best_name})"
-    )
-    verdict = "yes" if abs(g13.mean() - 20.0) <= 5.0 else ("no: larger" if g13.mean() > 20.0 else "no: smaller")
-    lines.append(f"| RALS gain overall (Fig. 13: average leverage) | up to / about +20 points | {ours} | {verdict} |")
-
-    # Where we disagree: the classical method at S = 20.
-    lines += ["", "## Where we disagree, and why", ""]
-    if 135.0 in ds15["vmax_deg_s"].values:
-        kc, nc = _cell(ds15, "classical", vmax_deg_s=135.0)
-        kr, nr = _cell(ds15, "rals", vmax_deg_s=135.0)
-        if abs(kc / nc - 0.8) <= 0.05:
-            lines.append(
-                f"**The classical method at S = 20.** We measure {_pct(kc, nc)} at 135 deg/s, 40 dB, in line "
-                "with the paper's about 80 %."
-            )
-        else:
-            s_lo = int(np.min(ds11["switch_samples"].values))
-            early = (
-                f" Starting at the first flight samples instead (S = {s_lo}, Fig. 11 data, 135 deg/s, 40 dB) it "
-                f"catches {_pct(*_cell(ds11, 'classical', vmax_deg_s=135.0, switch_samples=s_lo))}."
-                if 135.0 in ds11["vmax_deg_s"].values
-                else ""
-            )
-            orc = (
-                f" The oracle (RALS's early start with the true release state) catches "
-                f"{_pct(*_cell(oracle, 'oracle', vmax_deg_s=135.0))} at 135 deg/s."
-                if oracle is not None and 135.0 in oracle["vmax_deg_s"].values
-                else ""
-            )
-            lines.append(
-                f"**The classical method at S = 20.** The paper reports about 80 % for the classical method at "
-                f"135 deg/s and S = 20 (high SNR). We measure {_pct(kc, nc)} at 40 dB (RALS: {_pct(kr, nr)})."
-                + early
-                + " In this geometry an arm that starts moving only after S = 20 flight samples "
-                f"({S_FIXED * dt:.2f} s after release) at 135 deg/s can reach a point of the true ball path in "
-                "time for only 55-70 % of the valid launches, by a one-off estimate of the ceiling for *any* "
-                "policy that starts then (docs/model.md §10 says how it was computed; the package does not "
-                "compute it yet), so the paper's ≈ 80 % cannot be reproduced under its own stated setup; its "
-                f"numbers fit an arm that starts near the release instant. Starting {lead_s:.2f} s *before* "
-                "release, as RALS does, lifts that estimated ceiling to 86-98 %, in line with the paper's RALS "
-                "figures." + orc + " We did not bend the physics toward the paper."
-            )
-            if oracle is not None and 135.0 in oracle["vmax_deg_s"].values:
-                ko, no = _cell(oracle, "oracle", vmax_deg_s=135.0)
-                if abs(ko / no - kr / nr) <= 0.02 and kr / nr < 0.9:
-                    lines.append(
-                        f"\n**RALS just below 90 % at 135 deg/s.** RALS is within {100 * abs(ko / no - kr / nr):.1f} "
-                        "points of the oracle there (perfect knowledge of the release state, the same early "
-                        "start): reaching the ball in time, not the net's predictions, keeps it below the paper's "
-                        "> 90 % in this geometry."
-                    )
-            if kc / nc < 0.75 and med > 14.0:
-                lines.append(
-                    f"\n**The size of the gain.** With a classical baseline {100 * (0.8 - kc / nc):.0f} points "
-                    "below the paper's at S = 20, our RALS gains are larger than the paper's: a median of "
-                    f"{med:+.1f} points over the vmax range of Fig. 15 against its +10 to +12, and "
-                    f"{g13.mean():+.1f} on average over Fig. 13 against its +20."
-                )
-
-    # Details per figure.
+    # Details per figure: the rates of every cell (the Fig. 15 gains are the gain_over_vmax record's cells).
     lines += ["", "## Fig. 15: success vs joint-velocity limit (40 dB, S = 20)", ""]
     head = (
         "| vmax (deg/s) | classical | RALS | gain (points) | only RALS | only classical | both | neither | "
@@ -434,7 +281,7 @@ def summarize_claims(
     lines += [head, "|" + "---|" * (head.count("|") - 1)]
     split = paired_split(ds15, "rals", "classical").squeeze()
     bad_code = CAUSES.index("bad_prediction")
-    for c in g15:
+    for c in by_id(claims)["gain_over_vmax"].evidence["cells"]:
         vm = c["vmax_deg_s"]
         sp = split.sel({"vmax_deg_s": vm})
         bad = {
@@ -442,13 +289,13 @@ def summarize_claims(
             for m in ("classical", "rals")
         }
         row = (
-            f"| {vm:g} | {_pct(*_cell(ds15, 'classical', vmax_deg_s=vm))} | {_pct(*_cell(ds15, 'rals', vmax_deg_s=vm))}"
-            f" | {c['gain']:+.1f} [{c['low']:+.1f}, {c['high']:+.1f}] | {int(sp['only_rals'])} | "
-            f"{int(sp['only_classical'])} | {int(sp['both'])} | {int(sp['neither'])} | "
-            f"{100 * bad['classical'].mean():.1f} % | {100 * bad['rals'].mean():.1f} % |"
+            f"| {vm:g} | {_pct(*cell_counts(ds15, 'classical', vmax_deg_s=vm))} | "
+            f"{_pct(*cell_counts(ds15, 'rals', vmax_deg_s=vm))} | {c['gain']:+.1f} [{c['low']:+.1f}, "
+            f"{c['high']:+.1f}] | {int(sp['only_rals'])} | {int(sp['only_classical'])} | {int(sp['both'])} | "
+            f"{int(sp['neither'])} | {100 * bad['classical'].mean():.1f} % | {100 * bad['rals'].mean():.1f} % |"
         )
         if oracle is not None:
-            row += f" {_pct(*_cell(oracle, 'oracle', vmax_deg_s=vm))} |"
+            row += f" {_pct(*cell_counts(oracle, 'oracle', vmax_deg_s=vm))} |"
         lines.append(row)
     note = bad_prediction_note(ds15, config)
     if note is not None:
@@ -458,8 +305,8 @@ def summarize_claims(
     vms = [float(v) for v in ds13["vmax_deg_s"].values]
     head = "| SNR (dB) | " + " | ".join(f"classical {v:g} deg/s | RALS {v:g} deg/s" for v in vms) + " |"
     lines += [head, "|" + "---|" * (1 + 2 * len(vms))]
-    for s in snr:
-        cells_txt = [f"{_pct(*_cell(ds13, m, snr_db=s, vmax_deg_s=v))}" for v in vms for m in ("classical", "rals")]
+    for s in np.asarray(ds13["snr_db"].values, np.float64):
+        cells_txt = [_pct(*cell_counts(ds13, m, snr_db=s, vmax_deg_s=v)) for v in vms for m in ("classical", "rals")]
         lines.append(f"| {s:g} | " + " | ".join(cells_txt) + " |")
 
     lines += ["", "## Fig. 11: success vs switching time S (40 dB)", ""]
@@ -470,39 +317,24 @@ def summarize_claims(
     lines += [head, "|" + "---|" * (1 + 2 * len(vms))]
     for S in shown:
         cells_txt = [
-            f"{_pct(*_cell(ds11, m, vmax_deg_s=v, switch_samples=S))}" for v in vms for m in ("classical", "rals")
+            _pct(*cell_counts(ds11, m, vmax_deg_s=v, switch_samples=S)) for v in vms for m in ("classical", "rals")
         ]
         lines.append(f"| {S} | " + " | ".join(cells_txt) + " |")
-    flat = []
-    for v in vms:
-        r = [_cell(ds11, "rals", vmax_deg_s=v, switch_samples=S) for S in S_all if S <= 20]
-        if r:
-            rates = [100 * k / nn for k, nn in r]
-            flat.append(f"{v:g} deg/s: {min(rates):.1f}-{max(rates):.1f} %")
-    best = []
-    for v in vms:
-        for m in ("classical", "rals"):
-            r = [_cell(ds11, m, vmax_deg_s=v, switch_samples=S)[0] for S in S_all]
-            best.append(f"{METHOD_NAMES[m]} {v:g} deg/s: S = {S_all[int(np.argmax(r))]}")
-    lines.append(
-        "\nPaper: the highest success rate comes with a switch in the first 10-20 flight samples. Ours, the S of "
-        "the highest success: " + "; ".join(best) + "."
-    )
-    if flat:
-        lines.append(
-            "\nPaper: RALS's success is almost constant until the 20th sample. Ours, the range of RALS's "
-            "success over S ≤ 20: " + "; ".join(flat) + "."
-        )
+    lines += ["\n" + p for p in render_paragraphs(in_section(claims, "fig11"))]
 
     if fig4 is not None:
         lines += ["", f"## Fig. 4: launch classes ({fig4['n_launches']} launches, release at (3.75, 0, 1.1) m)", ""]
-        lines += ["| class | paper | ours |", "|---|---|---|"]
-        for name, c in fig4["classes"].items():
-            p = "n/a" if c["paper"] is None else f"{100 * c['paper']:.1f} %"
-            lines.append(f"| {name} | {p} | {_pct(c['count'], fig4['n_launches'])} |")
+        lines += render_table(in_section(claims, "fig04"), header=("class", "paper", "ours"), verdicts=False)
     if model_studies is not None:
-        lines += ["", summarize_model_studies(model_studies).rstrip("\n")]
-    return "\n".join(lines) + "\n"
+        lines += ["", _model_studies_section(model_studies, in_section(claims, "model_studies")).rstrip("\n")]
+    return "\n".join(lines) + "\n", claims
+
+
+def summarize_claims(
+    results: Mapping, fig4: Mapping | None, config: Config, model_studies: Mapping | None = None
+) -> str:
+    """The markdown of ``summary.md`` (less the size banner), every number from the data (:func:`build_summary`)."""
+    return build_summary(results, fig4, config, model_studies)[0]
 
 
 # --------------------------------------------------------------------------- model studies (Figs. 5-10)
@@ -635,166 +467,29 @@ def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike) -> dict[str
     return png
 
 
-def _mse_text(mse_seeds: np.ndarray) -> str:
-    """'0.0226 [0.0219, 0.0235]': the mean over seeds with the lowest and highest seed."""
-    m = np.asarray(mse_seeds, np.float64)
-    return f"{m.mean():.3g} [{m.min():.3g}, {m.max():.3g}]"
-
-
-def _trend(x, mean, what: str) -> tuple[str, bool | None]:
-    """'from A at L = 5 to B at L = 30, lower at 4 of 5 steps', and whether it falls overall (None: one point)."""
-    if len(x) < 2:
-        return f"{mean[0]:.3g} at L = {x[0]} (one L only: no trend)", None
-    steps = int(np.sum(np.diff(mean) < 0))
-    falls = bool(mean[-1] < mean[0])
-    return (
-        f"{what} {mean[0]:.3g} at L = {x[0]} to {mean[-1]:.3g} at L = {x[-1]}; "
-        f"lower than the previous L at {steps} of {len(x) - 1} steps",
-        falls,
-    )
-
-
-def summarize_model_studies(studies: Mapping) -> str:
-    """The "Model studies (Figs. 5-10)" section of ``summary.md``, every number from :func:`run_model_studies`."""
-    st, s = studies["settings"], studies["studies"]
-    ALL, POS, VEL = 0, 1, 2
-    m1, m2, hid = s["memory_model1"], s["memory_model2"], s["hidden_model1"]
-    L = [int(v) for v in m1["memory"]]
-    t1 = np.asarray(m1["test"], np.float64)  # (n_L, seeds, 3)
-    t2 = np.asarray(m2["test"], np.float64)
-    tr1, va1 = np.asarray(m1["train"], np.float64), np.asarray(m1["val"], np.float64)
-    h_rals, mem = int(st["hidden_rals"]), int(studies["memory_rals"])
+def _model_studies_section(studies: Mapping, claims: list[Claim]) -> str:
+    """The "Model studies" section: the settings of ``studies`` and the table of its records ``claims``."""
+    st = studies["settings"]
     lines = [
         "## Model studies (Figs. 5–10)",
         "",
         f"{sum(st['sizes'])} episodes at {st['snr_db']:g} dB split {' / '.join(map(str, st['sizes']))} "
         f"(train / validation / test), {st['optimizer']}, at most {st['max_iter']} iterations, early stopping "
         f"{st['patience']} iterations after the best validation loss, {st['seeds']} seeds (restarts) per point, "
-        f"H = {h_rals} and L = {mem} where not varied. MSE is in physical units (m² for position, (m/s)² for "
-        'velocity, "all 6" their mean over the six outputs): the mean over the seeds with the lowest and highest '
-        "seed in brackets. The paper's MSE is most likely on [−1, 1]-scaled targets, so compare shapes and "
-        f"orderings, not values. All numbers below are computed from {MODEL_STUDIES_JSON}.",
+        f"H = {int(st['hidden_rals'])} and L = {int(studies['memory_rals'])} where not varied. MSE is in physical "
+        'units (m² for position, (m/s)² for velocity, "all 6" their mean over the six outputs): the mean over the '
+        "seeds with the lowest and highest seed in brackets. The paper's MSE is most likely on [−1, 1]-scaled "
+        f"targets, so compare shapes and orderings, not values. All numbers below are computed from "
+        f"{MODEL_STUDIES_JSON}.",
         "",
-        "| claim | paper | ours | agrees? |",
-        "|---|---|---|---|",
+        *render_table(claims),
     ]
-
-    # Fig. 5: Model 1's MSE falls with L; train, validation and test close.
-    mean1 = t1[..., ALL].mean(1)
-    text, falls = _trend(L, mean1, "test MSE (all 6) from")
-    if falls is None:
-        verdict = "n/a (one L)"
-    elif falls:
-        verdict = "yes" if np.all(np.diff(mean1) < 0) else "yes, not monotonically"
-    else:
-        verdict = "no"
-    at = [f"L = {x}: {_mse_text(t1[i, :, ALL])}" for i, x in enumerate(L)]
-    lines.append(f"| Model 1's MSE decreases as L grows (Fig. 5) | decreases | {text} ({'; '.join(at)}) | {verdict} |")
-    gap_t = np.abs(t1[..., ALL].mean(1) - tr1[..., ALL].mean(1)) / tr1[..., ALL].mean(1)
-    gap_v = np.abs(va1[..., ALL].mean(1) - tr1[..., ALL].mean(1)) / tr1[..., ALL].mean(1)
-    worst = float(max(gap_t.max(), gap_v.max()))
-    verdict = "yes" if worst <= 0.2 else "no: over-fitting"
-    lines.append(
-        "| train, validation and test curves close, no over-fitting (Fig. 5) | close | largest relative "
-        f"difference from train over L: test {100 * gap_t.max():.1f} %, validation {100 * gap_v.max():.1f} % | "
-        f"{verdict} |"
-    )
-
-    # Fig. 6: H = 5 is a trade-off; the error hardly improves beyond it.
-    H = [int(v) for v in hid["hidden"]]
-    th = np.asarray(hid["test"], np.float64)[..., ALL]  # (n_H, seeds)
-    mh = th.mean(1)
-    best = int(np.argmin(mh))
-    knee = H[int(np.argmax(mh <= 2 * mh.min()))]
-    if h_rals in H:
-        i5 = H.index(h_rals)
-        ratio = mh[i5] / mh[best]
-        text = (
-            f"test MSE (all 6) {_mse_text(th[i5])} at H = {h_rals}; best {_mse_text(th[best])} at H = {H[best]} "
-            f"(H = {h_rals} is {ratio:.1f} × the best); smallest H within 2 × of the best: {knee}"
-        )
-        if len(H) == 1:
-            verdict = "n/a (one H)"
-        elif ratio <= 2.0:
-            verdict = "yes"
-        else:
-            verdict = f"no: the error keeps falling past H = {h_rals}, to H = {knee}"
-    else:
-        text, verdict = f"best {_mse_text(th[best])} at H = {H[best]} (H = {h_rals} not run)", "n/a"
-    lines.append(
-        f"| H = {h_rals} is a trade-off: the error hardly improves beyond it (Fig. 6, H in [2, 20]) | "
-        f"H = {h_rals} | {text} | {verdict} |"
-    )
-
-    # Figs. 7, 8: velocity much more affected by the noise than position, particularly x and z (Model 1).
-    c1, c2 = s["copies_model1"], s["copies_model2"]
-    n_copies = int(np.shape(c1["pred"])[0])
-
-    def spread(c) -> tuple[np.ndarray, str]:
-        sd = np.asarray(c["std"], np.float64)
-        return sd, (
-            f"position (x, y, z) {', '.join(f'{1000 * v:.3g}' for v in sd[:3])} mm, "
-            f"velocity {', '.join(f'{1000 * v:.3g}' for v in sd[3:])} mm/s"
-        )
-
-    sd1, txt1 = spread(c1)
-    sd2, txt2 = spread(c2)
-    more = bool(np.all(sd1[3:] > sd1[:3]))
-    xz = int(np.argmin(sd1[3:])) == 1  # y is the least affected velocity axis, i.e. x and z the most
-    verdict = "yes" if more and xz else ("partly: velocity more, but not mostly x and z" if more else "no")
-    lines.append(
-        "| velocity predictions much more affected by noise than position, particularly x and z (Figs. 7, 8; "
-        f"{st['snr_db']:g} dB uniform noise) | velocity ≫ position, x and z | Model 1, sd over {n_copies} noisy "
-        f"copies: {txt1} (Model 2: {txt2}) | {verdict} |"
-    )
-
-    # Figs. 9, 10: Model 2's position and velocity MSE below Model 1's overall MSE; position falls with L, velocity not.
-    def lower(a: np.ndarray, b: np.ndarray) -> int:
-        """L values where every seed of ``a`` (n_L, seeds) is below every seed of ``b``."""
-        return int(np.sum(a.max(1) < b.min(1)))
-
-    n_L = len(L)
-    i20 = L.index(mem) if mem in L else n_L - 1
-    pos_all, vel_all = lower(t2[..., POS], t1[..., ALL]), lower(t2[..., VEL], t1[..., ALL])
-    misses = []
-    for what, col in (("position", POS), ("velocity", VEL)):
-        above = [str(x) for x, ok in zip(L, t2[..., col].max(1) < t1[..., ALL].min(1), strict=True) if not ok]
-        if above:
-            misses.append(f"{what} not at L = {', '.join(above)}")
-    verdict = "yes" if not misses else "no: " + "; ".join(misses)
-    lines.append(
-        "| Model 2's position and velocity MSE significantly lower than Model 1's overall error (Figs. 9, 10 vs "
-        f"Fig. 5) | lower at every L | every seed below every seed of Model 1 (all 6) at {pos_all} of {n_L} L "
-        f"(position) and {vel_all} of {n_L} (velocity); at L = {L[i20]}: position {_mse_text(t2[i20, :, POS])} m², "
-        f"velocity {_mse_text(t2[i20, :, VEL])} (m/s)², Model 1 all 6 {_mse_text(t1[i20, :, ALL])} | {verdict} |"
-    )
-    pos_own, vel_own = lower(t2[..., POS], t1[..., POS]), lower(t2[..., VEL], t1[..., VEL])
-    lines.append(
-        "| the same against Model 1's own position / velocity outputs (not in the paper: m² with m², (m/s)² "
-        f"with (m/s)²) | — | Model 2 lower for every seed at {pos_own} of {n_L} L (position) and {vel_own} of "
-        f"{n_L} (velocity); at L = {L[i20]} Model 1: position {_mse_text(t1[i20, :, POS])} m², velocity "
-        f"{_mse_text(t1[i20, :, VEL])} (m/s)² | — |"
-    )
-    text, falls = _trend(L, t2[..., POS].mean(1), "position test MSE from")
-    verdict = "n/a (one L)" if falls is None else ("yes" if falls else "no")
-    lines.append(f"| Model 2's position MSE decreases as L grows (Fig. 9) | decreases | {text} | {verdict} |")
-    text, falls = _trend(L, t2[..., VEL].mean(1), "velocity test MSE from")
-    verdict = "n/a (one L)" if falls is None else ("no: it falls too" if falls else "yes")
-    lines.append(
-        f"| Model 2's velocity MSE does not decrease with L (Fig. 10) | does not decrease | {text} | {verdict} |"
-    )
-
-    # Baselines: not in the paper.
-    b = s["baselines"]
-    mlp, ridge, mean = (np.asarray(b[k], np.float64) for k in ("mlp_best_val", "ridge", "mean"))
-    lines.append(
-        f"| the net beats simple predictors on the same test split (not in the paper; L = {mem}) | — | Model 2 MLP "
-        f"(best-validation seed) position {mlp[POS]:.3g} m², velocity {mlp[VEL]:.3g} (m/s)²; ridge regression on "
-        f"the same features {ridge[POS]:.3g} m², {ridge[VEL]:.3g} (m/s)² (velocity: ridge's "
-        f"MSE {ridge[VEL] / mlp[VEL]:.2g} × the MLP's); predicting the training mean "
-        f"{mean[POS]:.3g} m², {mean[VEL]:.3g} (m/s)² | — |"
-    )
     return "\n".join(lines) + "\n"
+
+
+def summarize_model_studies(studies: Mapping) -> str:
+    """The "Model studies (Figs. 5-10)" section of ``summary.md``, every number from :func:`run_model_studies`."""
+    return _model_studies_section(studies, model_study_claims(studies))
 
 
 # --------------------------------------------------------------------------- entry point
@@ -816,7 +511,7 @@ def reproduce(
     model_studies: bool = True,
     studies: Mapping | None = None,
 ) -> dict:
-    """Reproduce the paper's Figs. 4-15 and write ``out_dir/summary.md``.
+    """Reproduce the paper's Figs. 4-15 and write ``out_dir/summary.md`` and ``out_dir/claims.json``.
 
     Args:
       out_dir: results directory (created; a rerun reuses the models and
@@ -846,7 +541,8 @@ def reproduce(
     Returns:
       ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
       the studies or None, "figures": {name: png path}, "summary": summary.md
-      path, "seconds": wall time}``.
+      path, "claims": the :class:`rals_jax.claims.Claim` records written to
+      claims.json, "seconds": wall time}``.
     """
     from rals_jax import figures
 
@@ -935,35 +631,50 @@ def reproduce(
         png |= draw_model_studies(ms, out_dir)
     log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
 
-    text = size_banner(results) + summarize_claims(results, fig4, cfg, ms)
+    text, claims = build_summary(results, fig4, cfg, ms)
     summary = os.path.join(out_dir, "summary.md")
-    atomic_write(summary, lambda tmp: _write(tmp, text), ".md")
-    log(f"wrote {summary}")
+    write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
+    atomic_write(summary, lambda tmp: _write(tmp, size_banner(results) + text), ".md")
+    log(f"wrote {summary} and {CLAIMS_JSON}")
     return {
         "results": results,
         "fig4": fig4,
         "model_studies": ms,
         "figures": png,
         "summary": summary,
+        "claims": claims,
         "seconds": time.perf_counter() - t0,
     }
 
 
-def summary_from_dir(out_dir: str | os.PathLike) -> str:
-    """Rebuild the summary.md text from a finished ``out_dir`` (results.nc files, fig04.json, model_studies.json)."""
+def summary_from_dir(out_dir: str | os.PathLike, write: bool = False) -> str:
+    """Rebuild the summary.md text from a finished ``out_dir`` (results.nc files, fig04.json, model_studies.json).
+
+    Args:
+      out_dir: a :func:`reproduce` directory.
+      write: also rewrite its ``summary.md`` and ``claims.json`` (atomically) from that data.
+    """
+    text, claims = _summary_and_claims_from_dir(out_dir)
+    if write:
+        write_claims(os.path.join(os.fspath(out_dir), CLAIMS_JSON), claims)
+        atomic_write(os.path.join(os.fspath(out_dir), "summary.md"), lambda tmp: _write(tmp, text), ".md")
+    return text
+
+
+def claims_from_dir(out_dir: str | os.PathLike) -> list[Claim]:
+    """Rebuild the records of ``claims.json`` from a finished ``out_dir``'s saved data."""
+    return _summary_and_claims_from_dir(out_dir)[1]
+
+
+def _summary_and_claims_from_dir(out_dir: str | os.PathLike) -> tuple[str, list[Claim]]:
     out_dir = os.fspath(out_dir)
     results = {name: load_results(os.path.join(out_dir, name, "results.nc")) for name in SLICES}
     orc = os.path.join(out_dir, "fig15_oracle", "results.nc")
     if os.path.exists(orc):
         results["fig15_oracle"] = load_results(orc)
-    fig4 = None
-    p4 = os.path.join(out_dir, "fig04.json")
-    if os.path.exists(p4):
-        with open(p4) as f:
-            fig4 = json.load(f)
-    return size_banner(results) + summarize_claims(
-        results, fig4, paper(), _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
-    )
+    fig4 = _read_json(os.path.join(out_dir, "fig04.json"))
+    text, claims = build_summary(results, fig4, paper(), _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON)))
+    return size_banner(results) + text, claims
 
 
 #: Put above a summary whose grids are smaller than the paper's (``--small``, CI).
@@ -1051,6 +762,8 @@ __all__ = [
     "SMALL_STUDIES",
     "add_reproduce_parser",
     "bad_prediction_note",
+    "build_summary",
+    "claims_from_dir",
     "draw_model_studies",
     "launch_class_shares",
     "reproduce",

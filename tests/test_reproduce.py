@@ -4,7 +4,8 @@ The tiny run goes through the ``reproduce`` sub-command parser in a fresh
 interpreter, so it can use ``--xla_backend_optimization_level=0`` (at this
 size compiling is nearly all the time; the flag must be set before JAX
 starts). Its numbers are then recomputed here with numpy from the saved
-result files and looked up in ``summary.md``.
+result files and compared with the records of ``claims.json`` (and the
+Fig. 15 table of ``summary.md``).
 """
 
 import argparse
@@ -12,7 +13,6 @@ import glob
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import textwrap
@@ -22,12 +22,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rals_jax.claims import CLAIMS_JSON, by_id, load_claims
 from rals_jax.reproduce import (
     FIGURES,
     MODEL_FIGURES,
     MODEL_STUDIES_JSON,
     SMALL_STUDIES,
     add_reproduce_parser,
+    claims_from_dir,
     small_grids,
     summary_from_dir,
 )
@@ -169,17 +171,17 @@ def test_summary_numbers_come_from_the_saved_data(tiny_run):
     split = [int((rals & ~classical).sum()), int((~rals & classical).sum()), int((rals & classical).sum())]
     split.append(int((~rals & ~classical).sum()))
     assert [int(c) for c in cols[4:8]] == split, row
-    # The disagreement paragraph quotes the classical rate at 135 deg/s; the headline table the Fig. 13 cells.
-    assert f"We measure {_rate_text(int(classical.sum()), N_TINY)}" in text
+    # The disagreement paragraph's record holds the classical rate at 135 deg/s; the headline one the Fig. 13 cells.
+    claims = by_id(load_claims(out / CLAIMS_JSON))
+    rec = claims["classical_at_switch"]
+    assert (rec.evidence["classical"]["k"], rec.evidence["classical"]["n"]) == (int(classical.sum()), N_TINY)
+    assert f"{rec.ours:.1f} % [{rec.low:.1f}, {rec.high:.1f}]" == _rate_text(int(classical.sum()), N_TINY)
     ds13 = load_results(out / "fig13_14" / "results.nc")
     c13 = np.asarray(ds13["caught"].values, bool)
     m13 = list(ds13["method"].values)
     gain = (c13[m13.index("rals")].mean(-1) - c13[m13.index("classical")].mean(-1)).mean()
-    assert f"mean {100 * gain:+.1f} points over the {c13[0].size // N_TINY} cells of Fig. 13" in text
-
-
-def _numbers(text: str) -> list[float]:
-    return [float(v) for v in re.findall(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?", text)]
+    rec = claims["gain_overall"]
+    assert rec.ours == pytest.approx(100 * gain) and rec.evidence["n_cells"] == c13[0].size // N_TINY
 
 
 def test_model_study_numbers_come_from_the_saved_data(tiny_run):
@@ -193,24 +195,24 @@ def test_model_study_numbers_come_from_the_saved_data(tiny_run):
     pred = np.asarray(studies["copies_model1"]["pred"], np.float64)  # (copies, 6), m and m/s
     assert pred.shape == (SMALL_STUDIES["copies"], 6)
     sd = np.sqrt(((pred - pred.sum(0) / len(pred)) ** 2).sum(0) / len(pred))  # population sd, written out
-    row = next(line for line in text.splitlines() if "noisy copies:" in line)
-    m1 = row.split("noisy copies:")[1].split("(Model 2")[0]
-    pos = _numbers(m1.split("position (x, y, z)")[1].split("mm,")[0])
-    vel = _numbers(m1.split("velocity")[1].split("mm/s")[0])
-    np.testing.assert_allclose(pos, 1000 * sd[:3], rtol=5e-3, err_msg="Model 1 position sd (mm) in summary.md")
-    np.testing.assert_allclose(vel, 1000 * sd[3:], rtol=5e-3, err_msg="Model 1 velocity sd (mm/s) in summary.md")
+    claims = by_id(load_claims(out / CLAIMS_JSON))
+    rec = claims["fig07_08_velocity_noise"]
+    pos, vel = rec.evidence["model1_position_sd_mm"], rec.evidence["model1_velocity_sd_mm_s"]
+    np.testing.assert_allclose(pos, 1000 * sd[:3], rtol=5e-3, err_msg="Model 1 position sd (mm) in claims.json")
+    np.testing.assert_allclose(vel, 1000 * sd[3:], rtol=5e-3, err_msg="Model 1 velocity sd (mm/s) in claims.json")
     # Fig. 5: Model 1's test MSE (all 6 outputs) at the one L of the tiny run, the mean over its seeds.
     test = np.asarray(studies["memory_model1"]["test"], np.float64)  # (n_L, seeds, 3)
     assert test.shape == (1, SMALL_STUDIES["seeds"], 3) and np.isfinite(test).all()
-    row = next(line for line in text.splitlines() if line.startswith("| Model 1's MSE decreases as L grows"))
-    quoted = _numbers(row.split(f"(L = {SMALL_STUDIES['memories'][0]}:")[1])[:3]  # mean [lowest, highest]
+    (at,) = claims["fig05_mse_falls_with_L"].evidence["by_L"]
+    assert at["L"] == SMALL_STUDIES["memories"][0]
     seeds = test[0, :, 0]
-    np.testing.assert_allclose(quoted, [seeds.mean(), seeds.min(), seeds.max()], rtol=5e-3, err_msg=row)
+    np.testing.assert_allclose([at["mean"], at["min"], at["max"]], [seeds.mean(), seeds.min(), seeds.max()], rtol=5e-3)
 
 
 def test_summary_is_rebuilt_from_the_directory(tiny_run):
     out, _, _ = tiny_run
     assert summary_from_dir(out) == (out / "summary.md").read_text()
+    assert claims_from_dir(out) == load_claims(out / CLAIMS_JSON)
 
 
 # --------------------------------------------------------------------------- figures
