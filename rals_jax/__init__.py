@@ -15,7 +15,7 @@ The pipeline, one module per stage: :mod:`~rals_jax.config` ->
 (8,)
 """
 
-from rals_jax.anticipation import MLP, Scaler, Trained, make_predictor, predict_release
+from rals_jax.anticipation import MLP, Predictor, Scaler, Trained, as_predictor, make_predictor, predict_release
 from rals_jax.catchpoint import select_catch_point
 from rals_jax.config import (
     Config,
@@ -66,6 +66,7 @@ __all__ = [
     "Launches",
     "Outcome",
     "Params",
+    "Predictor",
     "RobotParams",
     "Scaler",
     "StaticConfig",
@@ -116,6 +117,7 @@ __all__ = [
     "train_models",
     "unit_noise",
     "use_all_cores",
+    "as_predictor",
     "available_cores",
     "wilson_interval",
 ]

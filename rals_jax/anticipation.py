@@ -25,6 +25,7 @@ an axis: ``model1`` has 1 head (outputs 0:6), ``model2`` has 2 (0:3, 3:6).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import flax.linen as nn
@@ -236,54 +237,175 @@ def _select(trained: Trained, hidden_index: int, seed_index: int | None):
     return jax.tree.map(lambda a: a[:, seed_index], p)
 
 
+@dataclasses.dataclass(frozen=True)
+class MLPApply:
+    """The architecture of a trained anticipation model: the static half of a :class:`Predictor`.
+
+    Frozen and hashable, and equal for every model of the same architecture,
+    so models that differ only in their weights share one compiled program.
+
+    Attributes:
+      model: "model1" or "model2" (:data:`HEADS`).
+      memory: L, the input samples.
+      h_max: the padded hidden width of the weights (H itself is the traced mask).
+      indexed: the params stack one model per training SNR on a leading axis,
+        and the call takes the SNR's index.
+    """
+
+    model: str
+    memory: int
+    h_max: int
+    indexed: bool = False
+
+    def __call__(self, params: MLPParams, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
+        """(L, 6) first noisy throw samples [p m, v m/s] (and an int SNR index, may be traced) -> (6,) release state."""
+        obs = jnp.asarray(obs)
+        if obs.shape != (self.memory, 6):
+            raise ValueError(
+                f"predictor expects the first L = {self.memory} samples, shape ({self.memory}, 6); got {obs.shape}"
+            )
+        if len(snr_index) != int(self.indexed):
+            want = "obs and an snr_index (a model per training SNR)" if self.indexed else "obs only (one model)"
+            raise TypeError(f"this predictor takes {want}, got {1 + len(snr_index)} argument(s)")
+        weights, scaler = params.weights, params.scaler
+        if self.indexed:
+            s = snr_index[0]
+            weights, scaler = jax.tree.map(lambda a: a[s], (weights, scaler))
+        x = scaler.scale_x(features(obs, self.memory))
+        return scaler.unscale_y(predict_scaled(weights, x, params.mask, self.model))
+
+
+@struct.dataclass
+class MLPParams:
+    """The traced half of a trained model's :class:`Predictor` (one model, or one per SNR when indexed).
+
+    Attributes:
+      weights: flax params of the heads, leaves ([n_snr,] n_heads, ...).
+      scaler: :class:`Scaler`, leaves ([n_snr,] 6L) and ([n_snr,] 6).
+      mask: (h_max,) 0/1 hidden-unit mask, 1 for the first H units.
+    """
+
+    weights: Any
+    scaler: Scaler
+    mask: jnp.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class StaticApply:
+    """A plain predictor function as the static half of a :class:`Predictor` (its params are empty).
+
+    The function is a compile-time constant: whatever it closes over (weights
+    included) is baked into the compiled program, and another function object
+    compiles anew. It must be hashable (functions are, by identity).
+    """
+
+    fn: Callable
+
+    def __call__(self, params: Any, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
+        return self.fn(obs, *snr_index)
+
+
+@struct.dataclass
+class Predictor:
+    """A release-state predictor: a static ``apply`` function and a traced parameter pytree.
+
+    ``pred(obs)`` (or ``pred(obs, snr_index)`` for a model per SNR) calls
+    ``apply(params, obs[, snr_index])``: obs (L, 6) first L noisy phase-A
+    samples (position m, velocity m/s) -> (6,) release position (m) and
+    velocity (m/s). A Predictor is a pytree whose only leaves are ``params``,
+    so passed to a jitted function its weights are traced inputs: another
+    model with an equal ``apply`` (the same architecture, :class:`MLPApply`)
+    reuses the compiled program. ``jax.vmap(pred)`` predicts a batch.
+
+    Attributes:
+      apply: hashable ``apply(params, obs, *snr_index) -> (6,)`` (static).
+      params: the weights, scaler and mask (:class:`MLPParams`), or any pytree.
+
+    >>> import jax, jax.numpy as jnp
+    >>> def scaled_last(params, obs):  # a module-level function: hashable, shared by every params
+    ...     return params * obs[-1]
+    >>> pred = Predictor(apply=scaled_last, params=jnp.float32(2.0))
+    >>> pred(jnp.ones((20, 6))).tolist()
+    [2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
+    >>> len(jax.tree_util.tree_leaves(pred))  # only the params are traced
+    1
+    """
+
+    apply: Callable = struct.field(pytree_node=False)
+    params: Any = ()
+
+    def __call__(self, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
+        return self.apply(self.params, obs, *snr_index)
+
+
+def as_predictor(predictor: Predictor | Callable) -> Predictor:
+    """A :class:`Predictor` as it is; a plain function ``fn(obs[, snr_index]) -> (6,)`` as a static one.
+
+    A plain function becomes ``Predictor(StaticApply(fn), ())``: it is a
+    compile-time constant of every program it enters (see :class:`StaticApply`).
+
+    >>> import jax, jax.numpy as jnp
+    >>> last = as_predictor(lambda obs: obs[-1])  # the last hand state as the release state
+    >>> last(jnp.ones((20, 6))).shape, jax.tree_util.tree_leaves(last)
+    ((6,), [])
+    """
+    if isinstance(predictor, Predictor):
+        return predictor
+    return Predictor(apply=StaticApply(predictor), params=())
+
+
 def make_predictor(
     trained: Trained, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None
-):
-    """A pure, jit- and vmap-friendly release-state predictor.
+) -> Predictor:
+    """A pure, jit- and vmap-friendly release-state predictor with traced weights.
 
     Args:
       trained: output of ``train_models``.
       snr_index: which training SNR's model to use. ``None`` with a single
-        SNR means that one. ``None`` with several SNRs returns
-        ``fn(obs, snr_index)`` whose second argument (an int, may be traced)
-        picks the model of ``trained.snr_db[snr_index]`` — how a sweep uses,
-        at each SNR, the model trained at that SNR (map dB to the index with
-        ``trained.snr_index(snr_db)``).
+        SNR means that one. ``None`` with several SNRs returns a predictor
+        ``pred(obs, snr_index)`` whose second argument (an int, may be
+        traced) picks the model of ``trained.snr_db[snr_index]`` — how a
+        sweep uses, at each SNR, the model trained at that SNR (map dB to the
+        index with ``trained.snr_index(snr_db)``).
       hidden_index: which hidden width of the grid (default the first).
       seed_index: which restart; ``None`` picks, per SNR and per head, the
         seed with the lowest validation loss.
 
     Returns:
-      ``fn(obs)`` or ``fn(obs, snr_index)``: obs (L, 6) first L noisy phase-A
-      samples (position m, velocity m/s) -> (6,) predicted release position
-      (m) and velocity (m/s). ``jax.vmap(fn)`` predicts a batch.
+      a :class:`Predictor`, called ``pred(obs)`` or ``pred(obs, snr_index)``:
+      obs (L, 6) first L noisy phase-A samples (position m, velocity m/s) ->
+      (6,) predicted release position (m) and velocity (m/s). Its static part
+      is the architecture (:class:`MLPApply`: model kind, L, h_max, indexed),
+      its weights, scaler and hidden mask are traced: two models of the same
+      architecture share every compiled program.
     """
     n_snr = len(trained.snr_db)
     if snr_index is not None and not 0 <= int(snr_index) < n_snr:
         raise ValueError(f"snr_index must be in [0, {n_snr}), got {snr_index}")
-    params = _select(trained, hidden_index, seed_index)
+    weights = _select(trained, hidden_index, seed_index)  # leaves (n_snr, n_heads, ...)
     scaler = jax.tree.map(jnp.asarray, trained.scaler)
-    memory, model = trained.memory, trained.model
-    mask = hidden_mask(int(trained.hidden[hidden_index]), trained.h_max, jax.tree.leaves(params)[0].dtype)
-
-    def predict(obs, s):
-        if obs.shape != (memory, 6):
-            raise ValueError(f"predictor expects the first L = {memory} samples, shape ({memory}, 6); got {obs.shape}")
-        p = jax.tree.map(lambda a: a[s], params)
-        sc = jax.tree.map(lambda a: a[s], scaler)
-        x = sc.scale_x(features(obs, memory))
-        return sc.unscale_y(predict_scaled(p, x, mask, model))
-
-    if snr_index is not None or n_snr == 1:
+    mask = hidden_mask(int(trained.hidden[hidden_index]), trained.h_max, jax.tree.leaves(weights)[0].dtype)
+    indexed = snr_index is None and n_snr > 1
+    if not indexed:
+        # One model: its slice now, so the SNR it was chosen at is data, not part of the program.
         fixed = 0 if snr_index is None else int(snr_index)
-        return lambda obs: predict(jnp.asarray(obs), fixed)
-    return lambda obs, snr_index: predict(jnp.asarray(obs), snr_index)
+        weights, scaler = jax.tree.map(lambda a: a[fixed], (weights, scaler))
+    apply = MLPApply(model=trained.model, memory=trained.memory, h_max=int(trained.h_max), indexed=indexed)
+    return Predictor(apply=apply, params=MLPParams(weights=weights, scaler=scaler, mask=mask))
 
 
-def predict_release(trained: Trained, obs_batch, snr_index: int = 0, hidden_index: int = 0, seed_index=None):
-    """Batch convenience: (n, L, 6) observations -> (n, 6) predicted release states (m, m/s)."""
+@jax.jit
+def _predict_batch(predictor: Predictor, obs_batch: jnp.ndarray) -> jnp.ndarray:
+    # The predictor is an argument (its weights traced): one compile per architecture and batch shape.
+    return jax.vmap(predictor)(obs_batch)
+
+
+def predict_release(
+    trained: Trained, obs_batch, snr_index: int = 0, hidden_index: int = 0, seed_index: int | None = None
+) -> jnp.ndarray:
+    """Batch convenience: (n, L, 6) observations [p m, v m/s] -> (n, 6) predicted release states (m, m/s)."""
     obs_batch = jnp.asarray(obs_batch)
     if obs_batch.ndim != 3 or obs_batch.shape[1:] != (trained.memory, 6):
         raise ValueError(f"obs_batch must have shape (n, {trained.memory}, 6), got {obs_batch.shape}")
     fn = make_predictor(trained, snr_index=snr_index, hidden_index=hidden_index, seed_index=seed_index)
-    return jax.jit(jax.vmap(fn))(obs_batch)
+    return _predict_batch(fn, obs_batch)

@@ -113,9 +113,10 @@ def run_bench(
 ) -> dict:
     """Run the benchmark and print a table; returns the numbers."""
     from rals_jax import paper, reference
+    from rals_jax.bench_grid import compile_time
     from rals_jax.launches import sample_launches
     from rals_jax.noise import unit_noise
-    from rals_jax.rollout import _simulate_jit, simulate
+    from rals_jax.rollout import simulate
 
     cfg = paper()
     steps = cfg.static.n_steps  # the most an episode can take
@@ -126,16 +127,17 @@ def run_bench(
         f"rals-jax bench: method {method}, paper defaults, {steps} control instants per episode, "
         f"device {jax.devices()[0]}, {jax.device_count()} device(s)"
     )
-    print(f"{'batch':>8} {'compile s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
+    # Every batch size runs the same fixed-shape chunk kernel: one compile, timed once.
+    t_compile = compile_time(cfg)
+    results["compile_s"] = t_compile
+    print(f"chunk kernel compile (lower + compile, serves every batch size): {t_compile:.2f} s")
+    print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
     rss0 = _peak_rss_mib()
     for n in sizes:
         la = _tile(base, n)
-        err = jnp.zeros((1, 6))
         t = time.perf_counter()
-        compiled = _simulate_jit.lower(key, la, err, cfg.params, cfg.static, method, None).compile()
-        t_compile = time.perf_counter() - t
-        out = compiled(key, la, err, cfg.params)
-        jax.block_until_ready(out)
+        out = jax.block_until_ready(simulate(key, la, cfg, method))  # the first batch size also compiles
+        t_first = time.perf_counter() - t
         mean_steps = _useful_steps(out, la, cfg)
         ts = []
         for _ in range(repeats):
@@ -145,7 +147,7 @@ def run_bench(
         run = float(np.median(ts))
         row = {
             "batch": n,
-            "compile_s": t_compile,
+            "first_call_s": t_first,
             "run_s": run,
             "runs_s": ts,
             "episodes_per_s": n / run,
@@ -156,7 +158,7 @@ def run_bench(
         }
         results["sizes"].append(row)
         print(
-            f"{n:>8} {t_compile:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * mean_steps / run:>11.3g} "
+            f"{n:>8} {t_first:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * mean_steps / run:>11.3g} "
             f"{row['peak_rss_mib']:>12.0f}"
         )
     # The numpy reference on the same launches and noise draws.

@@ -23,7 +23,6 @@ the episodes still missing and writes ``out_dir/results.nc``.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
 import glob
@@ -39,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax._io import atomic_write
-from rals_jax.anticipation import Trained, make_predictor
+from rals_jax.anticipation import Trained, as_predictor, make_predictor
 from rals_jax.config import Config, StaticConfig, check_params, check_seed, check_value
 from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
 from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
@@ -49,10 +48,10 @@ from rals_jax.rollout import (
     OUTCOME_VARS,
     CellParams,
     _check_launches,
-    _exit_times,
     check_predictor,
     check_release_states,
-    release_estimates,
+    exit_times,
+    release_states,
     run_chunks,
 )
 
@@ -163,7 +162,12 @@ class Grid:
 
 
 def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
-    """(predictor fn(obs, j), model index per grid SNR) for the rals cells, validated."""
+    """(Predictor, model index per grid SNR or None for one model) for the rals cells, validated.
+
+    A :class:`rals_jax.Trained` becomes a :class:`rals_jax.anticipation.Predictor`
+    whose weights are traced: another model of the same architecture
+    compiles nothing new.
+    """
     if "rals" not in grid.method:
         if models is not None and not isinstance(models, Trained) and not callable(models):
             raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
@@ -193,48 +197,14 @@ def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
                     "train them, or pass model_snr_db= to use one model for every cell"
                 )
             rows = [models.snr_index(s) for s in grid.snr_db]
-        return _cached_predictor(models), np.asarray(rows, np.int32)
+        if len(models.snr_db) == 1:
+            return make_predictor(models), None
+        return make_predictor(models), np.asarray(rows, np.int32)
     if callable(models):
         if model_snr_db is not None:
             raise ValueError("model_snr_db only applies to a rals_jax.Trained")
-        return _cached_predictor(models), np.zeros(len(grid.snr_db), np.int32)
+        return as_predictor(models), None
     raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
-
-
-_PREDICTORS: collections.OrderedDict = collections.OrderedDict()
-
-
-def _cached_predictor(trained):
-    """One ``fn(obs, snr_row)`` per models object (Trained or predictor), so its release table compiles once."""
-    hit = _PREDICTORS.get(id(trained))
-    if hit is not None and hit[0] is trained:
-        return hit[1]
-    if not isinstance(trained, Trained):
-        fn = lambda obs, j: trained(obs)  # noqa: E731
-    elif len(trained.snr_db) == 1:
-        one = make_predictor(trained)
-        fn = lambda obs, j: one(obs)  # noqa: E731
-    else:
-        fn = make_predictor(trained)
-    _PREDICTORS[id(trained)] = (trained, fn)  # holding the object keeps its id unique
-    while len(_PREDICTORS) > 8:
-        _PREDICTORS.popitem(last=False)
-    return fn
-
-
-@functools.partial(jax.jit, static_argnames=("static", "predict"))
-def _rals_table(key, launches: Launches, snrs, rows, params, static: StaticConfig, predict):
-    """(n_snr, n_launch, 6) predicted release states, the net fed that SNR's noisy throw.
-
-    Each row is what :func:`rals_jax.simulate` computes for method "rals" at
-    that SNR (:func:`rals_jax.rollout.release_estimates`).
-    """
-
-    def at(snr, row):
-        net = lambda obs: predict(obs, row)  # noqa: E731
-        return release_estimates(key, launches.p0, launches.v0, launches.index, params.replace(snr_db=snr), static, net)
-
-    return jax.vmap(at)(snrs, rows)
 
 
 # --------------------------------------------------------------------------- kernel
@@ -296,7 +266,7 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
         _check_launches(launches)
         # The grid runs in JAX's working dtype, as simulate does (float32
         # launches widen exactly in x64 mode).
-        launches = launches.cast()
+        launches = launches.to_host()
         if len(launches) != grid.n_launches:
             raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
     if predict is not None and not isinstance(models, Trained):
@@ -306,19 +276,35 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     if launches is None:
         launches = sample_launches(jax.random.fold_in(key, GRID_LAUNCHES), grid.n_launches, config, stream=EVAL_STREAM)
     k_noise = jax.random.fold_in(key, GRID_NOISE)
-    host = jax.tree_util.tree_map(np.asarray, launches)
+    noise_key_data = np.asarray(jax.random.key_data(k_noise))
+    host = launches.to_host()
     dtype = host.p0.dtype
     truth = np.concatenate([host.p0, host.v0], axis=-1)[None]
     cells = grid.cells()
     if predict is None:
         release, cell_row = truth, np.zeros(grid.n_cells, np.int32)
     else:
-        snrs = jnp.asarray(grid.snr_db, dtype)
-        table = _rals_table(k_noise, launches, snrs, jnp.asarray(rows), config.params, config.static, predict)
+        # Row j is what simulate computes for "rals" at grid SNR j (the same
+        # fixed-shape kernel, rollout.release_states).
+        table = np.stack(
+            [
+                release_states(
+                    noise_key_data,
+                    host.p0,
+                    host.v0,
+                    host.index,
+                    config.params.replace(snr_db=snr),
+                    config.static,
+                    predict,
+                    None if rows is None else int(rows[j]),
+                )
+                for j, snr in enumerate(grid.snr_db)
+            ]
+        )
         check_release_states(table, host.index)
-        release = np.concatenate([truth, np.asarray(table, dtype)], axis=0)
+        release = np.concatenate([truth, table.astype(dtype, copy=False)], axis=0)
         cell_row = np.where(cells["method"] == "rals", 1 + cells["snr_db_index"], 0).astype(np.int32)
-    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, config.params))
+    t_exit = exit_times(host.p0, host.v0, host.t_ground, config.params, config.static)
     # Launch by launch in order of exit time (each chunk's loop stops early);
     # within a launch, the cells that search earliest first.
     search_start = np.where(cells["method"] == "classical", cells["switch_samples"], config.static.first_step - 1)
@@ -326,7 +312,6 @@ def _plan(grid, config, key, models, launches, model_snr_db) -> _Plan:
     launch_order = np.argsort(t_exit, kind="stable")
     n_l = grid.n_launches
     order = (cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel()
-    noise_key_data = np.asarray(jax.random.key_data(k_noise))
     cell_params = CellParams(
         snr_db=cells["snr_db"].astype(dtype),
         vmax=np.radians(cells["vmax_deg_s"]).astype(dtype),

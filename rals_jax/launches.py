@@ -107,6 +107,17 @@ class Launches:
             index=jnp.asarray(self.index, jnp.int32),
         )
 
+    def to_host(self, dtype=None) -> Launches:
+        """Like :meth:`cast`, with numpy leaves cast on the host.
+
+        No device operation runs, so no batch size compiles anything (an
+        eager cast on the device compiles once per shape). numpy rounds
+        float64 to float32 to nearest, as XLA does.
+        """
+        dtype = working_dtype() if dtype is None else np.dtype(dtype)
+        floats = {f: np.asarray(getattr(self, f)).astype(dtype, copy=False) for f in ("p0", "v0", "tof", "t_ground")}
+        return Launches(**floats, index=np.asarray(self.index).astype(np.int32, copy=False))
+
 
 def ground_time(p0: jnp.ndarray, v0: jnp.ndarray, g: float) -> jnp.ndarray:
     """Time at which z(t) = z0 + v0z t - g t^2/2 reaches 0 (0 if never above)."""

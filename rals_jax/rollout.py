@@ -22,6 +22,7 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from rals_jax.anticipation import Predictor, as_predictor
 from rals_jax.catchpoint import select_catch_point_c
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.control import integrate, joint_velocity_c
@@ -46,8 +47,6 @@ OUTCOME_VARS = (
 TRACES: collections.Counter = collections.Counter()
 CAUSES = ("none", "bad_prediction", "no_time")
 NONE, BAD_PREDICTION, NO_TIME = range(3)
-
-Predictor = Callable[[jnp.ndarray], jnp.ndarray]
 
 
 @struct.dataclass
@@ -484,7 +483,7 @@ def _simulate_batch(p0, v0, t_ground, z_b, release_est, cells: CellParams, param
     )
 
 
-def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Predictor | None):
+def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Callable):
     """Release states from the predictor applied to the first L noisy throw samples.
 
     Args:
@@ -575,52 +574,152 @@ def run_chunks(make_inputs, todo: np.ndarray, key_data, params: Params, static: 
         yield fetch()
 
 
-_exit_times = jax.jit(jax.vmap(exit_time, in_axes=(0, 0, 0, None)))
+def _pad_rows(a: np.ndarray, size: int) -> np.ndarray:
+    """``a`` (m, ...) with copies of its last row appended up to ``size`` rows (m <= size)."""
+    m = a.shape[0]
+    return a if m == size else np.concatenate([a, np.repeat(a[-1:], size - m, axis=0)])
 
 
-def _release_states(key, launches: Launches, release_error, params, static, method, predictor):
-    """The release state each episode uses before the switch (n, 6): net for rals, truth (+ error) else."""
-    if method == "rals":
-        return release_estimates(key, launches.p0, launches.v0, launches.index, params, static, predictor)
-    return jnp.concatenate([launches.p0, launches.v0], axis=-1) + release_error
+def _map_chunks(call, per_episode: tuple, size: int, sharding) -> tuple:
+    """Run ``call(*chunk)`` on fixed-size chunks of per-episode host arrays; numpy outputs, padding dropped.
+
+    Every chunk has ``size`` rows (the last one padded with copies of its last
+    row), so one compiled program serves any number of episodes. All chunks
+    are dispatched before the first result is fetched.
+
+    Args:
+      call: ``fn(*arrays (size, ...)) -> tuple of (size, ...)`` arrays.
+      per_episode: host arrays with a leading axis of n episodes.
+      size: rows per chunk (``static.chunk`` per device).
+      sharding: where a chunk's inputs go (episode axis over the devices).
+
+    Returns:
+      the outputs concatenated over chunks, (n, ...) numpy arrays.
+    """
+    n = per_episode[0].shape[0]
+    pending = []
+    for start in range(0, n, size):
+        chunk = tuple(_pad_rows(a[start : start + size], size) for a in per_episode)
+        pending.append((min(size, n - start), call(*jax.device_put(chunk, sharding))))
+    parts = [(m, jax.device_get(out)) for m, out in pending]
+    return tuple(np.concatenate([np.asarray(o[i])[:m] for m, o in parts]) for i in range(len(parts[0][1])))
 
 
-_release_jit = jax.jit(_release_states, static_argnames=("static", "method", "predictor"))
+@functools.cache
+def sharded_exit_times(devices: tuple, static: StaticConfig) -> tuple[Callable, NamedSharding]:
+    """:func:`exit_time` of a chunk of launches, its episode axis sharded over ``devices``.
+
+    Returns ``(fn, sharding)``: ``fn(p0 (m, 3), v0 (m, 3), t_ground (m,), params) -> (t_exit (m,),)``
+    with m = ``static.chunk`` per device (``static`` sets only that shape).
+    """
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(p0, v0, t_ground, params):
+        TRACES["exit"] += 1
+        return (jax.vmap(exit_time, in_axes=(0, 0, 0, None))(p0, v0, t_ground, params),)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, rep), out_specs=(ep,), check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
 
 
-def _simulate_method(key, launches: Launches, release_error, params, static, method, predictor):
-    est = _release_states(key, launches, release_error, params, static, method, predictor)
-    cells = uniform_cells(launches.index.shape[0], params, method != "classical", launches.p0.dtype)
-    return simulate_core(key, launches.p0, launches.v0, launches.t_ground, launches.index, est, cells, params, static)
+def exit_times(p0, v0, t_ground, params: Params, static: StaticConfig, devices=None) -> np.ndarray:
+    """(n,) :func:`exit_time` of n launches (host arrays, m, m/s, s), in fixed-shape chunks: one compile for any n."""
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    kernel, sharding = sharded_exit_times(devices, static)
+    call = lambda p, v, tg: kernel(p, v, tg, params)  # noqa: E731
+    return _map_chunks(call, (p0, v0, t_ground), static.chunk * len(devices), sharding)[0]
 
 
-_simulate_jit = jax.jit(_simulate_method, static_argnames=("static", "method", "predictor"))
+@functools.cache
+def sharded_release(devices: tuple, static: StaticConfig, indexed: bool) -> tuple[Callable, NamedSharding]:
+    """:func:`release_estimates` of a chunk of launches, its episode axis sharded over ``devices``.
+
+    The predictor is an argument, not a constant: a :class:`Predictor`'s
+    ``params`` (weights, scaler, mask) are traced inputs and its static
+    ``apply`` is part of the cache key, so another model of the same
+    architecture runs the same compiled program. Returns ``(fn, sharding)``:
+    ``fn(key_data, p0 (m, 3), v0 (m, 3), index (m,), params, predictor,
+    snr_index ()) -> (release states (m, 6),)``, m = ``static.chunk`` per
+    device; ``snr_index`` is passed to the predictor when ``indexed`` (a
+    model per SNR), ignored otherwise.
+    """
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(key_data, p0, v0, index, params, predictor, snr_index):
+        TRACES["release"] += 1
+        key = jax.random.wrap_key_data(key_data)
+        net = (lambda obs: predictor(obs, snr_index)) if indexed else predictor
+        return (release_estimates(key, p0, v0, index, params, static, net),)
+
+    ep, rep = P("ep"), P()
+    specs = (rep, ep, ep, ep, rep, rep, rep)
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=specs, out_specs=(ep,), check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
 
 
-def _trace_method(key, launches: Launches, params, static, method, predictor):
-    est = _release_states(key, launches, 0.0, params, static, method, predictor)
-    anticipate = jnp.array(method != "classical")
+def release_states(
+    key_data: jax.Array | np.ndarray,
+    p0,
+    v0,
+    index,
+    params: Params,
+    static: StaticConfig,
+    predictor: Predictor | Callable,
+    snr_index: int | None = None,
+    devices=None,
+) -> np.ndarray:
+    """The predictor's release states for n launches, in fixed-shape chunks (one compile for any n).
 
+    Args:
+      key_data: the noise key's raw data (the throw noise, per launch index).
+      p0, v0: (n, 3) host arrays, true release state, m, m/s. index: (n,) stable launch indices.
+      params: the configuration's traced parameters (the SNR scales the throw noise).
+      predictor: a :class:`Predictor` (weights traced) or a plain function (a constant), (L, 6) -> (6,).
+      snr_index: for a predictor with a model per SNR, which one (``pred(obs, snr_index)``).
+      devices: devices to shard over (default ``jax.local_devices()``).
+
+    Returns:
+      (n, 6) numpy release states [p m, v m/s].
+    """
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    kernel, sharding = sharded_release(devices, static, snr_index is not None)
+    predictor = as_predictor(predictor)
+    key_data, row = jax.device_put(np.asarray(key_data)), np.int32(0 if snr_index is None else snr_index)
+    call = lambda p, v, i: kernel(key_data, p, v, i, params, predictor, row)  # noqa: E731
+    return _map_chunks(call, (p0, v0, index), static.chunk * len(devices), sharding)[0]
+
+
+def _trace_method(key, launches: Launches, est, anticipate: bool, params, static):
     def one(p, v, tg, i, r):
         _, z_b = unit_noise(key, i, static, p.dtype)
-        return simulate_episode(p, v, tg, z_b, r, anticipate, params, static, record=True)
+        return simulate_episode(p, v, tg, z_b, r, jnp.array(anticipate), params, static, record=True)
 
     return jax.vmap(one)(launches.p0, launches.v0, launches.t_ground, launches.index, est)
 
 
-_trace_jit = jax.jit(_trace_method, static_argnames=("static", "method", "predictor"))
+_trace_jit = jax.jit(_trace_method, static_argnames=("anticipate", "static"))
+
+
+def _release_inputs(key, launches: Launches, params: Params, static: StaticConfig, method: str, predictor):
+    """(n, 6) host release states each episode uses before the switch: the net's for rals (checked), else truth."""
+    if method != "rals":
+        return np.concatenate([launches.p0, launches.v0], axis=-1)
+    est = release_states(jax.random.key_data(key), launches.p0, launches.v0, launches.index, params, static, predictor)
+    check_release_states(est, launches.index)
+    return est
 
 
 def trace_episodes(key, launches: Launches, config: Config, method: str = "classical", predictor=None):
-    """Like :func:`simulate`, also returning the per-instant :class:`Trace` (for plots).
+    """Like :func:`simulate`, also returning the per-instant :class:`Trace` (for plots; compiles per n).
 
     Returns:
       (Outcome (n,), Trace (n, K)).
     """
     _check_call(key, launches, config, method, predictor)
-    launches = launches.cast()  # one working dtype: JAX's default float (Launches.cast)
-    _check_predictions(key, launches, config, method, predictor)
-    return _trace_jit(key, launches, config.params, config.static, method, predictor)
+    host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast)
+    est = _release_inputs(key, host, config.params, config.static, method, predictor)
+    return _trace_jit(key, host, est, method != "classical", config.params, config.static)
 
 
 def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
@@ -628,7 +727,8 @@ def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
 
     The predictor is traced once on an abstract (L, 6) input of ``dtype``
     (``jax.eval_shape``: nothing runs or compiles); its output must be one
-    (6,) floating array. It is also a static argument of the jitted rollout,
+    (6,) floating array. Its static part (a :class:`Predictor`'s ``apply``,
+    or a plain function itself) is part of the compiled programs' cache key,
     so it must be hashable.
 
     Raises:
@@ -638,10 +738,11 @@ def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
     if not callable(predictor):
         raise TypeError(f"predictor must be a function (L, 6) -> (6,), got {type(predictor).__name__}")
     try:
-        hash(predictor)
+        hash(as_predictor(predictor).apply)
     except TypeError:
         raise TypeError(
-            f"predictor must be hashable (a static argument of the jitted rollout), got {type(predictor).__name__}"
+            f"predictor must be hashable (a plain function is a static argument of the jitted rollout; "
+            f"a rals_jax.anticipation.Predictor needs a hashable apply), got {type(predictor).__name__}"
         ) from None
     L = static.memory
     obs = jax.ShapeDtypeStruct((L, 6), jnp.zeros(()).dtype if dtype is None else dtype)
@@ -680,18 +781,6 @@ def check_release_states(est, index=None) -> None:
             f"the predictor predicted a non-finite release state (NaN or inf) for {int(bad.sum())} of "
             f"{bad.size} launches (first: launch index {name}); its outcome would be meaningless"
         )
-
-
-def _check_predictions(key, launches: Launches, config: Config, method: str, predictor) -> None:
-    """For "rals", run the predictor alone and refuse non-finite release states before the rollout compiles.
-
-    The rollout recomputes the same states inside its own program (so its
-    compiled code and outcomes are those without the check).
-    """
-    if method == "rals":
-        none = jnp.zeros((1, 6), launches.p0.dtype)  # as simulate passes it: one compiled program for both
-        est = _release_jit(key, launches, none, config.params, config.static, method, predictor)
-        check_release_states(est, launches.index)
 
 
 def _check_key(key) -> None:
@@ -765,10 +854,10 @@ def simulate(
     launches: Launches,
     config: Config,
     method: str = "classical",
-    predictor: Predictor | None = None,
+    predictor: Predictor | Callable | None = None,
     release_error=None,
 ) -> Outcome:
-    """Simulate a batch of catching episodes in one jitted, vmapped call.
+    """Simulate a batch of catching episodes, in fixed-shape chunks: one compile serves every batch size.
 
     Args:
       key: the noise key; with the same key and launches every method sees
@@ -779,8 +868,12 @@ def simulate(
         x64 mode, float64 ones round to float32 otherwise).
       config: configuration (:func:`rals_jax.paper`).
       method: "classical", "rals" or "oracle".
-      predictor: for "rals", a pure function (L, 6) noisy throw samples ->
-        (6,) release state [p m, v m/s]; it is vmapped over episodes.
+      predictor: for "rals", (L, 6) noisy throw samples -> (6,) release
+        state [p m, v m/s], vmapped over episodes: a :class:`Predictor`
+        (from :func:`rals_jax.make_predictor`; its weights are traced, so
+        another model of the same architecture compiles nothing new) or a
+        plain pure function (a compile-time constant: each new function
+        object compiles the release-state kernel anew).
       release_error: for "oracle", an error added to the true release state,
         broadcastable to (n, 6) (m, m/s); default none.
 
@@ -798,11 +891,10 @@ def simulate(
         state (:func:`check_release_states`); no outcome is returned.
     """
     _check_call(key, launches, config, method, predictor)
-    launches = launches.cast()  # one working dtype: JAX's default float (Launches.cast)
-    n = launches.index.shape[0]
-    if release_error is None:
-        release_error = np.zeros((1, 6))
-    else:
+    host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast), numpy leaves
+    n = host.index.shape[0]
+    dtype = host.p0.dtype
+    if release_error is not None:
         if method != "oracle":
             raise ValueError("release_error is only used by method 'oracle'")
         release_error = np.asarray(release_error, dtype=np.float64)
@@ -812,23 +904,18 @@ def simulate(
             raise ValueError(f"release_error must broadcast to ({n}, 6), got shape {release_error.shape}") from None
         if not np.all(np.isfinite(release_error)):
             raise ValueError("release_error must be finite")
-    dtype = launches.p0.dtype
-    release_error = jnp.asarray(release_error, dtype)
-    size = config.static.chunk
-    if n <= size:
-        _check_predictions(key, launches, config, method, predictor)
-        return _simulate_jit(key, launches, release_error, config.params, config.static, method, predictor)
-    # Host-side chunks bound the memory. Episodes that end at about the same
-    # time share a chunk, so each chunk's loop stops early. Every episode's
-    # outcome is independent of the others (its noise comes from its launch
-    # index), so the order changes nothing but the speed. With several local
-    # devices each chunk is sharded over them.
     params, static = config.params, config.static
-    est = np.asarray(_release_jit(key, launches, release_error, params, static, method, predictor))
-    if method == "rals":
-        check_release_states(est, launches.index)
-    host = jax.tree_util.tree_map(np.asarray, launches)
-    t_exit = np.asarray(_exit_times(launches.p0, launches.v0, launches.t_ground, params))
+    # Every stage below runs in fixed-shape chunks (static.chunk episodes per
+    # device, the last padded), so no batch size compiles anything new. The
+    # release states are computed once and checked before the rollout runs.
+    est = _release_inputs(key, host, params, static, method, predictor)
+    if release_error is not None:
+        est = est + release_error.astype(dtype)
+    # Episodes that end at about the same time share a chunk, so each chunk's
+    # loop stops early. Every episode's outcome is independent of the others
+    # (its noise comes from its launch index), so the order changes nothing
+    # but the speed. With several local devices each chunk is sharded over them.
+    t_exit = exit_times(host.p0, host.v0, host.t_ground, params, static)
     order = np.argsort(t_exit, kind="stable")
 
     def inputs(idx):
@@ -841,4 +928,5 @@ def simulate(
             flat = {v: np.empty(n, out[v].dtype) for v in OUTCOME_VARS}
         for v in OUTCOME_VARS:
             flat[v][idx] = out[v]
-    return Outcome(**{v: jnp.asarray(a) for v, a in flat.items()})
+    # device_put, not jnp.asarray: in this jax the latter stages a small program per shape and dtype.
+    return Outcome(**{v: jax.device_put(a) for v, a in flat.items()})

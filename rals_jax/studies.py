@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.anticipation import Scaler, Trained, make_predictor
+from rals_jax.anticipation import Scaler, Trained, predict_release
 from rals_jax.config import Config, paper
 from rals_jax.datasets import (
     PAPER_SPLITS,
@@ -161,7 +161,7 @@ def noisy_copies_prediction(
     obs = noisy_throws(jax.random.fold_in(key, DATASET_NOISE), copies, config, snr_db=snr_db)[:, : trained.memory]
     if snr_index is None:
         snr_index = int(np.argmin(np.abs(trained.snr_db - snr_db)))
-    pred = np.asarray(jax.jit(jax.vmap(make_predictor(trained, snr_index=snr_index)))(obs))
+    pred = np.asarray(predict_release(trained, obs, snr_index=snr_index))  # weights traced: no compile per model
     true = np.concatenate([np.asarray(ref.p0[0]), np.asarray(ref.v0[0])])
     err = (pred - true) ** 2
     return {

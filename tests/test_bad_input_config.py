@@ -76,8 +76,9 @@ def nothing_runs(monkeypatch):
         return fail
 
     for mod, names in (
-        (rollout, ("_simulate_jit", "_trace_jit", "_release_jit", "_exit_times", "run_chunks", "sharded_core")),
-        (grid_mod, ("sample_launches", "_rals_table", "_exit_times", "run_chunks")),
+        (rollout, ("_trace_jit", "release_states", "exit_times", "run_chunks", "sharded_core", "sharded_release")),
+        (rollout, ("sharded_exit_times",)),
+        (grid_mod, ("sample_launches", "release_states", "exit_times", "run_chunks")),
     ):
         for name in names:
             monkeypatch.setattr(mod, name, trip(f"{mod.__name__}.{name}"))
@@ -94,14 +95,18 @@ def no_rollout(monkeypatch):
         raise AssertionError("the rollout was reached with non-finite release states")
 
     for mod, names in (
-        (rollout, ("_simulate_jit", "_trace_jit", "_exit_times", "run_chunks", "sharded_core")),
-        (grid_mod, ("sample_launches", "_exit_times", "run_chunks")),
+        (rollout, ("_trace_jit", "exit_times", "run_chunks", "sharded_core", "sharded_exit_times")),
+        (grid_mod, ("sample_launches", "exit_times", "run_chunks")),
     ):
         for name in names:
             monkeypatch.setattr(mod, name, fail)
-    before = sum(rollout.TRACES.values())
+
+    def others():  # every kernel but the release-state one, which must run
+        return {k: v for k, v in rollout.TRACES.items() if k != "release"}
+
+    before = others()
     yield
-    assert sum(rollout.TRACES.values()) == before
+    assert others() == before
 
 
 # --------------------------------------------------------------------------- paper() and StaticConfig

@@ -165,12 +165,12 @@ def test_ball_between_samples_is_caught():
 def test_one_compile_serves_traced_parameters(launches):
     small = launches.take(slice(0, 16))
     rals_jax.simulate(jax.random.key(0), small, rals_jax.paper(), "classical")
-    before = rollout._simulate_jit._cache_size()
+    before = dict(rollout.TRACES)
     for snr, v, s in ((30.0, 90.0, 5), (55.0, 225.0, 40), (40.0, 45.0, 1)):
         rals_jax.simulate(
             jax.random.key(0), small, rals_jax.paper(snr_db=snr, vmax_deg_s=v, switch_samples=s), "classical"
         )
-    assert rollout._simulate_jit._cache_size() == before, "changing a traced parameter recompiled"
+    assert dict(rollout.TRACES) == before, "changing a traced parameter recompiled"
 
 
 def test_float64_works(launches):
