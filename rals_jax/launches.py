@@ -444,8 +444,8 @@ def _check_int(name: str, value, lo: int, hi: int, why: str = "") -> int:
     return value
 
 
-def _check_key(key) -> jax.Array:
-    """One PRNG key as a typed key: ``jax.random.key(seed)``, or a raw uint32 (2,) ``jax.random.PRNGKey(seed)``."""
+def check_key(key) -> jax.Array:
+    """One PRNG key as a typed key: ``jax.random.key(seed)``, or a raw uint32 (2,) ``PRNGKey(seed)``; else TypeError."""
     if isinstance(key, (jax.Array, np.ndarray)):
         typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
         if typed and key.shape == ():
@@ -492,7 +492,7 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
       RuntimeError: some launch has no valid attempt in :data:`MAX_ATTEMPTS`
         (the launch box yields almost no valid launches).
     """
-    key = _check_key(key)
+    key = check_key(key)
     _check_config(config)
     if isinstance(n, numbers.Integral) and not isinstance(n, (bool, np.bool_)) and n < 1:
         raise ValueError(f"n must be a positive integer, got {n}")

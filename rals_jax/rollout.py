@@ -28,7 +28,7 @@ from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.control import integrate, joint_velocity_c
 from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
 from rals_jax.kinematics import ArmKin, arm_kin
-from rals_jax.launches import Launches, ball_position, reach_window
+from rals_jax.launches import Launches, ball_position, check_key, reach_window
 from rals_jax.noise import flight_sigma, noisy_throw, unit_noise
 
 METHODS = ("classical", "rals", "oracle")
@@ -783,23 +783,9 @@ def check_release_states(est, index=None) -> None:
         )
 
 
-def _check_key(key) -> None:
-    if isinstance(key, (jax.Array, np.ndarray)):
-        typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-        if (typed and key.shape == ()) or (not typed and key.dtype == np.uint32 and key.shape == (2,)):
-            return
-        got = f"{key.dtype} array of shape {key.shape}"
-    else:
-        got = f"{type(key).__name__} {key!r}"
-    raise TypeError(
-        f"key must be one PRNG key: jax.random.key(seed) (shape ()) or a legacy uint32 (2,) "
-        f"jax.random.PRNGKey(seed), got {got}"
-    )
-
-
 def _check_call(key, launches: Launches, config: Config, method: str, predictor) -> None:
     """Every argument check of :func:`simulate` and :func:`trace_episodes`, before anything compiles."""
-    _check_key(key)
+    check_key(key)
     _check_launches(launches)
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config (from rals_jax.paper), got {type(config).__name__}")

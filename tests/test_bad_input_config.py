@@ -378,8 +378,11 @@ def test_trace_episodes_refuses_before_compiling(nothing_runs):
 
 
 def test_legacy_uint32_key_is_accepted():
-    rollout._check_key(jax.random.PRNGKey(0))
-    rollout._check_key(KEY)
+    from rals_jax.launches import check_key
+
+    legacy = jax.random.PRNGKey(0)
+    assert jnp.array_equal(jax.random.key_data(check_key(legacy)), legacy)
+    assert check_key(KEY) is KEY
 
 
 # --------------------------------------------------------------------------- non-finite predictions
