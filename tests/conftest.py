@@ -1,12 +1,63 @@
+import os
+import shutil
+import tempfile
+
 import jax
 import pytest
 
 # Silent broadcasting hides shape bugs: make rank promotion an error in tests.
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
+#: Compiling is most of the suite's time on CPU. A persistent XLA compilation
+#: cache lets one compile serve this process, the subprocesses (reproduce,
+#: device counts, resume) and the notebook kernels: they inherit it through
+#: the environment. It lives in pytest's cache directory, so a second run in
+#: the same checkout starts warm (a clean clone, as in CI, starts cold); with
+#: the cache provider off (-p no:cacheprovider) it is a temporary directory of
+#: this session. A JAX_COMPILATION_CACHE_DIR already set (e.g. to "" or to a
+#: shared directory) is left as it is. The key is the compiled program, the
+#: XLA flags, the device set and the jax version, so a hit is the same program.
+CACHE_ENV = {
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+}
+
 
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", default=False, help="run the slow, full-size checks")
+
+
+_SESSION_CACHE = []  # a temporary cache directory this process made (removed at the end)
+
+
+def _cache_dir(config) -> str:
+    cache = getattr(config, "cache", None)
+    if cache is not None:
+        return str(cache.mkdir("jax-compilation-cache"))
+    _SESSION_CACHE.append(tempfile.mkdtemp(prefix="rals-jax-compilation-cache-"))
+    return _SESSION_CACHE[-1]
+
+
+def pytest_configure(config):
+    if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache_dir(config)
+    for name, value in CACHE_ENV.items():
+        os.environ.setdefault(name, value)
+    # jax was imported above, before these were set: tell this process too.
+    if os.environ["JAX_COMPILATION_CACHE_DIR"]:
+        jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+        jax.config.update(
+            "jax_persistent_cache_min_compile_time_secs",
+            float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+        )
+        jax.config.update(
+            "jax_persistent_cache_min_entry_size_bytes", int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"])
+        )
+
+
+def pytest_unconfigure(config):
+    for path in _SESSION_CACHE:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

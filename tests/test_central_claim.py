@@ -1,14 +1,28 @@
-"""The paper's central claim: anticipation (RALS, trained Model 2) catches more than the classical method."""
+"""The paper's central claim: anticipation (RALS, trained Model 2) catches more than the classical method.
+
+The default run trains a small Model 2 (300 training episodes, at most 300
+L-BFGS iterations): it already beats classical by about 33 points at
+90 deg/s and 37 at 135 deg/s, against the 10 required, so the claim does not
+hinge on the paper-size training. ``--runslow`` checks the same with the
+paper's sizes (1500/1000/500 episodes, 5000 iterations, patience 250).
+"""
 
 import jax
 import numpy as np
+import pytest
 
 import rals_jax
 
+SMALL_TRAINING = dict(sizes=(300, 100, 100), max_iter=300, patience=50)
 
-def test_rals_beats_classical_with_a_trained_model():
+
+@pytest.mark.parametrize(
+    "training",
+    [pytest.param(SMALL_TRAINING, id="small_model"), pytest.param({}, id="paper_size", marks=pytest.mark.slow)],
+)
+def test_rals_beats_classical_with_a_trained_model(training):
     cfg = rals_jax.paper(snr_db=40.0, switch_samples=20)
-    trained = rals_jax.train_models(jax.random.key(0), cfg, snr_db=40.0, hidden=5, seeds=1, model="model2")
+    trained = rals_jax.train_models(jax.random.key(0), cfg, snr_db=40.0, hidden=5, seeds=1, model="model2", **training)
     predictor = rals_jax.make_predictor(trained)
     launches = rals_jax.sample_launches(jax.random.key(0), 1000, cfg)
     key = jax.random.key(1)

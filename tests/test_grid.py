@@ -1,4 +1,7 @@
-"""The grid engine: cells equal independent per-cell simulations, one compile, bounded chunks, files, bad input."""
+"""The grid engine: cells equal independent per-cell simulations, one compile, bounded chunks, files, bad input.
+
+(Several devices: tests/test_devices.py.)
+"""
 
 import json
 import os
@@ -233,6 +236,53 @@ def test_bad_calls_fail_before_compiling_and_write_nothing(trained, tmp_path):
     assert not out.exists()
 
 
+RESUME_GRID = Grid(
+    method=("classical", "oracle"), snr_db=(40.0,), vmax_deg_s=(90.0, 135.0), switch_samples=(10, 20), n_launches=100
+)
+
+
+class _Crash(Exception):
+    """Stands for the process dying after some chunks were written."""
+
+
+def _check_resumed(out, resumed):
+    """A resumed sweep equals the uninterrupted one; its directory is then finished, and only that sweep's."""
+    chunks = out / "chunks"
+    assert not list(chunks.glob("c*.npz"))  # chunks are dropped once the result is saved
+    whole = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 4)
+    for v in DISCRETE:
+        np.testing.assert_array_equal(resumed[v].values, whole[v].values, err_msg=v)
+    for v in CONTINUOUS:
+        np.testing.assert_allclose(resumed[v].values, whole[v].values, atol=1e-6, err_msg=v)
+    # A finished directory is read back, not recomputed; another sweep is refused.
+    again = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 4, out_dir=out)
+    np.testing.assert_array_equal(again["caught"].values, whole["caught"].values)
+    with pytest.raises(ValueError, match="another sweep"):
+        evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 5, out_dir=out)
+
+
+def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path):
+    """In process: the sweep dies after 3 of its 20 chunks; the rerun computes only the other 17."""
+    out = tmp_path / "sweep"
+    cfg = rals_jax.paper(chunk=40)
+
+    def die_after_three(done, total):
+        if done >= 3 * 40:
+            raise _Crash
+
+    with pytest.raises(_Crash):
+        evaluate_grid(RESUME_GRID, cfg, 4, out_dir=out, on_chunk=die_after_three)
+    chunks = out / "chunks"
+    assert len(list(chunks.glob("c*.npz"))) == 3  # 800 episodes in chunks of 40: 20 chunks
+    assert not (out / "results.nc").exists()
+    progress = []
+    resumed = evaluate_grid(RESUME_GRID, cfg, 4, out_dir=out, on_chunk=lambda done, total: progress.append(done))
+    # The 3 saved chunks were read back, not run again: the rerun starts at 120 episodes done.
+    assert progress == list(range(4 * 40, 801, 40))
+    assert load_results(out / "results.nc").sizes["launch"] == 100
+    _check_resumed(out, resumed)
+
+
 RESUME_SCRIPT = """
 import sys, time, rals_jax
 from rals_jax.grid import Grid, evaluate_grid
@@ -245,7 +295,9 @@ print("finished")
 """
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
+    """The same with a real SIGKILL of a sweep process (a kill may land mid-write)."""
     out = tmp_path / "sweep"
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     proc = subprocess.Popen([sys.executable, "-c", RESUME_SCRIPT, str(out), "slow"], env=env)
@@ -265,44 +317,4 @@ def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
         [sys.executable, "-c", RESUME_SCRIPT, str(out), "fast"], env=env, capture_output=True, text=True, timeout=600
     )
     assert res.returncode == 0, res.stderr[-2000:]
-    resumed = load_results(out / "results.nc")
-    assert not list(chunks.glob("c*.npz"))  # chunks are dropped once the result is saved
-    grid = Grid(method=("classical", "oracle"), snr_db=(40.0,), vmax_deg_s=(90.0, 135.0), switch_samples=(10, 20))
-    whole = evaluate_grid(Grid(**{**grid.to_dict(), "n_launches": 100}), rals_jax.paper(chunk=40), 4)
-    for v in DISCRETE:
-        np.testing.assert_array_equal(resumed[v].values, whole[v].values, err_msg=v)
-    for v in CONTINUOUS:
-        np.testing.assert_allclose(resumed[v].values, whole[v].values, atol=1e-6, err_msg=v)
-    # A finished directory is read back, not recomputed; another sweep is refused.
-    again = evaluate_grid(Grid(**{**grid.to_dict(), "n_launches": 100}), rals_jax.paper(chunk=40), 4, out_dir=out)
-    np.testing.assert_array_equal(again["caught"].values, whole["caught"].values)
-    with pytest.raises(ValueError, match="another sweep"):
-        evaluate_grid(Grid(**{**grid.to_dict(), "n_launches": 100}), rals_jax.paper(chunk=40), 5, out_dir=out)
-
-
-DEVICE_SCRIPT = """
-import json, jax, numpy as np, rals_jax
-from rals_jax.grid import Grid, evaluate_grid
-assert jax.device_count() == 2, jax.devices()
-grid = Grid(method=("classical", "oracle"), snr_db=(30.0, 45.0), vmax_deg_s=(100.0, 150.0), switch_samples=(8, 20),
-            n_launches=150)
-cfg = rals_jax.paper(chunk=64)
-two = evaluate_grid(grid, cfg, 9)
-one = evaluate_grid(grid, cfg, 9, devices=jax.local_devices()[:1])
-print(json.dumps({f"{n}_{v}": d[v].values.tolist() for n, d in (("one", one), ("two", two))
-                  for v in ("caught", "cause", "catch_step", "min_distance_m")}))
-"""
-
-
-def test_two_devices_give_the_same_grid():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, "-c", DEVICE_SCRIPT], env=env, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-2000:]
-    r = json.loads(res.stdout.strip().splitlines()[-1])
-    for v in ("caught", "cause", "catch_step"):
-        np.testing.assert_array_equal(r[f"one_{v}"], r[f"two_{v}"], err_msg=v)
-    np.testing.assert_allclose(r["one_min_distance_m"], r["two_min_distance_m"], atol=1e-5)
-    # And both agree with this process (one device, default chunking).
-    grid = Grid(method=("classical", "oracle"), snr_db=(30.0, 45.0), vmax_deg_s=(100.0, 150.0), switch_samples=(8, 20))
-    here = evaluate_grid(Grid(**{**grid.to_dict(), "n_launches": 150}), rals_jax.paper(), 9)
-    np.testing.assert_array_equal(here["caught"].values, np.asarray(r["two_caught"]))
+    _check_resumed(out, load_results(out / "results.nc"))

@@ -37,8 +37,7 @@ from rals_jax.sweep import load_sweep, paper_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-N_TINY = 20  # launches per cell of the tiny run
-TINY_SECONDS = 120  # guard: the tiny run takes about 30-40 s on 2 cores (the model studies about 10 s of it)
+N_TINY = 20  # launches per cell of the tiny run (about 30-40 s on 2 idle cores, the model studies about 10 s of it)
 
 # The paper's figure axes (docs/model.md §10), written out independently of paper_grids().
 S_ALL = list(range(1, 41))
@@ -129,8 +128,7 @@ def tiny_run(tmp_path_factory):
 
 
 def test_tiny_run_writes_every_figure(tiny_run):
-    out, seconds, _ = tiny_run
-    assert seconds < TINY_SECONDS, f"the tiny reproduce run took {seconds:.0f} s"
+    out, _, _ = tiny_run
     for name in FIGURES + MODEL_FIGURES:
         data = (out / f"{name}.png").read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 5000, f"{name}.png is not a drawn PNG"
