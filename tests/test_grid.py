@@ -245,42 +245,46 @@ class _Crash(Exception):
     """Stands for the process dying after some chunks were written."""
 
 
-def _check_resumed(out, resumed):
+def _check_resumed(out, resumed, size):
     """A resumed sweep equals the uninterrupted one; its directory is then finished, and only that sweep's."""
     chunks = out / "chunks"
     assert not list(chunks.glob("c*.npz"))  # chunks are dropped once the result is saved
-    whole = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 4)
+    whole = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=size), 4)
     for v in DISCRETE:
         np.testing.assert_array_equal(resumed[v].values, whole[v].values, err_msg=v)
     for v in CONTINUOUS:
         np.testing.assert_allclose(resumed[v].values, whole[v].values, atol=1e-6, err_msg=v)
     # A finished directory is read back, not recomputed; another sweep is refused.
-    again = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 4, out_dir=out)
+    again = evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=size), 4, out_dir=out)
     np.testing.assert_array_equal(again["caught"].values, whole["caught"].values)
     with pytest.raises(ValueError, match="another sweep"):
-        evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=40), 5, out_dir=out)
+        evaluate_grid(RESUME_GRID, rals_jax.paper(chunk=size), 5, out_dir=out)
 
 
 def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path):
-    """In process: the sweep dies after 3 of its 20 chunks; the rerun computes only the other 17."""
+    """In process: the sweep dies after 3 of its 13 chunks; the rerun computes only the other 10.
+
+    Chunks of 64, as in test_one_compile_serves_every_grid (one compile for both).
+    """
     out = tmp_path / "sweep"
-    cfg = rals_jax.paper(chunk=40)
+    size = 64
+    cfg = rals_jax.paper(chunk=size)
 
     def die_after_three(done, total):
-        if done >= 3 * 40:
+        if done >= 3 * size:
             raise _Crash
 
     with pytest.raises(_Crash):
         evaluate_grid(RESUME_GRID, cfg, 4, out_dir=out, on_chunk=die_after_three)
     chunks = out / "chunks"
-    assert len(list(chunks.glob("c*.npz"))) == 3  # 800 episodes in chunks of 40: 20 chunks
+    assert len(list(chunks.glob("c*.npz"))) == 3  # 800 episodes in chunks of 64: 13 chunks
     assert not (out / "results.nc").exists()
     progress = []
     resumed = evaluate_grid(RESUME_GRID, cfg, 4, out_dir=out, on_chunk=lambda done, total: progress.append(done))
-    # The 3 saved chunks were read back, not run again: the rerun starts at 120 episodes done.
-    assert progress == list(range(4 * 40, 801, 40))
+    # The 3 saved chunks were read back, not run again: the rerun starts at 3 chunks done.
+    assert progress == [min(k * size, 800) for k in range(4, 14)]
     assert load_results(out / "results.nc").sizes["launch"] == 100
-    _check_resumed(out, resumed)
+    _check_resumed(out, resumed, size)
 
 
 RESUME_SCRIPT = """
@@ -317,4 +321,4 @@ def test_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
         [sys.executable, "-c", RESUME_SCRIPT, str(out), "fast"], env=env, capture_output=True, text=True, timeout=600
     )
     assert res.returncode == 0, res.stderr[-2000:]
-    _check_resumed(out, load_results(out / "results.nc"))
+    _check_resumed(out, load_results(out / "results.nc"), 40)
