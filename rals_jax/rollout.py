@@ -28,7 +28,7 @@ from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.control import integrate, joint_velocity_c
 from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
 from rals_jax.kinematics import ArmKin, arm_kin
-from rals_jax.launches import Launches, ball_position, check_key, reach_window
+from rals_jax.launches import Launches, ball_position, check_key, reach_window, working_dtype
 from rals_jax.noise import flight_sigma, noisy_throw, unit_noise
 
 METHODS = ("classical", "rals", "oracle")
@@ -745,7 +745,7 @@ def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
             f"a rals_jax.anticipation.Predictor needs a hashable apply), got {type(predictor).__name__}"
         ) from None
     L = static.memory
-    obs = jax.ShapeDtypeStruct((L, 6), jnp.zeros(()).dtype if dtype is None else dtype)
+    obs = jax.ShapeDtypeStruct((L, 6), working_dtype() if dtype is None else dtype)
     try:
         out = jax.eval_shape(predictor, obs)
     except Exception as e:  # any failure: report it as the predictor's, with the input it got
