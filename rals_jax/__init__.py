@@ -1,11 +1,11 @@
 """rals_jax: robot ball catching with anticipation (RALS), as vectorised JAX.
 
 The pipeline, one module per stage: :mod:`~rals_jax.config` ->
-:mod:`~rals_jax.launches` -> :mod:`~rals_jax.throws` -> :mod:`~rals_jax.noise`
--> (anticipation model) -> :mod:`~rals_jax.estimation` ->
-:mod:`~rals_jax.catchpoint` -> :mod:`~rals_jax.kinematics` /
-:mod:`~rals_jax.control` -> :mod:`~rals_jax.rollout` -> :mod:`~rals_jax.grid`
--> :mod:`~rals_jax.results`.
+:mod:`~rals_jax.world.launches` -> :mod:`~rals_jax.world.throws` -> :mod:`~rals_jax.world.sensing`
+-> (anticipation model) -> :mod:`~rals_jax.estimate.least_squares` ->
+:mod:`~rals_jax.robot.catching` -> :mod:`~rals_jax.robot.kinematics` /
+:mod:`~rals_jax.robot.control` -> :mod:`~rals_jax.sim.rollout` -> :mod:`~rals_jax.engine.grid`
+-> :mod:`~rals_jax.engine.results`.
 
 >>> import jax, rals_jax
 >>> cfg = rals_jax.paper(snr_db=40.0, vmax_deg_s=135.0, switch_samples=20)
@@ -15,8 +15,6 @@ The pipeline, one module per stage: :mod:`~rals_jax.config` ->
 (8,)
 """
 
-from rals_jax.anticipation import MLP, Predictor, Scaler, Trained, as_predictor, make_predictor, predict_release
-from rals_jax.catchpoint import select_catch_point
 from rals_jax.config import (
     Config,
     LaunchBox,
@@ -28,18 +26,23 @@ from rals_jax.config import (
     paper,
     paper_robot,
 )
-from rals_jax.control import control_step, joint_velocity
-from rals_jax.datasets import features, make_dataset, make_splits, split_dataset
 from rals_jax.devices import available_cores, use_all_cores
-from rals_jax.estimation import fit_parabola
-from rals_jax.grid import GRID_AXES, Grid, evaluate_grid
-from rals_jax.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
-from rals_jax.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
-from rals_jax.model_io import load_models, save_models
-from rals_jax.noise import noisy_throws, unit_noise
-from rals_jax.results import load_results, paired_split, save_results, summarize, wilson_interval
-from rals_jax.rollout import CAUSES, METHODS, Outcome, Trace, simulate, simulate_episode, trace_episodes
-from rals_jax.studies import (
+from rals_jax.engine.grid import GRID_AXES, Grid, evaluate_grid
+from rals_jax.engine.results import load_results, paired_split, save_results, summarize, wilson_interval
+from rals_jax.estimate.anticipation import (
+    MLP,
+    Predictor,
+    Scaler,
+    Trained,
+    as_predictor,
+    make_predictor,
+    predict_release,
+)
+from rals_jax.estimate.datasets import features, make_dataset, make_splits, split_dataset
+from rals_jax.estimate.least_squares import fit_parabola
+from rals_jax.estimate.model_io import load_models, save_models
+from rals_jax.estimate.training import early_stop_update, train_models
+from rals_jax.experiments.studies import (
     compare_baselines,
     extrapolate_release,
     mse_vs_hidden,
@@ -47,9 +50,14 @@ from rals_jax.studies import (
     noisy_copies_prediction,
     ridge_baseline,
 )
-from rals_jax.sweep import load_sweep, paper_grids
-from rals_jax.throws import TEMPLATE, synthesize_throw, synthesize_throws
-from rals_jax.training import early_stop_update, train_models
+from rals_jax.experiments.sweep import load_sweep, paper_grids
+from rals_jax.robot.catching import select_catch_point
+from rals_jax.robot.control import control_step, joint_velocity
+from rals_jax.robot.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
+from rals_jax.sim.rollout import CAUSES, METHODS, Outcome, Trace, simulate, simulate_episode, trace_episodes
+from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
+from rals_jax.world.sensing import noisy_throws, unit_noise
+from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
 
 __version__ = "0.1.0"
 

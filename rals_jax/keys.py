@@ -12,7 +12,7 @@ Launches (:func:`rals_jax.sample_launches`)::
     key -> stream (EVAL_STREAM | TRAIN_STREAM) -> launch index i -> attempt a
     launch i = the first valid attempt a = 0, 1, 2, ...
 
-Observation noise (:func:`rals_jax.noise.unit_noise`)::
+Observation noise (:func:`rals_jax.world.sensing.unit_noise`)::
 
     noise key -> launch index i -> PHASE_A: (T, 6) throw draws
                                 -> PHASE_B: (H, 3) flight draws
@@ -28,7 +28,7 @@ SWEEP_TRAINING)``. Training (:func:`rals_jax.train_models`)::
     key -> the dataset: launches from the TRAIN_STREAM of ``key`` itself,
            noise from DATASET_NOISE
         -> TRAINING_INIT -> seed index -> head index: initial weights
-           (-> hidden unit j inside :func:`rals_jax.anticipation.init_mlp`)
+           (-> hidden unit j inside :func:`rals_jax.estimate.anticipation.init_mlp`)
 
 Two tags only need to differ from their siblings on the same parent key:
 GRID_LAUNCHES / GRID_NOISE / SWEEP_TRAINING share the user's key (0, 1, 2),

@@ -9,13 +9,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rals_jax.anticipation import Scaler, apply_mlp, hidden_mask, init_mlp, make_predictor, predict_release
 from rals_jax.config import paper
-from rals_jax.datasets import features, make_dataset, split_dataset, training_launches
-from rals_jax.launches import EVAL_STREAM, sample_launches
-from rals_jax.model_io import load_models, save_models
-from rals_jax.noise import noisy_throws
-from rals_jax.training import train_models
+from rals_jax.estimate.anticipation import Scaler, apply_mlp, hidden_mask, init_mlp, make_predictor, predict_release
+from rals_jax.estimate.datasets import features, make_dataset, split_dataset, training_launches
+from rals_jax.estimate.model_io import load_models, save_models
+from rals_jax.estimate.training import train_models
+from rals_jax.world.launches import EVAL_STREAM, sample_launches
+from rals_jax.world.sensing import noisy_throws
 
 SMALL = (60, 30, 30)  # tiny splits: these tests check plumbing, not accuracy
 L_SMALL = 5

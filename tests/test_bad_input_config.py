@@ -16,8 +16,6 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax import grid as grid_mod
-from rals_jax import rollout
 from rals_jax.config import (
     MAX_ATTEMPTS_X_REACH_GRID,
     MAX_CHUNK,
@@ -28,7 +26,9 @@ from rals_jax.config import (
     check_params,
     check_seed,
 )
-from rals_jax.grid import Grid, evaluate_grid
+from rals_jax.engine import grid as grid_mod
+from rals_jax.engine.grid import Grid, evaluate_grid
+from rals_jax.sim import rollout
 
 CFG = rals_jax.paper()
 KEY = jax.random.key(1)
@@ -248,7 +248,7 @@ def test_every_default_validates():
         assert type(getattr(cfg.static, f.name)) is type(f.default), f.name
     check_params(cfg.params, cfg.static)
     # A configuration read back from its JSON form validates too.
-    from rals_jax.model_io import config_from_dict, config_to_dict
+    from rals_jax.estimate.model_io import config_from_dict, config_to_dict
 
     assert config_from_dict(config_to_dict(cfg)).static == cfg.static
 
@@ -378,7 +378,7 @@ def test_trace_episodes_refuses_before_compiling(nothing_runs):
 
 
 def test_legacy_uint32_key_is_accepted():
-    from rals_jax.launches import check_key
+    from rals_jax.world.launches import check_key
 
     legacy = jax.random.PRNGKey(0)
     assert jnp.array_equal(jax.random.key_data(check_key(legacy)), legacy)

@@ -17,13 +17,13 @@ import pytest
 from flax import serialization
 
 import rals_jax
-from rals_jax.anticipation import HEADS, Scaler, Trained
-from rals_jax.cli import _out_path, main
-from rals_jax.datasets import PAPER_SPLITS
-from rals_jax.grid import Grid, evaluate_grid
-from rals_jax.model_io import config_hash, load_models, save_models
-from rals_jax.results import load_results, save_results
-from rals_jax.sweep import MODEL_DEFAULTS, _training_key_data, models_for, parse_sweep
+from rals_jax.cli.main import _out_path, main
+from rals_jax.engine.grid import Grid, evaluate_grid
+from rals_jax.engine.results import load_results, save_results
+from rals_jax.estimate.anticipation import HEADS, Scaler, Trained
+from rals_jax.estimate.datasets import PAPER_SPLITS
+from rals_jax.estimate.model_io import config_hash, load_models, save_models
+from rals_jax.experiments.sweep import MODEL_DEFAULTS, _training_key_data, models_for, parse_sweep
 
 CFG = rals_jax.paper()
 SEED = 3
@@ -75,7 +75,7 @@ def no_training(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("train_models was called")
 
-    monkeypatch.setattr("rals_jax.training.train_models", boom)
+    monkeypatch.setattr("rals_jax.estimate.training.train_models", boom)
 
 
 # --------------------------------------------------------------------------- model files
@@ -397,14 +397,14 @@ def test_cli_turns_library_type_errors_into_exit_2_and_keeps_tracebacks_for_bugs
     def bad(path):
         raise TypeError("grid must be a rals_jax.Grid,\n got list")
 
-    monkeypatch.setattr("rals_jax.sweep.load_sweep", bad)
+    monkeypatch.setattr("rals_jax.experiments.sweep.load_sweep", bad)
     assert main(["sweep", "s.toml", "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err == "rals-jax: error: grid must be a rals_jax.Grid, got list\n"
 
     def bug(path):
         raise RuntimeError("a bug")
 
-    monkeypatch.setattr("rals_jax.sweep.load_sweep", bug)
+    monkeypatch.setattr("rals_jax.experiments.sweep.load_sweep", bug)
     with pytest.raises(RuntimeError, match="a bug"):
         main(["sweep", "s.toml", "--out", str(tmp_path / "o")])
     assert main(["sweep", "-h"]) == 0
@@ -430,7 +430,7 @@ def fast(monkeypatch):
     the store only needs outcomes that depend on the episode id, in chunks.
     Returns the keyword arguments (given launches: no sampler compile either).
     """
-    import rals_jax.grid as grid_mod
+    import rals_jax.engine.grid as grid_mod
 
     def run_chunks(plan, todo, devices=None):
         for start in range(0, todo.size, 8):
@@ -551,7 +551,7 @@ def test_results_files_bad_paths_and_contents(tmp_path, fast):
 
 
 def test_evaluate_grid_refuses_a_file_as_out_dir_before_planning(tmp_path, monkeypatch):
-    import rals_jax.grid as grid_mod
+    import rals_jax.engine.grid as grid_mod
 
     def no_plan(*args, **kwargs):
         raise AssertionError("planned (and compiled) before checking out_dir")

@@ -1,4 +1,4 @@
-"""``rals_jax.claims``: the paper-vs-ours records, built from small synthetic grid results with known rates.
+"""``rals_jax.experiments.claims``: the paper-vs-ours records, built from small synthetic grid results with known rates.
 
 Every Dataset here has the variables and dims of :func:`rals_jax.evaluate_grid`'s
 output; a cell catches its first ``k`` launches, so its rate is known, and the
@@ -15,10 +15,10 @@ import math
 import numpy as np
 import pytest
 
-from rals_jax import claims as C
-from rals_jax.claims import Claim, Verdict
 from rals_jax.config import paper
-from rals_jax.results import wilson_interval
+from rals_jax.engine.results import wilson_interval
+from rals_jax.experiments import claims as C
+from rals_jax.experiments.claims import Claim, Verdict
 
 DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
 N = 100  # launches per cell
@@ -28,7 +28,7 @@ def grid_ds(methods, snr, vmax, S, k, n=N, seed=0):
     """A grid result whose cell (m, snr, vmax, S) catches its first ``k(m, snr, vmax, S)`` launches."""
     import xarray as xr
 
-    from rals_jax.rollout import CAUSES, OUTCOME_VARS
+    from rals_jax.sim.rollout import CAUSES, OUTCOME_VARS
 
     shape = (len(methods), len(snr), len(vmax), len(S), n)
     caught = np.zeros(shape, bool)
@@ -376,8 +376,8 @@ def test_rendering_reads_only_the_records(tmp_path):
 
 
 def test_summary_from_dir_writes_the_records(tmp_path):
-    from rals_jax.reproduce import claims_from_dir, summary_from_dir
-    from rals_jax.results import save_results
+    from rals_jax.engine.results import save_results
+    from rals_jax.experiments.reproduce import claims_from_dir, summary_from_dir
 
     for name, ds in results().items():
         save_results(ds, tmp_path / name / "results.nc")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from rals_jax.cli import main, wilson
+from rals_jax.cli.main import main, wilson
 
 
 def test_demo_writes_a_png(tmp_path, capsys):

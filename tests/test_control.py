@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import rals_jax
-from rals_jax import reference as ref
+from rals_jax.testing import reference as ref
 
 CFG = rals_jax.paper()
 P, DT = CFG.params, CFG.static.dt

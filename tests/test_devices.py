@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax.grid import Grid, evaluate_grid
+from rals_jax.engine.grid import Grid, evaluate_grid
 
 SCRIPT = """
 import json, jax, numpy as np, rals_jax
-from rals_jax.grid import Grid, evaluate_grid
+from rals_jax.engine.grid import Grid, evaluate_grid
 assert jax.device_count() == 2, jax.devices()
 result = {}
 # simulate: 600 launches in chunks of 128 spread over both devices.

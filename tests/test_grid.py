@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax.grid import Grid, evaluate_grid
-from rals_jax.results import format_summary, load_results, paired_split, save_results, summarize, wilson_interval
-from rals_jax.rollout import TRACES
+from rals_jax.engine.grid import Grid, evaluate_grid
+from rals_jax.engine.results import format_summary, load_results, paired_split, save_results, summarize, wilson_interval
+from rals_jax.sim.rollout import TRACES
 
 DISCRETE = ("caught", "cause", "catch_step", "has_target")
 CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
@@ -289,7 +289,7 @@ def test_interrupted_sweep_resumes_to_the_uninterrupted_result(tmp_path):
 
 RESUME_SCRIPT = """
 import sys, time, rals_jax
-from rals_jax.grid import Grid, evaluate_grid
+from rals_jax.engine.grid import Grid, evaluate_grid
 grid = Grid(method=("classical", "oracle"), snr_db=(40.0,), vmax_deg_s=(90.0, 135.0), switch_samples=(10, 20),
             n_launches=100)
 slow = sys.argv[2] == "slow"

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax import launches as L
-from rals_jax import reference as ref
-from rals_jax.launches import VALID, _draw_one
+from rals_jax.testing import reference as ref
+from rals_jax.world import launches as L
+from rals_jax.world.launches import VALID, _draw_one
 
 CFG = rals_jax.paper()
 

@@ -119,7 +119,7 @@ def test_notebook_is_committed_with_its_figures(path):
     assert "SPEC" not in sources and old_path not in sources, f"{path.name}: cite docs/model.md §N, not the old spec"
 
     fig_cells = _figure_cells(nb)
-    assert fig_cells, f"{path.name}: no cell draws through rals_jax.figures"
+    assert fig_cells, f"{path.name}: no cell draws through rals_jax.experiments.figures"
     missing = [i for i in fig_cells if _images(nb.cells[i]) < 1]
     assert not missing, (
         f"{path.name}: figure cell(s) {missing} have no image output; commit the notebook executed at full size "

@@ -1,11 +1,11 @@
-"""Tests of the plain-numpy reference (rals_jax/reference.py) against closed forms."""
+"""Tests of the plain-numpy reference (rals_jax/testing/reference.py) against closed forms."""
 
 import math
 
 import numpy as np
 import pytest
 
-from rals_jax import reference as R
+from rals_jax.testing import reference as R
 
 G = R.PAPER["g"]
 DT = R.PAPER["dt"]

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rals_jax.claims import CLAIMS_JSON, by_id, load_claims
-from rals_jax.reproduce import (
+from rals_jax.experiments.claims import CLAIMS_JSON, by_id, load_claims
+from rals_jax.experiments.reproduce import (
     FIGURES,
     MODEL_FIGURES,
     MODEL_STUDIES_JSON,
@@ -33,7 +33,7 @@ from rals_jax.reproduce import (
     small_grids,
     summary_from_dir,
 )
-from rals_jax.sweep import load_sweep, paper_grids
+from rals_jax.experiments.sweep import load_sweep, paper_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -110,7 +110,7 @@ def tiny_run(tmp_path_factory):
     script = textwrap.dedent(
         f"""
         import argparse, sys
-        from rals_jax.reproduce import add_reproduce_parser
+        from rals_jax.experiments.reproduce import add_reproduce_parser
         p = argparse.ArgumentParser()
         add_reproduce_parser(p.add_subparsers(dest="cmd"))
         args = p.parse_args(["reproduce", "--out", {str(out)!r}, "--launches", "{N_TINY}", "--small"])
@@ -149,7 +149,7 @@ def _rate_text(k: int, n: int) -> str:
 
 
 def test_summary_numbers_come_from_the_saved_data(tiny_run):
-    from rals_jax.results import load_results
+    from rals_jax.engine.results import load_results
 
     out, _, _ = tiny_run
     text = (out / "summary.md").read_text()
@@ -229,7 +229,7 @@ def _synthetic(rng):
 
 
 def test_figure_lines_are_the_rates_of_the_data(tmp_path):
-    from rals_jax import figures
+    from rals_jax.experiments import figures
 
     ds = _synthetic(np.random.default_rng(0))
     caught, cause = ds["caught"].values, ds["cause"].values
@@ -253,7 +253,7 @@ def test_figure_lines_are_the_rates_of_the_data(tmp_path):
 
 
 def test_paired_split_bars_sum_to_the_launches():
-    from rals_jax import figures
+    from rals_jax.experiments import figures
 
     ds = _synthetic(np.random.default_rng(1))
     fig = figures.plot_paired_split(ds, fixed={"switch_samples": 10})
@@ -266,7 +266,7 @@ def test_paired_split_bars_sum_to_the_launches():
 
 
 def test_model_study_figures_draw_the_data(tmp_path):
-    from rals_jax import figures
+    from rals_jax.experiments import figures
 
     rng = np.random.default_rng(2)
     mem = {"memory": np.array([5, 10, 20])}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax import rollout
+from rals_jax.sim import rollout
 
 N = 1000
 

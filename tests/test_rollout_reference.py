@@ -1,7 +1,7 @@
 """The jitted JAX rollout against the slow numpy reference, episode by episode.
 
 Same launches, same unit noise draws, same release estimates; the reference
-(rals_jax/reference.py) was written from docs/model.md and docs/algorithm.md alone,
+(rals_jax/testing/reference.py) was written from docs/model.md and docs/algorithm.md alone,
 in float64 with dense-grid distance searches, so agreement is a real check.
 
 The reference takes about 0.25 s of CPU per episode, so its outcomes for the
@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax import reference as ref
-from rals_jax.noise import observe_throw
+from rals_jax.testing import reference as ref
+from rals_jax.world.sensing import observe_throw
 
 N_PER_METHOD = 100
 N_RALS = 40

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from rals_jax.reproduce import SLICES, SMALL_BANNER, size_banner, small_grids
-from rals_jax.sweep import paper_grids
+from rals_jax.experiments.reproduce import SLICES, SMALL_BANNER, size_banner, small_grids
+from rals_jax.experiments.sweep import paper_grids
 
 
 def _empty(grid, n_launches):

@@ -5,9 +5,9 @@ import csv
 import numpy as np
 import pytest
 
-from rals_jax.cli import main
-from rals_jax.results import load_results
-from rals_jax.sweep import parse_sweep
+from rals_jax.cli.main import main
+from rals_jax.engine.results import load_results
+from rals_jax.experiments.sweep import parse_sweep
 
 TINY = """
 name = "tiny"

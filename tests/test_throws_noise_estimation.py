@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import rals_jax
-from rals_jax import reference as ref
-from rals_jax.noise import flight_sigma, observe_throw, snr_scale, throw_sigma
-from rals_jax.throws import template
+from rals_jax.testing import reference as ref
+from rals_jax.world.sensing import flight_sigma, observe_throw, snr_scale, throw_sigma
+from rals_jax.world.throws import template
 
 CFG = rals_jax.paper()
 ST = CFG.static

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax import rollout
-from rals_jax.anticipation import MLPApply, Predictor
-from rals_jax.grid import Grid, evaluate_grid
-from rals_jax.noise import noisy_throws
+from rals_jax.engine.grid import Grid, evaluate_grid
+from rals_jax.estimate.anticipation import MLPApply, Predictor
+from rals_jax.sim import rollout
+from rals_jax.world.sensing import noisy_throws
 
 LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
 CFG = rals_jax.paper(chunk=256)  # small chunks: the batch sizes below straddle them cheaply

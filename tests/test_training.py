@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rals_jax.config import paper
-from rals_jax.datasets import make_splits
-from rals_jax.training import early_stop_init, early_stop_update, train_models
+from rals_jax.estimate.datasets import make_splits
+from rals_jax.estimate.training import early_stop_init, early_stop_update, train_models
 
 SIZES = (300, 200, 100)
 
@@ -139,7 +139,7 @@ def test_flat_loop_equals_optax_lbfgs(splits40, cfg):
 
 def test_segmented_run_with_compaction_equals_one_call(splits40, cfg, monkeypatch):
     """Segments of 6 iterations, stopped trainings dropped in between == one call."""
-    from rals_jax import training
+    from rals_jax.estimate import training
 
     widths = []
     run = training._grid_run_jit

@@ -23,7 +23,7 @@ CONFIGS = {
     "c30_90_s10": dict(snr_db=30.0, vmax_deg_s=90.0, switch_samples=10),
     "c50_180_s30": dict(snr_db=50.0, vmax_deg_s=180.0, switch_samples=30),
 }
-FIELDS = rals_jax.rollout.OUTCOME_VARS
+FIELDS = rals_jax.sim.rollout.OUTCOME_VARS
 
 
 def main() -> None:

@@ -14,14 +14,14 @@ scaler), so a well-formed file with bad content is a ValueError naming the
 file and the field. Writes are atomic: a temporary file in the same
 folder, then ``os.replace``.
 
-Training settings: ``options`` (JSON) holds what :func:`rals_jax.training.train_models`
+Training settings: ``options`` (JSON) holds what :func:`rals_jax.estimate.training.train_models`
 was called with (optimizer, max_iter, patience, split sizes, ...); files
 written by ``rals-jax sweep`` / ``train`` also record the training key as
 ``options["key_data"]`` (the key's uint32 words). That is a new optional
 entry of the same map, so the format stays version 1 and older files load
 unchanged; a file without ``key_data`` is accepted wherever the key is not
 compared (an explicit model file) and refused as a sweep directory's cached
-``models.msgpack`` (:func:`rals_jax.sweep.models_for` says so).
+``models.msgpack`` (:func:`rals_jax.experiments.sweep.models_for` says so).
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ import jax
 import numpy as np
 from flax import serialization
 
-from rals_jax._io import atomic_write
-from rals_jax.anticipation import HEADS, Scaler, Trained
 from rals_jax.config import Config, make_launch_box, make_robot, paper
+from rals_jax.estimate.anticipation import HEADS, Scaler, Trained
+from rals_jax.fileio import atomic_write
 
 FORMAT = "rals_jax.anticipation"
 VERSION = 1
@@ -172,7 +172,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
       memory: if given, the file's L must equal it.
 
     Returns:
-      the :class:`rals_jax.anticipation.Trained`, with the configuration stored in the file.
+      the :class:`rals_jax.estimate.anticipation.Trained`, with the configuration stored in the file.
 
     Raises:
       ValueError: unreadable, not a model file, unsupported version,

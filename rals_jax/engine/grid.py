@@ -1,7 +1,7 @@
 """The grid engine (docs/model.md §10): method x SNR x vmax x S x launch in one batched call.
 
 Every episode of a grid is one (cell, launch) pair. All episodes run through
-one compiled program (:func:`rals_jax.rollout.simulate_core`): the swept
+one compiled program (:func:`rals_jax.sim.rollout.simulate_core`): the swept
 values (SNR, vmax, S, whether the method anticipates) are per-episode traced
 inputs, so a grid of any size compiles once per (chunk size, device count,
 static configuration). The launches and the unit noise draws are the same in
@@ -37,12 +37,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax._io import atomic_write
-from rals_jax.anticipation import Trained, as_predictor, make_predictor
 from rals_jax.config import Config, StaticConfig, check_params, check_seed, check_value
+from rals_jax.estimate.anticipation import Trained, as_predictor, make_predictor
+from rals_jax.fileio import atomic_write
 from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
-from rals_jax.launches import EVAL_STREAM, Launches, sample_launches
-from rals_jax.rollout import (
+from rals_jax.sim.rollout import (
     CAUSES,
     METHODS,
     OUTCOME_VARS,
@@ -54,6 +53,7 @@ from rals_jax.rollout import (
     release_states,
     run_chunks,
 )
+from rals_jax.world.launches import EVAL_STREAM, Launches, sample_launches
 
 #: Cell axes of a grid, in the order of the result's dimensions (then "launch").
 GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
@@ -164,7 +164,7 @@ class Grid:
 def _rals_predictor(grid: Grid, config: Config, models, model_snr_db):
     """(Predictor, model index per grid SNR or None for one model) for the rals cells, validated.
 
-    A :class:`rals_jax.Trained` becomes a :class:`rals_jax.anticipation.Predictor`
+    A :class:`rals_jax.Trained` becomes a :class:`rals_jax.estimate.anticipation.Predictor`
     whose weights are traced: another model of the same architecture
     compiles nothing new.
     """
@@ -228,7 +228,7 @@ class _Plan:
 
     def fingerprint(self) -> str:
         """Hash of what determines the outcomes (grid, config, key, launches, release states)."""
-        from rals_jax.model_io import config_hash, config_to_dict
+        from rals_jax.estimate.model_io import config_hash, config_to_dict
 
         h = hashlib.sha256()
         h.update(json.dumps(self.grid.to_dict(), sort_keys=True).encode())
@@ -331,7 +331,7 @@ def _chunk_inputs(plan: _Plan, idx: np.ndarray):
 
 
 def _run_chunks(plan: _Plan, todo: np.ndarray, devices: Sequence | None = None):
-    """Yields (episode ids, {var: numpy (m,)}) chunk by chunk (see :func:`rals_jax.rollout.run_chunks`)."""
+    """Yields (episode ids, {var: numpy (m,)}) chunk by chunk (see :func:`rals_jax.sim.rollout.run_chunks`)."""
     yield from run_chunks(
         functools.partial(_chunk_inputs, plan),
         todo,
@@ -367,7 +367,7 @@ def _dataset(plan: _Plan, flat: dict, models_note: str):
     import xarray as xr
 
     import rals_jax
-    from rals_jax.model_io import config_hash, config_to_dict
+    from rals_jax.estimate.model_io import config_hash, config_to_dict
 
     g = plan.grid
     shape = (*g.shape, g.n_launches)
@@ -471,7 +471,7 @@ def evaluate_grid(
       switch_samples, launch): per-episode :data:`OUTCOME_VARS`, launch
       variables p0, v0 (m, m/s), t_ground (s), and the grid, configuration,
       key and package version as attributes. Reduce it with
-      :func:`rals_jax.results.summarize` and :func:`rals_jax.results.paired_split`.
+      :func:`rals_jax.engine.results.summarize` and :func:`rals_jax.engine.results.paired_split`.
     """
     from tqdm import tqdm
 
@@ -520,7 +520,7 @@ MANIFEST = "manifest.json"
 
 def _manifest_identity(grid: Grid, config: Config, seed: int | None) -> dict:
     """What a manifest records about the sweep, apart from the outcome fingerprint."""
-    from rals_jax.model_io import config_hash, config_to_dict
+    from rals_jax.estimate.model_io import config_hash, config_to_dict
 
     return {"grid": grid.to_dict(), "config_hash": config_hash(config_to_dict(config)), "seed": seed}
 
@@ -617,7 +617,7 @@ class _SweepDir:
             atomic_write(manifest, lambda tmp: _write_text(tmp, text), ".json")
 
     def _remove_temps(self) -> None:
-        from rals_jax._io import remove_stale_temps
+        from rals_jax.fileio import remove_stale_temps
 
         for folder in (self.path, os.path.join(self.path, "chunks")):
             remove_stale_temps(folder, _TMP_SUFFIXES)
@@ -642,7 +642,7 @@ class _SweepDir:
         path = os.path.join(self.path, self.RESULTS)
         if not os.path.exists(path):
             return None
-        from rals_jax.results import load_results
+        from rals_jax.engine.results import load_results
 
         try:
             ds = load_results(path)
@@ -702,7 +702,7 @@ class _SweepDir:
         atomic_write(path, write, ".npz")
 
     def finish(self, ds) -> None:
-        from rals_jax.results import save_results
+        from rals_jax.engine.results import save_results
 
         self._ensure_manifest()
         save_results(ds, os.path.join(self.path, self.RESULTS))

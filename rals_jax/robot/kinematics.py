@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from flax import struct
 
-from rals_jax.config import RobotParams, paper_robot
+from rals_jax.config import Params, RobotParams, paper_robot
 
 
 def _robot(robot: RobotParams | None) -> RobotParams:
@@ -199,3 +199,47 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
       (...) bool.
     """
     return reach_c(*components(jnp.asarray(p)), _robot(robot))
+
+
+def _slab(c0, vc, lo, hi):
+    """Times where c0 + vc t lies in [lo, hi] as an interval (t_a, t_b)."""
+    moving = jnp.abs(vc) > 1e-9
+    safe = jnp.where(moving, vc, 1.0)
+    ta, tb = (lo - c0) / safe, (hi - c0) / safe
+    inside = (c0 >= lo) & (c0 <= hi)
+    t_lo = jnp.where(moving, jnp.minimum(ta, tb), jnp.where(inside, -jnp.inf, jnp.inf))
+    t_hi = jnp.where(moving, jnp.maximum(ta, tb), jnp.where(inside, jnp.inf, -jnp.inf))
+    return t_lo, t_hi
+
+
+def reach_window_c(p, v, params: Params):
+    """A time interval that contains every reachable point of a parabola.
+
+    The reachable set lies in the ball of radius l2 + l3 about the shoulder,
+    so the parabola can only be reachable while x and y are within that
+    radius (linear in t) and z is above the shoulder minus that radius
+    (quadratic in t).
+
+    Args:
+      p, v: position (m) and velocity (m/s) at t = 0, as (x, y, z) components.
+
+    Returns:
+      (t_lo, t_hi), s; empty when t_hi < t_lo.
+    """
+    robot = params.robot
+    s = robot.shoulder
+    reach = robot.links[1] + robot.links[2]
+    xa, xb = _slab(p[0], v[0], s[0] - reach, s[0] + reach)
+    ya, yb = _slab(p[1], v[1], s[1] - reach, s[1] + reach)
+    g = params.g
+    # g/2 t^2 - v0z t + (z_lo - z0) <= 0 between its roots.
+    disc = v[2] ** 2 - 2 * g * (s[2] - reach - p[2])
+    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+    za = jnp.where(disc >= 0, (v[2] - sq) / g, jnp.inf)
+    zb = jnp.where(disc >= 0, (v[2] + sq) / g, -jnp.inf)
+    return jnp.maximum(jnp.maximum(xa, ya), za), jnp.minimum(jnp.minimum(xb, yb), zb)
+
+
+def reach_window(p0, v0, params: Params):
+    """:func:`reach_window_c` for (..., 3) arrays."""
+    return reach_window_c(components(p0), components(v0), params)

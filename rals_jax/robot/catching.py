@@ -27,7 +27,7 @@ the hole of the reach shell); tests measure how often against the full
 search and the numpy reference.
 
 All geometry is in (x, y, z) components so that under ``vmap`` the episode
-axis is the only array axis (see :func:`rals_jax.kinematics.reach_c`).
+axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_c`).
 """
 
 from __future__ import annotations
@@ -35,8 +35,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from rals_jax.config import Params, StaticConfig
-from rals_jax.kinematics import components, reach_c
-from rals_jax.launches import reach_window_c
+from rals_jax.robot.kinematics import components, reach_c, reach_window_c
 
 
 def _candidate(p, v, m, valid, ee, params: Params, dt: float):

@@ -2,7 +2,7 @@
 
 The grid figures (Figs. 11-15) take the per-episode result of :func:`rals_jax.evaluate_grid`
 (an ``xarray.Dataset`` with dims method, snr_db, vmax_deg_s, switch_samples,
-launch) or its :func:`rals_jax.results.summarize` reduction, returns a
+launch) or its :func:`rals_jax.engine.results.summarize` reduction, returns a
 :class:`matplotlib.figure.Figure` and, given ``path``, also writes it as a
 PNG. Figures are built with :class:`~matplotlib.figure.Figure` directly (no
 pyplot state, no backend switch), so they work headless and in notebooks
@@ -38,11 +38,11 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from rals_jax.results import paired_split, summarize, wilson_interval
+from rals_jax.engine.results import paired_split, summarize, wilson_interval
 
 #: Cell axes of a result (the grid's, without "launch").
 CELL_DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples")
-#: Line colour of each method (also used by :func:`rals_jax.plots.plot_episode`).
+#: Line colour of each method (also used by :func:`rals_jax.experiments.plots.plot_episode`).
 METHOD_COLORS = {"classical": "tab:orange", "rals": "tab:blue", "oracle": "tab:green"}
 #: Marker of each method's lines where a figure has at most 20 points per line.
 METHOD_MARKERS = {"classical": "s", "rals": "o", "oracle": "^"}
@@ -389,7 +389,7 @@ def plot_paired_split(
     Args:
       ds: per-episode grid result over vmax_deg_s (deg/s) with methods ``a``
         and ``b`` (the same launches in every cell), or the output of
-        :func:`rals_jax.results.paired_split`.
+        :func:`rals_jax.engine.results.paired_split`.
       a, b: the two methods compared (default RALS vs classical).
       fixed: values of the other axes (SNR dB, S samples) when they have several.
       path: if given, write the figure there (PNG).
@@ -466,7 +466,7 @@ def plot_launch_classes(
       the Figure (y: share of launches, %).
     """
     if class_names is None:
-        from rals_jax.launches import LAUNCH_CLASSES as class_names
+        from rals_jax.world.launches import LAUNCH_CLASSES as class_names
     order = [c for c in LAUNCH_CLASS_STYLES if c in shares] + [c for c in shares if c not in LAUNCH_CLASS_STYLES]
     scatter = velocities is not None and codes is not None
     from matplotlib.figure import Figure
@@ -505,7 +505,7 @@ def plot_launch_classes(
 
 # --------------------------------------------------------------------------- Figs. 5-10
 
-#: Columns of an MSE triple [all 6 outputs, position, velocity] (see :mod:`rals_jax.studies`).
+#: Columns of an MSE triple [all 6 outputs, position, velocity] (see :mod:`rals_jax.experiments.studies`).
 MSE_COLUMNS = {"all": 0, "position": 1, "velocity": 2}
 #: Axis label of each MSE column, with units.
 MSE_LABELS = {

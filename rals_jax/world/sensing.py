@@ -21,10 +21,11 @@ import math
 import jax
 import jax.numpy as jnp
 
+from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.keys import PHASE_A, PHASE_B
-from rals_jax.launches import Launches, ball_position
-from rals_jax.throws import synthesize_throw
+from rals_jax.world.launches import Launches
+from rals_jax.world.throws import synthesize_throw
 
 _SQRT3 = math.sqrt(3.0)
 

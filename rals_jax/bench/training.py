@@ -1,6 +1,6 @@
 """Benchmark: N Model-2 trainings as one vmapped call vs one after another.
 
-``python -m rals_jax.bench_train [--n 100] [--sequential 5] [--loop flat|nested] [--segment K]``
+``python -m rals_jax.bench.training [--n 100] [--sequential 5] [--loop flat|nested] [--segment K]``
 
 Paper setting (3000 episodes, L = 20, H = 5, L-BFGS, 5000 / 250). The N
 trainings differ by seed. The sequential time is *extrapolated* from
@@ -27,8 +27,8 @@ import jax
 import numpy as np
 
 from rals_jax.config import paper
-from rals_jax.datasets import make_splits
-from rals_jax.training import train_models
+from rals_jax.estimate.datasets import make_splits
+from rals_jax.estimate.training import train_models
 
 
 def _timed(fn):
@@ -90,7 +90,7 @@ def run(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m rals_jax.bench_train")
+    p = argparse.ArgumentParser(prog="python -m rals_jax.bench.training")
     p.add_argument("--n", type=int, default=100, help="trainings in the vmapped call")
     p.add_argument("--sequential", type=int, default=5, help="single runs timed for the sequential estimate")
     p.add_argument("--max-iter", type=int, default=5000)

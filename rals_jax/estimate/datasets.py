@@ -26,8 +26,8 @@ import numpy as np
 
 from rals_jax.config import Config
 from rals_jax.keys import DATASET_NOISE, TRAIN_STREAM
-from rals_jax.launches import Launches, sample_launches
-from rals_jax.noise import noisy_throws
+from rals_jax.world.launches import Launches, sample_launches
+from rals_jax.world.sensing import noisy_throws
 
 #: The paper's split of its 3000 episodes: train, validation, test.
 PAPER_SPLITS = (1500, 1000, 500)

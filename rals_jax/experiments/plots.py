@@ -8,11 +8,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rals_jax.ballistics import ball_position
 from rals_jax.config import Config
-from rals_jax.figures import METHOD_COLORS, METHOD_LABELS
-from rals_jax.kinematics import forward_kinematics
-from rals_jax.launches import ball_position
-from rals_jax.rollout import distance_to_path
+from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS
+from rals_jax.robot.kinematics import forward_kinematics
+from rals_jax.sim.rollout import distance_to_path
 
 #: Error floor of the log-scale error panel, mm (an exact prediction is drawn there).
 ERROR_FLOOR_MM = 0.1
@@ -22,7 +22,7 @@ def arm_points(q: np.ndarray, robot) -> np.ndarray:
     """Base, shoulder, elbow and end-effector positions of joint angles q.
 
     The elbow is the end effector of the same arm with l3 = 0, both from
-    :func:`rals_jax.kinematics.forward_kinematics`.
+    :func:`rals_jax.robot.kinematics.forward_kinematics`.
 
     Args:
       q: (..., 3) joint angles, rad.
@@ -82,8 +82,8 @@ def plot_episode(
       path: PNG file to write, or None.
       config: the configuration of the episode (robot, g, dt, catch radius).
       p0, v0: (3,) true release state, m and m/s; t_ground: landing time, s.
-      traces: method -> :class:`rals_jax.rollout.Trace` of this episode (numpy, (K, ...) per field).
-      outcomes: method -> :class:`rals_jax.rollout.Outcome` of this episode (numpy scalars).
+      traces: method -> :class:`rals_jax.sim.rollout.Trace` of this episode (numpy, (K, ...) per field).
+      outcomes: method -> :class:`rals_jax.sim.rollout.Outcome` of this episode (numpy scalars).
       title: figure title.
 
     Returns:

@@ -1,6 +1,6 @@
 """The saturated Jacobian controller (docs/model.md §8).
 
-Written in scalar components (see :func:`rals_jax.kinematics.reach_c` for
+Written in scalar components (see :func:`rals_jax.robot.kinematics.reach_c` for
 why); :func:`joint_velocity` and :func:`control_step` are the array-level
 views of one episode.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from rals_jax.config import Params
-from rals_jax.kinematics import ArmKin, arm_kin, components, jacobian_c
+from rals_jax.robot.kinematics import ArmKin, arm_kin, components, jacobian_c
 
 
 def _det(a):

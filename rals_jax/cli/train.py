@@ -23,13 +23,13 @@ import time
 import jax
 import numpy as np
 
-from rals_jax._io import atomic_write
-from rals_jax.anticipation import MODELS
-from rals_jax.cli import int_arg, real_arg, seed_arg
+from rals_jax.cli.main import int_arg, real_arg, seed_arg
 from rals_jax.config import paper
-from rals_jax.datasets import PAPER_SPLITS, make_splits
-from rals_jax.model_io import save_models
-from rals_jax.training import OPTIMIZERS, check_train_args, train_models
+from rals_jax.estimate.anticipation import MODELS
+from rals_jax.estimate.datasets import PAPER_SPLITS, make_splits
+from rals_jax.estimate.model_io import save_models
+from rals_jax.estimate.training import OPTIMIZERS, check_train_args, train_models
+from rals_jax.fileio import atomic_write
 
 
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
@@ -103,7 +103,7 @@ def run_train(args: argparse.Namespace) -> int:
             args.patience,
             splits=splits,
         )
-        # The key, so a sweep can tell these models from others (rals_jax.model_io: options["key_data"]).
+        # The key, so a sweep can tell these models from others (rals_jax.estimate.model_io: options["key_data"]).
         key_data = [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
         trained = dataclasses.replace(trained, options=trained.options | {"key_data": key_data})
         t2 = time.perf_counter()
@@ -138,7 +138,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry point (``python -m rals_jax.train_cli ...``)."""
+    """Stand-alone entry point (``python -m rals_jax.cli.train ...``)."""
     parser = argparse.ArgumentParser(prog="rals-jax")
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

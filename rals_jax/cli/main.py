@@ -95,8 +95,8 @@ def _check_json_out(path: str | None) -> None:
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion k/n (see :func:`rals_jax.results.wilson_interval`)."""
-    from rals_jax.results import wilson_interval
+    """95 % Wilson score interval of a binomial proportion k/n (see :func:`rals_jax.engine.results.wilson_interval`)."""
+    from rals_jax.engine.results import wilson_interval
 
     lo, hi = wilson_interval(k, n, z)
     return float(lo), float(hi)
@@ -106,9 +106,9 @@ def _demo(args: argparse.Namespace) -> int:
     import jax
 
     import rals_jax
-    from rals_jax._io import atomic_write
-    from rals_jax.plots import plot_episode
-    from rals_jax.rollout import CAUSES, trace_episodes
+    from rals_jax.experiments.plots import plot_episode
+    from rals_jax.fileio import atomic_write
+    from rals_jax.sim.rollout import CAUSES, trace_episodes
 
     out_path = _out_path(args.out, "demo_episode.png")
     if args.launches > MAX_LAUNCHES:
@@ -165,13 +165,13 @@ def _bench(args: argparse.Namespace) -> int:
         if args.models is not None and not os.path.isfile(args.models):
             raise ValueError(f"--models: no model file {args.models!r}")
         args.launches = 1000 if args.launches is None else args.launches
-        from rals_jax.bench_grid import run_grid_bench
+        from rals_jax.bench.grid import run_grid_bench
 
         run_grid_bench(
             launches=args.launches, repeats=args.repeats, full=args.full, models=args.models, json_out=args.json
         )
         return 0
-    from rals_jax.bench import run_bench
+    from rals_jax.bench.rollout import run_bench
 
     run_bench(
         sizes=args.sizes, method=args.method, repeats=args.repeats, ref_episodes=args.ref_episodes, json_out=args.json
@@ -182,8 +182,8 @@ def _bench(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     import jax
 
-    from rals_jax.results import format_summary
-    from rals_jax.sweep import load_sweep, model_snrs, run_sweep
+    from rals_jax.engine.results import format_summary
+    from rals_jax.experiments.sweep import load_sweep, model_snrs, run_sweep
 
     sweep = load_sweep(args.sweep_file)
     if args.launches is not None:
@@ -259,8 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--models", default=None, help="model file to load instead of training")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=_sweep)
-    from rals_jax.reproduce import add_reproduce_parser
-    from rals_jax.train_cli import add_train_parser
+    from rals_jax.cli.train import add_train_parser
+    from rals_jax.experiments.reproduce import add_reproduce_parser
 
     add_train_parser(sub)
     add_reproduce_parser(sub)

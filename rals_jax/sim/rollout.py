@@ -22,14 +22,15 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from rals_jax.anticipation import Predictor, as_predictor
-from rals_jax.catchpoint import select_catch_point_c
+from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig, check_params
-from rals_jax.control import integrate, joint_velocity_c
-from rals_jax.estimation import LSSums, ls_estimate, ls_init, ls_update
-from rals_jax.kinematics import ArmKin, arm_kin
-from rals_jax.launches import Launches, ball_position, check_key, reach_window, working_dtype
-from rals_jax.noise import flight_sigma, noisy_throw, unit_noise
+from rals_jax.estimate.anticipation import Predictor, as_predictor
+from rals_jax.estimate.least_squares import LSSums, ls_estimate, ls_init, ls_update
+from rals_jax.robot.catching import select_catch_point_c
+from rals_jax.robot.control import integrate, joint_velocity_c
+from rals_jax.robot.kinematics import ArmKin, arm_kin, reach_window
+from rals_jax.world.launches import Launches, check_key, working_dtype
+from rals_jax.world.sensing import flight_sigma, noisy_throw, unit_noise
 
 METHODS = ("classical", "rals", "oracle")
 #: Per-episode fields of :class:`Outcome`, as the grid engine stores them.
@@ -199,7 +200,7 @@ def exit_time(p0, v0, t_ground, params: Params):
     The end effector never leaves the ball of radius l2 + l3 about the
     shoulder, so a ball outside that ball grown by the catch radius (tested
     on its bounding box: x, y slabs and a floor in z, see
-    :func:`rals_jax.launches.reach_window_c`) is out of reach for good: x and
+    :func:`rals_jax.robot.kinematics.reach_window_c`) is out of reach for good: x and
     y move linearly and z only falls once below the floor. Capped at
     t_ground. Arrays (..., 3) -> (...).
     """
@@ -742,7 +743,7 @@ def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
     except TypeError:
         raise TypeError(
             f"predictor must be hashable (a plain function is a static argument of the jitted rollout; "
-            f"a rals_jax.anticipation.Predictor needs a hashable apply), got {type(predictor).__name__}"
+            f"a rals_jax.estimate.anticipation.Predictor needs a hashable apply), got {type(predictor).__name__}"
         ) from None
     L = static.memory
     obs = jax.ShapeDtypeStruct((L, 6), working_dtype() if dtype is None else dtype)

@@ -40,7 +40,7 @@ episodes, ``seed`` is in [0, 2**32), the ``[model]`` integers are in
 Models (:func:`models_for`): a model file must be the model the sweep asks
 for, or it is refused with the fields that differ. Always compared: the
 kind, the hidden width (one), the SNRs (covered), and the configuration
-the training data came from (every :func:`rals_jax.model_io.config_to_dict`
+the training data came from (every :func:`rals_jax.estimate.model_io.config_to_dict`
 field except the grid axes and the evaluation-only ones,
 :data:`EVAL_ONLY_FIELDS`; L included). An explicit file (``[model] file``,
 ``--models``) must also match the training-run settings (``seeds``,
@@ -60,9 +60,9 @@ from typing import Any
 
 import numpy as np
 
-from rals_jax._io import atomic_write
 from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
-from rals_jax.grid import GRID_AXES, Grid, check_sweep_dir
+from rals_jax.engine.grid import GRID_AXES, Grid, check_sweep_dir
+from rals_jax.fileio import atomic_write
 from rals_jax.keys import SWEEP_TRAINING
 
 #: Keys of the [model] table, with defaults.
@@ -196,12 +196,12 @@ def check_model_table(model: dict, where: str = "[model]") -> dict:
 
     Raises:
       ValueError: an unknown key, or a value of the wrong type or out of its
-        range (:data:`MODEL_INT_RANGES`; kind in ``rals_jax.anticipation.MODELS``,
-        optimizer in ``rals_jax.training.OPTIMIZERS``, ``fixed_snr_db`` a finite
+        range (:data:`MODEL_INT_RANGES`; kind in ``rals_jax.estimate.anticipation.MODELS``,
+        optimizer in ``rals_jax.estimate.training.OPTIMIZERS``, ``fixed_snr_db`` a finite
         number of dB or absent, ``file`` a path or absent).
     """
-    from rals_jax.anticipation import MODELS
-    from rals_jax.training import OPTIMIZERS
+    from rals_jax.estimate.anticipation import MODELS
+    from rals_jax.estimate.training import OPTIMIZERS
 
     if not isinstance(model, dict):
         raise ValueError(f"{where} must be a table, got {type(model).__name__}")
@@ -391,7 +391,7 @@ def model_mismatch(tr, snrs, config: Config, model: dict, compare=(), key_data=N
       key_data: if given, the training key's words the file must record.
       sizes: if given, the (train, val, test) split sizes the file must have.
     """
-    from rals_jax.model_io import config_to_dict
+    from rals_jax.estimate.model_io import config_to_dict
 
     diffs = []
     if tr.model != model["kind"]:
@@ -430,8 +430,8 @@ def model_mismatch(tr, snrs, config: Config, model: dict, compare=(), key_data=N
 
 def _cached(cache: str, snrs, config: Config, m: dict, seed: int):
     """The out-dir cache if it is exactly what this sweep would train; None if absent; ValueError if it differs."""
-    from rals_jax.datasets import PAPER_SPLITS
-    from rals_jax.model_io import load_models
+    from rals_jax.estimate.datasets import PAPER_SPLITS
+    from rals_jax.estimate.model_io import load_models
 
     if not os.path.exists(cache):
         return None
@@ -494,8 +494,8 @@ def models_for(
     """
     import jax
 
-    from rals_jax.model_io import load_models, save_models
-    from rals_jax.training import train_models
+    from rals_jax.estimate.model_io import load_models, save_models
+    from rals_jax.estimate.training import train_models
 
     m = check_model_table(dict(model or {}))
     snrs = list(snrs) if not isinstance(snrs, (str, bytes)) and np.ndim(snrs) == 1 else [snrs]
@@ -559,11 +559,11 @@ def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw
       the result ``xarray.Dataset`` (also ``out_dir/results.nc``); the
       per-cell table goes to ``out_dir/summary.csv``.
     """
-    from rals_jax.grid import evaluate_grid
-    from rals_jax.results import summarize
+    from rals_jax.engine.grid import evaluate_grid
+    from rals_jax.engine.results import summarize
 
     if not isinstance(sweep, Sweep):
-        raise TypeError(f"sweep must be a rals_jax.sweep.Sweep, got {type(sweep).__name__}")
+        raise TypeError(f"sweep must be a rals_jax.experiments.sweep.Sweep, got {type(sweep).__name__}")
     out_dir = os.fspath(out_dir)
     cfg = sweep.config()
     check_out_dir(sweep, out_dir)

@@ -20,7 +20,7 @@ from the batch in between; see :func:`run_grid`):
 - SNR: each SNR has its own data (the same launches and unit noise draws,
   scaled to that SNR) and its own scaler.
 - Hidden width H: every net is padded to ``h_max`` = max(H) units and the
-  unused units are masked (see :mod:`rals_jax.anticipation`), so that H is a
+  unused units are masked (see :mod:`rals_jax.estimate.anticipation`), so that H is a
   traced value. Masked units contribute exactly nothing and stay exactly 0.
 - Seeds: the initial weights come from ``fold_in(fold_in(key, TRAINING_INIT), seed)``
   (then ``fold_in(., head)``), on the seed *index*, never the batch
@@ -48,9 +48,9 @@ try:  # zoom_linesearch's init/step/cond, driven one evaluation at a time by the
 except ImportError:  # pragma: no cover - a private module; pyproject pins the optax versions it is tested with
     _linesearch = None
 
-from rals_jax.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
 from rals_jax.config import Config
-from rals_jax.datasets import PAPER_SPLITS, Splits, make_splits
+from rals_jax.estimate.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
+from rals_jax.estimate.datasets import PAPER_SPLITS, Splits, make_splits
 from rals_jax.keys import TRAINING_INIT
 
 OPTIMIZERS = ("lbfgs", "adam")
@@ -140,7 +140,7 @@ class HeadResult(NamedTuple):
 
 
 def _mse(params, x, y, mask):
-    from rals_jax.anticipation import apply_mlp
+    from rals_jax.estimate.anticipation import apply_mlp
 
     return jnp.mean((apply_mlp(params, x, mask, y.shape[-1]) - y) ** 2)
 
@@ -575,7 +575,7 @@ def train_models(
     """Train a grid of anticipation models (SNR x H x seed) in one vmapped call.
 
     Args:
-      key: PRNG key: data from :func:`rals_jax.datasets.make_splits` (training
+      key: PRNG key: data from :func:`rals_jax.estimate.datasets.make_splits` (training
         stream), initial weights from ``fold_in(key, TRAINING_INIT)``.
       config: configuration; L = ``config.static.memory`` (static: another L
         is another compile).
@@ -599,7 +599,7 @@ def train_models(
         (the same result; faster for large grids whose stop iterations vary).
 
     Returns:
-      :class:`rals_jax.anticipation.Trained` with grid axes (SNR, H, seed).
+      :class:`rals_jax.estimate.anticipation.Trained` with grid axes (SNR, H, seed).
     """
     snrs, hs, seed_ids, max_iter, patience, h_max, memory_size = check_train_args(
         snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max

@@ -20,9 +20,10 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from rals_jax.ballistics import ball_position, ground_time
 from rals_jax.config import Config, LaunchBox, Params, StaticConfig
 from rals_jax.keys import EVAL_STREAM
-from rals_jax.kinematics import components, is_reachable
+from rals_jax.robot.kinematics import is_reachable, reach_window
 
 LAUNCH_CLASSES = ("valid", "too_high", "out_of_reach", "too_short", "too_long")
 VALID, TOO_HIGH, OUT_OF_REACH, TOO_SHORT, TOO_LONG = range(5)
@@ -117,64 +118,6 @@ class Launches:
         dtype = working_dtype() if dtype is None else np.dtype(dtype)
         floats = {f: np.asarray(getattr(self, f)).astype(dtype, copy=False) for f in ("p0", "v0", "tof", "t_ground")}
         return Launches(**floats, index=np.asarray(self.index).astype(np.int32, copy=False))
-
-
-def ground_time(p0: jnp.ndarray, v0: jnp.ndarray, g: float) -> jnp.ndarray:
-    """Time at which z(t) = z0 + v0z t - g t^2/2 reaches 0 (0 if never above)."""
-    disc = jnp.maximum(v0[..., 2] ** 2 + 2 * g * p0[..., 2], 0.0)
-    return jnp.maximum((v0[..., 2] + jnp.sqrt(disc)) / g, 0.0)
-
-
-def ball_position(p0: jnp.ndarray, v0: jnp.ndarray, t: jnp.ndarray, g: float) -> jnp.ndarray:
-    """Ballistic position p0 + v0 t - g t^2/2 z; p0, v0 (..., 3), t (...) -> (..., 3)."""
-    x = p0[..., 0] + v0[..., 0] * t
-    y = p0[..., 1] + v0[..., 1] * t
-    z = p0[..., 2] + (v0[..., 2] - 0.5 * g * t) * t
-    return jnp.stack([x, y, z], axis=-1)
-
-
-def _slab(c0, vc, lo, hi):
-    """Times where c0 + vc t lies in [lo, hi] as an interval (t_a, t_b)."""
-    moving = jnp.abs(vc) > 1e-9
-    safe = jnp.where(moving, vc, 1.0)
-    ta, tb = (lo - c0) / safe, (hi - c0) / safe
-    inside = (c0 >= lo) & (c0 <= hi)
-    t_lo = jnp.where(moving, jnp.minimum(ta, tb), jnp.where(inside, -jnp.inf, jnp.inf))
-    t_hi = jnp.where(moving, jnp.maximum(ta, tb), jnp.where(inside, jnp.inf, -jnp.inf))
-    return t_lo, t_hi
-
-
-def reach_window_c(p, v, params: Params):
-    """A time interval that contains every reachable point of a parabola.
-
-    The reachable set lies in the ball of radius l2 + l3 about the shoulder,
-    so the parabola can only be reachable while x and y are within that
-    radius (linear in t) and z is above the shoulder minus that radius
-    (quadratic in t).
-
-    Args:
-      p, v: position (m) and velocity (m/s) at t = 0, as (x, y, z) components.
-
-    Returns:
-      (t_lo, t_hi), s; empty when t_hi < t_lo.
-    """
-    robot = params.robot
-    s = robot.shoulder
-    reach = robot.links[1] + robot.links[2]
-    xa, xb = _slab(p[0], v[0], s[0] - reach, s[0] + reach)
-    ya, yb = _slab(p[1], v[1], s[1] - reach, s[1] + reach)
-    g = params.g
-    # g/2 t^2 - v0z t + (z_lo - z0) <= 0 between its roots.
-    disc = v[2] ** 2 - 2 * g * (s[2] - reach - p[2])
-    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    za = jnp.where(disc >= 0, (v[2] - sq) / g, jnp.inf)
-    zb = jnp.where(disc >= 0, (v[2] + sq) / g, -jnp.inf)
-    return jnp.maximum(jnp.maximum(xa, ya), za), jnp.minimum(jnp.minimum(xb, yb), zb)
-
-
-def reach_window(p0, v0, params: Params):
-    """:func:`reach_window_c` for (..., 3) arrays."""
-    return reach_window_c(components(p0), components(v0), params)
 
 
 def _classify_one(p0, v0, params: Params, static: StaticConfig):
@@ -421,7 +364,7 @@ def _sampler(devices: tuple, static: StaticConfig):
     """:func:`_sample_chunk` jitted with its index axis sharded over ``devices``.
 
     Every device runs its own rejection loop on its shard (no communication),
-    as :func:`rals_jax.rollout.sharded_core` does for episodes. Returns
+    as :func:`rals_jax.sim.rollout.sharded_core` does for episodes. Returns
     ``(fn(key, index, live, params), NamedSharding of the per-index inputs)``.
     """
     mesh = Mesh(np.asarray(devices), ("i",))

@@ -16,14 +16,14 @@ import time
 import jax
 import numpy as np
 
-from rals_jax._io import write_json
-from rals_jax.bench import _peak_rss_mib
+from rals_jax.bench.rollout import _peak_rss_mib
+from rals_jax.fileio import write_json
 
 
 def _models(path: str | None, snrs: list[float], log=print):
     """The RALS models at ``snrs`` (dB): loaded from ``path``, or trained as a sweep would; (models, training s)."""
     from rals_jax import paper
-    from rals_jax.sweep import models_for
+    from rals_jax.experiments.sweep import models_for
 
     t = time.perf_counter()
     tr = models_for(snrs, paper(), 0, {"file": path}, log=log)
@@ -33,8 +33,8 @@ def _models(path: str | None, snrs: list[float], log=print):
 
 def compile_time(config, n_devices: int | None = None) -> float:
     """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
-    from rals_jax.grid import Grid, _chunk_inputs, _plan
-    from rals_jax.rollout import sharded_core
+    from rals_jax.engine.grid import Grid, _chunk_inputs, _plan
+    from rals_jax.sim.rollout import sharded_core
 
     devices = tuple(jax.local_devices()[: n_devices or None])
     plan = _plan(Grid(method=("classical",), n_launches=8), config, 0, None, None, None)
@@ -57,9 +57,9 @@ def run_grid_bench(
 ) -> dict:
     """Time the figure slices (median of ``repeats``) and optionally the full grid; print and return the numbers."""
     from rals_jax import paper
-    from rals_jax.grid import evaluate_grid
-    from rals_jax.results import summarize
-    from rals_jax.sweep import paper_grids
+    from rals_jax.engine.grid import evaluate_grid
+    from rals_jax.engine.results import summarize
+    from rals_jax.experiments.sweep import paper_grids
 
     cfg = paper()
     grids = paper_grids(launches)

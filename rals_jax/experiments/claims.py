@@ -38,8 +38,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rals_jax._io import write_json
-from rals_jax.results import wilson_interval
+from rals_jax.engine.results import wilson_interval
+from rals_jax.fileio import write_json
 
 if TYPE_CHECKING:  # only for the annotations: xarray is imported by the results the callers pass
     import xarray as xr
@@ -544,7 +544,7 @@ def rals_flat_until_20(ds11: xr.Dataset) -> Claim:
 
 
 def fig04_claims(fig4: Mapping) -> list[Claim]:
-    """Fig. 4: one record per launch class of a :func:`rals_jax.reproduce.launch_class_shares` result."""
+    """Fig. 4: one record per launch class of a :func:`rals_jax.experiments.reproduce.launch_class_shares` result."""
     n = int(fig4["n_launches"])
     out = []
     for name, c in fig4["classes"].items():
@@ -583,8 +583,10 @@ def _trend_evidence(L: Sequence[int], mean: np.ndarray) -> dict:
 
 
 def model_study_claims(studies: Mapping) -> list[Claim]:
-    """The model-study records (Figs. 5-10 and the baselines) of a :func:`rals_jax.reproduce.run_model_studies`
-    result, in the order of the summary's table."""
+    """The model-study records (Figs. 5-10 and the baselines), in the order of the summary's table.
+
+    ``studies``: a :func:`rals_jax.experiments.reproduce.run_model_studies` result.
+    """
     st, s = studies["settings"], studies["studies"]
     m1, m2, hid = s["memory_model1"], s["memory_model2"], s["hidden_model1"]
     L = [int(v) for v in m1["memory"]]

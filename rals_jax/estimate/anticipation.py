@@ -35,7 +35,7 @@ import numpy as np
 from flax import struct
 
 from rals_jax.config import Config
-from rals_jax.datasets import features
+from rals_jax.estimate.datasets import features
 
 #: Output columns of each head, per model kind.
 HEADS: dict[str, tuple[tuple[int, int], ...]] = {

@@ -25,9 +25,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.anticipation import Scaler, Trained, predict_release
 from rals_jax.config import Config, paper
-from rals_jax.datasets import (
+from rals_jax.estimate.anticipation import Scaler, Trained, predict_release
+from rals_jax.estimate.datasets import (
     PAPER_SPLITS,
     Split,
     Splits,
@@ -35,10 +35,10 @@ from rals_jax.datasets import (
     split_dataset,
     training_launches,
 )
+from rals_jax.estimate.training import train_models
 from rals_jax.keys import DATASET_NOISE, EVAL_STREAM
-from rals_jax.launches import Launches, sample_launches
-from rals_jax.noise import noisy_throws
-from rals_jax.training import train_models
+from rals_jax.world.launches import Launches, sample_launches
+from rals_jax.world.sensing import noisy_throws
 
 
 def with_memory(config: Config, memory: int) -> Config:

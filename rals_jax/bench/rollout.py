@@ -1,6 +1,6 @@
 """Speed of the rollout: JAX vs the numpy reference, side by side in one run.
 
-``rals-jax bench`` (or ``python -m rals_jax.bench``) reports, at the paper's
+``rals-jax bench`` (or ``python -m rals_jax.bench.rollout``) reports, at the paper's
 defaults: full episodes/s and episode-steps/s of the jitted rollout at each
 batch size (median of ``repeats`` timed runs after a warm-up), compile time,
 peak resident memory, XLA's flop and byte counts per episode-step, the same
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax._io import write_json
+from rals_jax.fileio import write_json
 
 
 def _peak_rss_mib() -> float:
@@ -25,7 +25,7 @@ def _peak_rss_mib() -> float:
 
 
 def _tile(launches, n):
-    from rals_jax.launches import Launches
+    from rals_jax.world.launches import Launches
 
     reps = -(-n // len(launches))
     tiled = jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * reps)[:n], launches)
@@ -74,8 +74,8 @@ def cost_per_episode_step(config, n: int = 4096) -> dict:
     (A while loop's body is counted once by XLA's cost analysis, so the
     whole rollout's count says little; one step of the batch is exact.)
     """
-    from rals_jax import rollout as R
-    from rals_jax.launches import sample_launches
+    from rals_jax.sim import rollout as R
+    from rals_jax.world.launches import sample_launches
 
     la = _tile(sample_launches(jax.random.key(0), 256, config), n)
     p0, v0, tg = la.p0, la.v0, la.t_ground
@@ -95,7 +95,7 @@ def cost_per_episode_step(config, n: int = 4096) -> dict:
 
 def _useful_steps(out, launches, config) -> float:
     """Mean control instants an episode needs: to its catch or until the ball is out of reach."""
-    from rals_jax.rollout import exit_time
+    from rals_jax.sim.rollout import exit_time
 
     static = config.static
     t_exit = np.asarray(exit_time(launches.p0, launches.v0, launches.t_ground, config.params))
@@ -112,11 +112,12 @@ def run_bench(
     json_out: str | None = None,
 ) -> dict:
     """Run the benchmark and print a table; returns the numbers."""
-    from rals_jax import paper, reference
-    from rals_jax.bench_grid import compile_time
-    from rals_jax.launches import sample_launches
-    from rals_jax.noise import unit_noise
-    from rals_jax.rollout import simulate
+    from rals_jax import paper
+    from rals_jax.bench.grid import compile_time
+    from rals_jax.sim.rollout import simulate
+    from rals_jax.testing import reference
+    from rals_jax.world.launches import sample_launches
+    from rals_jax.world.sensing import unit_noise
 
     cfg = paper()
     steps = cfg.static.n_steps  # the most an episode can take

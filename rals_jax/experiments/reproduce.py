@@ -3,11 +3,11 @@
 One call trains (or loads) Model 2 at the SNRs the figures need, evaluates
 the paper's three grid slices (docs/model.md §10: Figs. 11/12, 13/14, 15) resumably,
 classifies the Fig. 4 launches, runs the model studies of Figs. 5-10
-(:mod:`rals_jax.studies`), draws every figure and writes ``summary.md``: for
+(:mod:`rals_jax.experiments.studies`), draws every figure and writes ``summary.md``: for
 each headline claim of docs/model.md §10 and of the model studies the paper's value
 next to ours (95 % Wilson intervals, or the spread over training seeds),
 computed from the saved data, and a plain statement where we disagree and
-why. The comparison itself is data: one :class:`rals_jax.claims.Claim` record
+why. The comparison itself is data: one :class:`rals_jax.experiments.claims.Claim` record
 per claim, saved to ``claims.json``, from which those tables and paragraphs
 are rendered.
 
@@ -24,7 +24,7 @@ Layout of ``out_dir``::
     fig04.png fig11.png fig12.png fig13.png fig14.png fig15a.png fig15b.png
     fig05.png fig06.png fig07_08.png fig09_10.png model_baselines.png
     summary.md                the paper's claims against ours, rendered from ...
-    claims.json               ... these records (rals_jax.claims.Claim), with the numbers each rests on
+    claims.json               ... these records (rals_jax.experiments.claims.Claim), with the numbers each rests on
 """
 
 from __future__ import annotations
@@ -37,9 +37,11 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from rals_jax._io import atomic_write
-from rals_jax.anticipation import Trained
-from rals_jax.claims import (
+from rals_jax.config import Config, paper
+from rals_jax.engine.grid import Grid, evaluate_grid
+from rals_jax.engine.results import load_results, paired_split, wilson_interval
+from rals_jax.estimate.anticipation import Trained
+from rals_jax.experiments.claims import (
     CLAIMS_JSON,
     SLICES,
     Claim,
@@ -52,11 +54,9 @@ from rals_jax.claims import (
     render_table,
     write_claims,
 )
-from rals_jax.config import Config, paper
-from rals_jax.grid import Grid, evaluate_grid
-from rals_jax.results import load_results, paired_split, wilson_interval
-from rals_jax.rollout import CAUSES
-from rals_jax.sweep import models_for, paper_grids
+from rals_jax.experiments.sweep import models_for, paper_grids
+from rals_jax.fileio import atomic_write
+from rals_jax.sim.rollout import CAUSES
 
 #: Every PNG a reproduce run writes from the grids and Fig. 4.
 FIGURES = ("fig04", "fig11", "fig12", "fig13", "fig14", "fig15a", "fig15b")
@@ -127,7 +127,7 @@ def launch_class_shares(config: Config, n_launches: int, seed: int = 0) -> dict:
       "high", "paper"}}}`` (fractions; 95 % Wilson interval), plus the numpy
       arrays ``"velocities"`` (n, 2) m/s and ``"codes"`` (n,) under those keys.
     """
-    from rals_jax.launches import LAUNCH_CLASSES, classify_launches
+    from rals_jax.world.launches import LAUNCH_CLASSES, classify_launches
 
     rng = np.random.default_rng(seed)
     v = rng.uniform([0.0, 0.0], FIG4_VMAX_M_S, size=(n_launches, 2))
@@ -185,7 +185,7 @@ def _reachable_time_s(p0, v0, t_ground, config: Config, step_s: float = 1e-3) ->
     """
     import jax.numpy as jnp
 
-    from rals_jax.kinematics import is_reachable
+    from rals_jax.robot.kinematics import is_reachable
 
     p0, v0, t_ground = (np.asarray(a, np.float64) for a in (p0, v0, t_ground))
     ts = np.arange(0.0, float(t_ground.max()) + step_s, step_s)
@@ -241,7 +241,7 @@ def build_summary(
 ) -> tuple[str, list[Claim]]:
     """The markdown of ``summary.md`` (less the size banner) and the records of ``claims.json`` it shows.
 
-    The claims are :mod:`rals_jax.claims` records built from ``results``
+    The claims are :mod:`rals_jax.experiments.claims` records built from ``results``
     (slice name -> Dataset), ``fig4`` (:func:`launch_class_shares`) and
     ``model_studies`` (:func:`run_model_studies`; each adds its section when
     given); their tables and explanations are rendered from the records
@@ -385,7 +385,7 @@ def run_model_studies(
     Returns:
       ``{"settings", "memory_rals", "studies": {name: dict of lists}}``: MSE
       triples [all 6, position m², velocity (m/s)²] with shapes as in
-      :mod:`rals_jax.studies`; the copies' ``true`` (6,) and ``pred``
+      :mod:`rals_jax.experiments.studies`; the copies' ``true`` (6,) and ``pred``
       (copies, 6) in m and m/s.
     """
     import jax
@@ -451,7 +451,7 @@ def run_model_studies(
 
 def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike) -> dict[str, str]:
     """Write the PNGs of :data:`MODEL_FIGURES` from a :func:`run_model_studies` result; returns name -> path."""
-    from rals_jax import figures
+    from rals_jax.experiments import figures
 
     st, s = studies["settings"], studies["studies"]
     snr, h, mem = float(st["snr_db"]), int(st["hidden_rals"]), int(studies["memory_rals"])
@@ -541,10 +541,10 @@ def reproduce(
     Returns:
       ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
       the studies or None, "figures": {name: png path}, "summary": summary.md
-      path, "claims": the :class:`rals_jax.claims.Claim` records written to
+      path, "claims": the :class:`rals_jax.experiments.claims.Claim` records written to
       claims.json, "seconds": wall time}``.
     """
-    from rals_jax import figures
+    from rals_jax.experiments import figures
 
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)

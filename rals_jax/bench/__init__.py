@@ -1,0 +1,1 @@
+"""Benchmarks (``rals-jax bench``): the rollout, the grid, training."""

@@ -1,0 +1,1 @@
+"""The ``rals-jax`` command line."""

@@ -1,0 +1,1 @@
+"""Running many episodes: the fixed-shape chunk runner, the grid, the resumable store, results."""

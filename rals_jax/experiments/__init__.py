@@ -1,0 +1,1 @@
+"""The paper's experiments: sweep files, reproduce, claims, model studies, figures."""

@@ -1,0 +1,1 @@
+"""The robot: arm kinematics and reach, the controller, the catch-point rules."""

@@ -1,0 +1,1 @@
+"""One catching episode: the method (a composition of stages) and the closed-loop step."""

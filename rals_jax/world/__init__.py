@@ -1,0 +1,1 @@
+"""The world: launches, the thrower's hand motion, the camera (noise)."""
