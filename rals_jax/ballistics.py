@@ -9,6 +9,7 @@ tuples, which keep the episode axis the only array axis under ``vmap`` (see
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -34,3 +35,62 @@ def ball_position(p0: jnp.ndarray, v0: jnp.ndarray, t: jnp.ndarray, g: float) ->
     y = p0[..., 1] + v0[..., 1] * t
     z = p0[..., 2] + (v0[..., 2] - 0.5 * g * t) * t
     return jnp.stack([x, y, z], axis=-1)
+
+
+def interval_min_distance_c(ball_p, ball_v, ee0, ee1, g, dt):
+    """Closest approach over one control period, in components.
+
+    The ball moves on its parabola from (ball_p, ball_v), the end effector
+    linearly from ee0 to ee1, for s in [0, dt]. The relative motion is
+    ``D(s) = D0 + w s - g s^2/2 z``; the minimiser of the linear part is
+    refined by one Newton step on d|D|^2/ds and compared with both ends.
+
+    Returns:
+      (distance m, s of the minimum in [0, dt] s).
+    """
+    d0 = tuple(ball_p[i] - ee0[i] for i in range(3))
+    w = tuple(ball_v[i] - (ee1[i] - ee0[i]) / dt for i in range(3))
+
+    def rel2(s):
+        return d0[0] + w[0] * s, d0[1] + w[1] * s, d0[2] + (w[2] - 0.5 * g * s) * s
+
+    ww = w[0] ** 2 + w[1] ** 2 + w[2] ** 2
+    dw = d0[0] * w[0] + d0[1] * w[1] + d0[2] * w[2]
+    s_lin = jnp.clip(-dw / jnp.where(ww > 0, ww, 1.0), 0.0, dt)
+    dd = rel2(s_lin)
+    vel = (w[0], w[1], w[2] - g * s_lin)
+    f1 = dd[0] * vel[0] + dd[1] * vel[1] + dd[2] * vel[2]
+    f2 = vel[0] ** 2 + vel[1] ** 2 + vel[2] ** 2 - g * dd[2]
+    s_nt = jnp.clip(s_lin - f1 / jnp.where(f2 > 0, f2, 1.0), 0.0, dt)
+    best, best_s = None, None
+    for s in (jnp.zeros_like(s_nt), s_nt, jnp.full_like(s_nt, dt)):
+        r = rel2(s)
+        d2 = r[0] ** 2 + r[1] ** 2 + r[2] ** 2
+        if best is None:
+            best, best_s = d2, s
+        else:
+            better = d2 < best
+            best, best_s = jnp.where(better, d2, best), jnp.where(better, s, best_s)
+    return jnp.sqrt(best), best_s
+
+
+def distance_to_path(point, p0, v0, t_ground, g):
+    """Distance from a point to the ball's true path over [0, t_ground], m.
+
+    Newton on d|b(t) - point|^2/dt from the time the (linear) x matches,
+    compared with both ends of the flight. Points are (3,) arrays.
+    """
+
+    def f(t):
+        return jnp.sum((ball_position(p0, v0, t, g) - point) ** 2)
+
+    df = jax.grad(f)
+    ddf = jax.grad(df)
+    vx = v0[0]
+    moving = jnp.abs(vx) > 1e-6
+    t = jnp.where(moving, (point[0] - p0[0]) / jnp.where(moving, vx, 1.0), 0.5 * t_ground)
+    t = jnp.clip(t, 0.0, t_ground)
+    for _ in range(4):
+        h = ddf(t)
+        t = jnp.clip(t - df(t) / jnp.where(h > 0, h, 1.0), 0.0, t_ground)
+    return jnp.sqrt(jnp.minimum(jnp.minimum(f(t), f(jnp.zeros_like(t))), f(t_ground)))

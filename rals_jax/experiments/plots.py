@@ -8,11 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.ballistics import ball_position
+from rals_jax.ballistics import ball_position, distance_to_path
 from rals_jax.config import Config
 from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS
 from rals_jax.robot.kinematics import forward_kinematics
-from rals_jax.sim.rollout import distance_to_path
 
 #: Error floor of the log-scale error panel, mm (an exact prediction is drawn there).
 ERROR_FLOOR_MM = 0.1
