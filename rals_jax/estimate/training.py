@@ -268,11 +268,6 @@ def head_init(key, x_train, y_train, x_val, y_val, hidden, spec: TrainSpec) -> H
     )
 
 
-def head_running(c: HeadCarry, max_iter: int):
-    """() bool: the training has iterations left (not stopped early, below the cap)."""
-    return (c.it < max_iter) & ~c.es.done
-
-
 def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, until, spec: TrainSpec) -> HeadCarry:
     """Run one training on from ``c`` until it stops or has done ``until`` iterations.
 
@@ -342,21 +337,8 @@ def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, unt
 
 
 def head_result(c: HeadCarry) -> HeadResult:
+    """The :class:`HeadResult` of a carry: best-validation weights, loss curves, iteration counts."""
     return HeadResult(c.es.best_params, c.train_loss, c.val_loss, c.it, c.es.best_iter, c.es.best_val)
-
-
-def train_head(key, x_train, y_train, x_val, y_val, hidden, patience, spec: TrainSpec) -> HeadResult:
-    """Train one net full-batch with early stopping (pure; vmap it for grids).
-
-    Args:
-      key: init key of this net.
-      x_train, x_val: (n, 6L) scaled inputs; y_train, y_val: (n, n_out) scaled targets.
-      hidden: () int H (traced), 1 <= H <= spec.h_max.
-      patience: () int, iterations after the best validation loss before stopping.
-      spec: static settings.
-    """
-    c = head_init(key, x_train, y_train, x_val, y_val, hidden, spec)
-    return head_result(head_run(c, x_train, y_train, x_val, y_val, hidden, patience, spec.max_iter, spec))
 
 
 class GridData(NamedTuple):
