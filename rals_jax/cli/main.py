@@ -106,7 +106,7 @@ def _demo(args: argparse.Namespace) -> int:
     import jax
 
     import rals_jax
-    from rals_jax.experiments.plots import plot_episode
+    from rals_jax.experiments.figures import plot_episode
     from rals_jax.fileio import atomic_write
     from rals_jax.sim.rollout import CAUSES, trace_episodes
 

@@ -1,0 +1,137 @@
+"""The demo-episode figure draws the arm where the package's kinematics put it.
+
+An independent check, not a snapshot: the arm lines are read back from the
+matplotlib Axes of :func:`rals_jax.experiments.figures.plot_episode` (side
+view (a) for x and z, top view (c) for y) and compared with
+:func:`rals_jax.robot.kinematics.forward_kinematics` of the traced joint
+angles at the instants the legend names, with the elbow from the arm's
+formula (docs/model.md §2) written out here, and with the base and shoulder.
+The episode is a made-up trace (a straight joint-space move), so the test
+needs no simulation.
+"""
+
+from __future__ import annotations
+
+import re
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgba
+
+from rals_jax.ballistics import ball_position
+from rals_jax.config import paper
+from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, plot_episode
+from rals_jax.robot.kinematics import forward_kinematics
+
+P0 = np.array([3.0, 0.2, 1.2])
+V0 = np.array([-4.5, -0.3, 3.0])
+
+
+def _episode(cfg, q_end, start_s: float, caught: bool, t_ground: float):
+    """A made-up trace: the arm rests until ``start_s``, then moves linearly in joint space to ``q_end``."""
+    dt = float(cfg.static.dt)
+    g = float(cfg.params.g)
+    t = np.arange(-0.05, t_ground + dt / 2, dt)
+    q0 = np.asarray(cfg.params.robot.q0, np.float64)
+    frac = np.clip((t - start_s) / (t_ground - 0.05 - start_s), 0.0, 1.0)[:, None]
+    q = q0 + frac * (np.asarray(q_end) - q0)
+    target = np.broadcast_to(np.asarray(ball_position(P0, V0, t_ground - 0.05, g), np.float64), (len(t), 3)).copy()
+    on = t >= start_s
+    tr = SimpleNamespace(
+        t=t,
+        q=q,
+        target=target,
+        has_target=on,
+        p_hat=np.broadcast_to(P0 + 0.01, (len(t), 3)).copy(),
+        v_hat=np.broadcast_to(V0, (len(t), 3)).copy(),
+        has_estimate=on,
+    )
+    out = SimpleNamespace(
+        caught=np.bool_(caught),
+        catch_time_s=np.float64(t_ground - 0.05 if caught else -1.0),
+        start_time_s=np.float64(start_s),
+    )
+    return tr, out
+
+
+def _arm_lines(ax, color) -> list[np.ndarray]:
+    """(4, 2) point arrays of the arm lines of one colour in an Axes (solid lines with round markers)."""
+    rgba = to_rgba(color)
+    return [
+        np.asarray(line.get_xydata(), np.float64)
+        for line in ax.get_lines()
+        if line.get_marker() == "o" and line.get_linestyle() == "-" and to_rgba(line.get_color()) == rgba
+    ]
+
+
+def _panel(fig, tag: str):
+    (ax,) = [ax for ax in fig.axes if ax.get_title().startswith(tag)]
+    return ax
+
+
+@pytest.fixture(scope="module")
+def drawn():
+    cfg = paper()
+    t_ground = 0.9
+    traces, outcomes = {}, {}
+    for method, q_end, start, caught in (
+        ("classical", [0.4, 1.1, 0.6], 0.12, False),
+        ("oracle", [-0.3, 0.8, 1.2], 0.05, True),
+    ):
+        traces[method], outcomes[method] = _episode(cfg, q_end, start, caught, t_ground)
+    fig = plot_episode(None, cfg, P0, V0, t_ground, traces, outcomes, "test")
+    return cfg, traces, fig
+
+
+def test_arm_in_the_first_panel_matches_forward_kinematics(drawn):
+    cfg, traces, fig = drawn
+    robot = cfg.params.robot
+    base = np.asarray(robot.base, np.float64)
+    l1, l2, l3 = (float(v) for v in np.asarray(robot.links))
+    side, top = _panel(fig, "(a)"), _panel(fig, "(c)")
+    assert side is fig.axes[0]
+    _, labels = side.get_legend_handles_labels()
+    for method, tr in traces.items():
+        xz, xy = _arm_lines(side, METHOD_COLORS[method]), _arm_lines(top, METHOD_COLORS[method])
+        assert len(xz) == len(xy) >= 2, f"{method}: arm drawn {len(xz)} times in (a), {len(xy)} in (c)"
+        # The instants the legend names for this method's arm, in drawing order.
+        (label,) = [lab for lab in labels if lab.startswith(f"{METHOD_LABELS[method]}: arm at t = ")]
+        named = [float(v) for v in re.findall(r"-?\d+\.\d+", label)]
+        assert len(named) == len(xz)
+        ee_all = np.asarray(forward_kinematics(np.asarray(tr.q, np.float32), robot), np.float64)
+        for n, (a, c) in enumerate(zip(xz, xy, strict=True)):
+            assert a.shape == c.shape == (4, 2)
+            np.testing.assert_allclose(a[:, 0], c[:, 0], atol=1e-12)  # both views share x
+            pts = np.column_stack([a[:, 0], c[:, 1], a[:, 1]])  # (4, 3): base, shoulder, elbow, end effector
+            # The instant drawn: the trace sample whose end effector is the drawn one; it is the named one.
+            k = int(np.argmin(np.linalg.norm(ee_all - pts[3], axis=1)))
+            assert f"{tr.t[k]:.2f}" == f"{named[n]:.2f}", (method, n, tr.t[k], named)
+            np.testing.assert_allclose(pts[3], ee_all[k], atol=2e-6)
+            q1, q2, _ = tr.q[k]
+            r, d = l2 * np.sin(q2), l2 * np.cos(q2)  # the elbow: the arm without its last link
+            elbow = base + np.array([r * np.cos(q1), r * np.sin(q1), -(l1 + d)])
+            np.testing.assert_allclose(pts[2], elbow, atol=2e-6)
+            np.testing.assert_allclose(pts[1], base - [0.0, 0.0, l1], atol=1e-6)
+            np.testing.assert_allclose(pts[0], base, atol=1e-6)
+            np.testing.assert_allclose(np.linalg.norm(pts[3] - pts[2]), l3, atol=5e-6)
+
+
+def test_the_arm_moves_between_the_drawn_instants(drawn):
+    """Each method's arm is drawn at distinct poses: the first at the start of its move, the last at its end."""
+    cfg, traces, fig = drawn
+    side = _panel(fig, "(a)")
+    for method, tr in traces.items():
+        ee = np.array([line[3] for line in _arm_lines(side, METHOD_COLORS[method])])
+        assert np.all(np.linalg.norm(np.diff(ee, axis=0), axis=1) > 1e-3), method
+        rest = np.asarray(forward_kinematics(np.asarray(tr.q[0], np.float32), cfg.params.robot), np.float64)
+        np.testing.assert_allclose(ee[0], rest[[0, 2]], atol=2e-6)
+
+
+def test_writes_the_format_its_name_asks_for(drawn, tmp_path):
+    cfg, traces, _ = drawn
+    outcomes = {m: SimpleNamespace(caught=np.bool_(False), catch_time_s=-1.0, start_time_s=0.05) for m in traces}
+    plot_episode(tmp_path / "e.png", cfg, P0, V0, 0.9, traces, outcomes)
+    plot_episode(tmp_path / "e.svg", cfg, P0, V0, 0.9, traces, outcomes)
+    assert (tmp_path / "e.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in (tmp_path / "e.svg").read_bytes()[:1000]
