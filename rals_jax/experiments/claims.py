@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rals_jax.engine.results import wilson_interval
+from rals_jax.estimate.anticipation import HEADS
 from rals_jax.fileio import write_json
 
 if TYPE_CHECKING:  # only for the annotations: xarray is imported by the results the callers pass
@@ -82,6 +83,8 @@ OVERFIT_GAP = 0.2
 #: Fig. 6: "the error hardly improves beyond H = 5": H = 5 within this factor of the best MSE agrees, and
 #: the knee is the smallest H within it.
 KNEE_FACTOR = 2.0
+#: Fig. 6: the hidden widths the paper tries, H in [2, 20].
+PAPER_HIDDEN_RANGE = (2, 20)
 
 #: The ceiling for *any* policy at 135 deg/s: the share of valid launches (%) for which some reachable point
 #: of the true path can be reached from q0 before the ball gets there, for an arm starting at S = 20 (0.20 s
@@ -627,8 +630,13 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     mh = th.mean(1)
     best = int(np.argmin(mh))
     knee = H[int(np.argmax(mh <= KNEE_FACTOR * mh.min()))]
+    n_out1 = HEADS["model1"][0][1] - HEADS["model1"][0][0]  # Model 1's linear outputs (one net, all 6)
     ev = {"h_rals": h_rals, "H": H, "H_best": H[best], "best": _spread(th[best]), "knee": knee}
     ev |= {"knee_factor": KNEE_FACTOR, "by_H": [{"H": h} | _spread(th[i]) for i, h in enumerate(H)]}
+    ev |= {"paper_hidden_range": list(PAPER_HIDDEN_RANGE), "model1_outputs": n_out1}
+    # The rank limit (six linear outputs on H hidden units span at most H dimensions) explains the knee
+    # only where the knee is at the number of outputs.
+    ev |= {"rank_knee": knee if knee == n_out1 else None}
     if h_rals in H:
         i5 = H.index(h_rals)
         ratio = mh[i5] / mh[best]
@@ -672,6 +680,10 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     ev = {"n_L": n_L, "position_below": int(pos_all.sum()), "velocity_below": int(vel_all.sum()), "L_ref": L[i_ref]}
     ev |= {"position_ref": _spread(t2[i_ref, :, _POS]), "velocity_ref": _spread(t2[i_ref, :, _VEL])}
     ev |= {"model1_ref": _spread(t1[i_ref, :, _ALL]), "misses": misses, "n_pairs": 2 * n_L}
+    ev |= {"model1_velocity_ref": _spread(t1[i_ref, :, _VEL]), "h_rals": h_rals}
+    ev |= {"model2_outputs_per_net": [b - a for a, b in HEADS["model2"]], "model1_outputs": n_out1}
+    # Velocity lower at every L but position not: where the rank argument (fewer outputs per net) fits.
+    ev |= {"velocity_only": True if (vel_all.all() and not pos_all.all()) else None}
     verdict, q = (Verdict.YES, None) if not misses else (Verdict.NO, "misses")
     out.append(_claim("fig09_10_model2_below_model1", verdict, ev, int(pos_all.sum() + vel_all.sum()), qualifier=q))
     pos_own, vel_own = below(t2[..., _POS], t1[..., _POS]), below(t2[..., _VEL], t1[..., _VEL])
@@ -829,7 +841,8 @@ CLAIM_TEXT = {
     "fig06_h5_tradeoff": (
         "model_studies",
         "Fig. 6",
-        "H = {h_rals} is a trade-off: the error hardly improves beyond it (Fig. 6, H in [2, 20])",
+        "H = {h_rals} is a trade-off: the error hardly improves beyond it (Fig. 6, H in [{paper_hidden_range[0]}, "
+        "{paper_hidden_range[1]}])",
         "H = {h_rals}",
         "× the best test MSE",
     ),
@@ -1015,6 +1028,34 @@ PROSE = {
             "over Fig. 13 against its +20."
         ]
     },
+    "fig06_h5_tradeoff": {
+        "no": [
+            "**Fig. 6: H = {h_rals} is not where the error levels off.** The test MSE (all 6) is {at_h_rals:mse} "
+            "at H = {h_rals} against the best {best:mse} at H = {H_best} ({ratio:.1f} × the best); the smallest "
+            "H within {knee_factor:g} × of the best is {knee}.",
+            " That knee is the number of Model 1's linear outputs, {rank_knee}: with H < {rank_knee} hidden units "
+            "its {rank_knee} predictions are confined to an H-dimensional affine subspace, while the "
+            "{rank_knee} release-state numbers vary independently. The paper's curve may look flatter because "
+            "its MSE is on scaled targets, but the rank limit holds in any units.",
+        ]
+    },
+    "fig09_10_model2_below_model1": {
+        "no": [
+            "**Figs. 9, 10: Model 2 below Model 1, not at every L.** Not below for every seed: {qualifier}.",
+            " Model 2's velocity MSE is below Model 1's overall MSE at every L (at L = {L_ref}: {velocity_ref:mse} "
+            "(m/s)² against Model 1's own velocity output {model1_velocity_ref:mse}), its position MSE is not: "
+            "what the rank argument of Fig. 6 predicts{velocity_only:blank}: Model 2's velocity net has "
+            "H = {h_rals} hidden units for {model2_outputs_per_net[1]} outputs, where Model 1 has {h_rals} for "
+            "{model1_outputs}.",
+        ]
+    },
+    "fig10_velocity_flat_in_L": {
+        "no": [
+            "**Fig. 10: velocity.** Unlike the paper's Fig. 10, Model 2's velocity MSE falls with L too, from "
+            "{first:.3g} (m/s)² at L = {L_first} to {last:.3g} at L = {L_last}: in our synthetic throws the "
+            "hand's path is a smooth warp that later samples pin down ever better."
+        ]
+    },
     "best_switch": {"none": ["Paper: {statement}. Ours, the S of the highest success: {best_by_curve}."]},
     "rals_flat_until_20": {"none": ["Paper: {statement}. Ours, the range of RALS's success over S ≤ 20: {ranges}."]},
 }
@@ -1026,7 +1067,8 @@ class _Formatter(string.Formatter):
     ``pct``: a rate dict as '87.3 % [85.1, 89.2]'; ``gain``: a gain dict as
     '+7.6 [+6.0, +9.2]'; ``where``: a cell's coordinates as '40 dB, 180 deg/s,
     S = 1'; ``mse``: a seed spread as '0.0226 [0.0219, 0.0235]'; ``list3g``: a
-    list of numbers as '11.2, 2.26, 2.15'; ``list``: a list as '5, 10'.
+    list of numbers as '11.2, 2.26, 2.15'; ``list``: a list as '5, 10'; ``blank``: nothing (a field used only
+    so that a None value leaves its template part out).
     """
 
     def format_field(self, value: Any, format_spec: str) -> str:
@@ -1042,6 +1084,8 @@ class _Formatter(string.Formatter):
             return ", ".join(f"{v:.3g}" for v in value)
         if format_spec == "list":
             return ", ".join(str(v) for v in value)
+        if format_spec == "blank":  # a flag: prints nothing, but a None value leaves its part out
+            return ""
         return super().format_field(value, format_spec)
 
 
