@@ -1,11 +1,12 @@
 """rals_jax: robot ball catching with anticipation (RALS), as vectorised JAX.
 
-The pipeline, one module per stage: :mod:`~rals_jax.config` ->
-:mod:`~rals_jax.world.launches` -> :mod:`~rals_jax.world.throws` -> :mod:`~rals_jax.world.sensing`
--> (anticipation model) -> :mod:`~rals_jax.estimate.least_squares` ->
-:mod:`~rals_jax.robot.catching` -> :mod:`~rals_jax.robot.kinematics` /
-:mod:`~rals_jax.robot.control` -> :mod:`~rals_jax.sim.rollout` -> :mod:`~rals_jax.engine.grid`
--> :mod:`~rals_jax.engine.results`.
+The pipeline, in data-flow order (docs/algorithm.md, "How it is built"):
+:mod:`~rals_jax.config` -> :mod:`~rals_jax.world` (launches, throws, the
+ball's flight, the camera) -> :mod:`~rals_jax.estimate` (least squares, the
+anticipation nets) -> :mod:`~rals_jax.robot` (kinematics, catch rules,
+controller) -> :mod:`~rals_jax.sim` (a method as a composition of stages,
+the step) -> :mod:`~rals_jax.engine` (the chunk runner, grids, results) ->
+:mod:`~rals_jax.experiments` (the paper's sweeps, figures and claims).
 
 >>> import jax, rals_jax
 >>> cfg = rals_jax.paper(snr_db=40.0, vmax_deg_s=135.0, switch_samples=20)
@@ -27,8 +28,10 @@ from rals_jax.config import (
     paper_robot,
 )
 from rals_jax.devices import available_cores, use_all_cores
-from rals_jax.engine.grid import GRID_AXES, Grid, evaluate_grid
+from rals_jax.engine.axes import GRID_AXES, Grid, axis_names
+from rals_jax.engine.grid import evaluate_grid
 from rals_jax.engine.results import load_results, paired_split, save_results, summarize, wilson_interval
+from rals_jax.engine.simulate import simulate, simulate_episode, trace_episodes
 from rals_jax.estimate.anticipation import (
     MLP,
     Predictor,
@@ -39,7 +42,7 @@ from rals_jax.estimate.anticipation import (
     predict_release,
 )
 from rals_jax.estimate.datasets import features, make_dataset, make_splits, split_dataset
-from rals_jax.estimate.least_squares import fit_parabola
+from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator, fit_parabola
 from rals_jax.estimate.model_io import load_models, save_models
 from rals_jax.estimate.training import early_stop_update, train_models
 from rals_jax.experiments.studies import (
@@ -51,17 +54,39 @@ from rals_jax.experiments.studies import (
     ridge_baseline,
 )
 from rals_jax.experiments.sweep import load_sweep, paper_grids
-from rals_jax.robot.catching import select_catch_point
-from rals_jax.robot.control import control_step, joint_velocity
+from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule, select_catch_point
+from rals_jax.robot.control import SATURATED_JACOBIAN, Controller, control_step, joint_velocity
 from rals_jax.robot.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
-from rals_jax.sim.rollout import CAUSES, METHODS, Outcome, Trace, simulate, simulate_episode, trace_episodes
+from rals_jax.sim.episode import Trace
+from rals_jax.sim.methods import CLASSICAL, HARD_SWITCH, METHODS, ORACLE, PAPER_WORLD, RALS, Method, SwitchRule, World
+from rals_jax.sim.outcome import CAUSES, Outcome
+from rals_jax.world.flight import PARABOLA, BallModel
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
-from rals_jax.world.sensing import noisy_throws, unit_noise
+from rals_jax.world.sensing import CAMERA, Observer, noisy_throws, unit_noise
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CAMERA",
+    "CLASSICAL",
+    "HARD_SWITCH",
+    "LEAST_SQUARES",
+    "NEAREST_REACHABLE",
+    "ORACLE",
+    "PAPER_WORLD",
+    "PARABOLA",
+    "RALS",
+    "SATURATED_JACOBIAN",
+    "BallModel",
+    "CatchRule",
+    "Controller",
+    "FlightEstimator",
+    "Method",
+    "Observer",
+    "SwitchRule",
+    "World",
+    "axis_names",
     "CAUSES",
     "GRID_AXES",
     "LAUNCH_CLASSES",

@@ -321,6 +321,35 @@ class Config:
         return out
 
 
+def param_paths(params: Params) -> dict[str, tuple[int, ...]]:
+    """Every traced field of ``params`` by its dotted path (``"snr_db"``, ``"robot.links"``), with its shape."""
+    out: dict[str, tuple[int, ...]] = {}
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        if isinstance(v, (RobotParams, LaunchBox)):
+            for g in dataclasses.fields(v):
+                out[f"{f.name}.{g.name}"] = tuple(np.shape(getattr(v, g.name)))
+        else:
+            out[f.name] = tuple(np.shape(v))
+    return out
+
+
+def get_path(params: Params, path: str) -> Any:
+    """The traced field of ``params`` at a dotted path (``"robot.links"``)."""
+    obj = params
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def replace_path(params: Params, path: str, value: Any) -> Params:
+    """``params`` with the field at a dotted path replaced (no checks: see :func:`check_params`)."""
+    head, _, rest = path.partition(".")
+    if rest:
+        return params.replace(**{head: replace_path(getattr(params, head), rest, value)})
+    return params.replace(**{head: value})
+
+
 def _check(ok: bool, msg: str) -> None:
     if not ok:
         raise ValueError(msg)

@@ -28,7 +28,7 @@ def grid_ds(methods, snr, vmax, S, k, n=N, seed=0):
     """A grid result whose cell (m, snr, vmax, S) catches its first ``k(m, snr, vmax, S)`` launches."""
     import xarray as xr
 
-    from rals_jax.sim.rollout import CAUSES, OUTCOME_VARS
+    from rals_jax.sim.outcome import CAUSES, OUTCOME_VARS
 
     shape = (len(methods), len(snr), len(vmax), len(S), n)
     caught = np.zeros(shape, bool)

@@ -65,7 +65,7 @@ def test_outcomes_unchanged(golden, launches, trained, name, method):
     cfg = rals_jax.paper(**kw)
     pred = rals_jax.make_predictor(trained, snr_index=trained.snr_index(kw["snr_db"])) if method == "rals" else None
     out = rals_jax.simulate(jax.random.key(1), launches, cfg, method, predictor=pred)
-    for f in rals_jax.sim.rollout.OUTCOME_VARS:
+    for f in rals_jax.sim.outcome.OUTCOME_VARS:
         got, want = np.asarray(getattr(out, f)), golden[f"{name}/{method}/{f}"]
         if f in DISCRETE:
             changed = np.flatnonzero(got != want)

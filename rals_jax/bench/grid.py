@@ -16,7 +16,7 @@ import time
 import jax
 import numpy as np
 
-from rals_jax.bench.rollout import _peak_rss_mib
+from rals_jax.bench.rollout import peak_rss_mib
 from rals_jax.fileio import write_json
 
 
@@ -33,15 +33,15 @@ def _models(path: str | None, snrs: list[float], log=print):
 
 def compile_time(config, n_devices: int | None = None) -> float:
     """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
-    from rals_jax.engine.grid import Grid, _chunk_inputs, _plan
-    from rals_jax.sim.rollout import sharded_core
+    from rals_jax.engine.grid import Grid, plan_grid
+    from rals_jax.engine.runner import sharded_core
 
     devices = tuple(jax.local_devices()[: n_devices or None])
-    plan = _plan(Grid(method=("classical",), n_launches=8), config, 0, None, None, None)
-    kernel, sharding = sharded_core(devices, config.static)
+    plan = plan_grid(Grid(method=("classical",), n_launches=8), config, 0)
+    kernel, sharding = sharded_core(devices, config.static, plan.programs[0])
     size = config.static.chunk * len(devices)
     idx = np.resize(plan.order, size)
-    args = jax.device_put(_chunk_inputs(plan, idx), sharding)
+    args = jax.device_put(plan.inputs(idx), sharding)
     t = time.perf_counter()
     kernel.lower(jax.numpy.asarray(plan.noise_key_data), *args, config.params).compile()
     return time.perf_counter() - t
@@ -93,7 +93,7 @@ def run_grid_bench(
         "median_s": wall,
         "episodes_per_s": n_slices / wall,
         "per_slice_median_s": {k: float(np.median([r[1][k] for r in runs])) for k in slices},
-        "peak_rss_mib": _peak_rss_mib(),
+        "peak_rss_mib": peak_rss_mib(),
     }
     log(
         f"figure slices (Figs. 11-15): {n_slices} episodes in {wall:.2f} s (median of {repeats}: "
@@ -116,7 +116,7 @@ def run_grid_bench(
             "episodes": g.n_episodes,
             "wall_s": t_full,
             "episodes_per_s": g.n_episodes / t_full,
-            "peak_rss_mib": _peak_rss_mib(),
+            "peak_rss_mib": peak_rss_mib(),
         }
         log(
             f"full grid: {g.n_episodes:,} episodes in {t_full:.1f} s = {g.n_episodes / t_full:,.0f} episodes/s; "

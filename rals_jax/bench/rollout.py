@@ -20,7 +20,7 @@ import numpy as np
 from rals_jax.fileio import write_json
 
 
-def _peak_rss_mib() -> float:
+def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -74,31 +74,33 @@ def cost_per_episode_step(config, n: int = 4096) -> dict:
     (A while loop's body is counted once by XLA's cost analysis, so the
     whole rollout's count says little; one step of the batch is exact.)
     """
-    from rals_jax.sim import rollout as R
+    from rals_jax.sim.episode import init_batch, step, uniform_cells
+    from rals_jax.sim.methods import ORACLE
     from rals_jax.world.launches import sample_launches
 
     la = _tile(sample_launches(jax.random.key(0), 256, config), n)
     p0, v0, tg = la.p0, la.v0, la.t_ground
     est = jnp.concatenate([p0, v0], axis=-1)
     params, static = config.params, config.static
-    eps = jax.vmap(R._make_episode, in_axes=(0, 0, 0, 0, None, None, None))(p0, v0, tg, est, True, params, static)
-    carry = jax.vmap(lambda _: R._init_carry(params.robot, p0.dtype))(jnp.arange(n))
+    prog = ORACLE.program()
+    cells = uniform_cells(n, params, True, p0.dtype)
+    eps, carry = init_batch(prog, p0, v0, tg, est, cells, params, static)
     z = (jnp.zeros(n), jnp.zeros(n), jnp.zeros(n))
 
-    def step(eps, carry, z):
-        return jax.vmap(lambda e, c, zz: R._step(e, c, jnp.int32(30), zz, params, static)[0])(eps, carry, z)
+    def one(eps, carry, z):
+        return jax.vmap(lambda e, c, zz: step(prog, e, c, jnp.int32(30), zz, params, static)[0])(eps, carry, z)
 
-    ca = jax.jit(step).lower(eps, carry, z).compile().cost_analysis()
+    ca = jax.jit(one).lower(eps, carry, z).compile().cost_analysis()
     ca = ca[0] if isinstance(ca, list) else ca
     return {"flops_per_episode_step": float(ca["flops"]) / n, "bytes_per_episode_step": float(ca["bytes accessed"]) / n}
 
 
 def _useful_steps(out, launches, config) -> float:
     """Mean control instants an episode needs: to its catch or until the ball is out of reach."""
-    from rals_jax.sim.rollout import exit_time
+    from rals_jax.world.flight import parabola_exit_time
 
     static = config.static
-    t_exit = np.asarray(exit_time(launches.p0, launches.v0, launches.t_ground, config.params))
+    t_exit = np.asarray(parabola_exit_time(launches.p0, launches.v0, launches.t_ground, config.params))
     last = np.minimum(np.ceil(t_exit / static.dt) - 1, static.horizon_steps - 1)
     last = np.where(np.asarray(out.caught), np.asarray(out.catch_step), last)
     return float(np.mean(last - static.first_step + 1))
@@ -114,7 +116,7 @@ def run_bench(
     """Run the benchmark and print a table; returns the numbers."""
     from rals_jax import paper
     from rals_jax.bench.grid import compile_time
-    from rals_jax.sim.rollout import simulate
+    from rals_jax.engine.simulate import simulate
     from rals_jax.testing import reference
     from rals_jax.world.launches import sample_launches
     from rals_jax.world.sensing import unit_noise
@@ -133,7 +135,7 @@ def run_bench(
     results["compile_s"] = t_compile
     print(f"chunk kernel compile (lower + compile, serves every batch size): {t_compile:.2f} s")
     print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
-    rss0 = _peak_rss_mib()
+    rss0 = peak_rss_mib()
     for n in sizes:
         la = _tile(base, n)
         t = time.perf_counter()
@@ -154,8 +156,8 @@ def run_bench(
             "episodes_per_s": n / run,
             "mean_steps": mean_steps,
             "episode_steps_per_s": n * mean_steps / run,
-            "peak_rss_mib": _peak_rss_mib(),
-            "rss_growth_mib": _peak_rss_mib() - rss0,
+            "peak_rss_mib": peak_rss_mib(),
+            "rss_growth_mib": peak_rss_mib() - rss0,
         }
         results["sizes"].append(row)
         print(

@@ -106,9 +106,10 @@ def _demo(args: argparse.Namespace) -> int:
     import jax
 
     import rals_jax
+    from rals_jax.engine.simulate import trace_episodes
     from rals_jax.experiments.figures import plot_episode
     from rals_jax.fileio import atomic_write
-    from rals_jax.sim.rollout import CAUSES, trace_episodes
+    from rals_jax.sim.outcome import CAUSES
 
     out_path = _out_path(args.out, "demo_episode.png")
     if args.launches > MAX_LAUNCHES:

@@ -14,7 +14,7 @@ import os
 import numpy as np
 
 from rals_jax.fileio import atomic_write
-from rals_jax.sim.rollout import BAD_PREDICTION, NO_TIME
+from rals_jax.sim.outcome import BAD_PREDICTION, NO_TIME
 
 FORMAT = "rals_jax.grid"
 FORMAT_VERSION = 1
@@ -141,7 +141,7 @@ def load_results(path: str | os.PathLike):
     version = ds.attrs.get("format_version")
     if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
         raise ValueError(f"{path!r} has format version {version!r}; expected {FORMAT_VERSION}")
-    from rals_jax.sim.rollout import OUTCOME_VARS
+    from rals_jax.sim.outcome import OUTCOME_VARS
 
     missing = [v for v in OUTCOME_VARS if v not in ds.data_vars]
     if missing:

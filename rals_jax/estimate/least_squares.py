@@ -12,9 +12,14 @@ least squares is shift-equivariant, so this changes nothing but rounding.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from rals_jax.config import Params, StaticConfig
 
 
 @struct.dataclass
@@ -71,6 +76,39 @@ def ls_estimate(s: LSSums, n, dt: float):
     a = tuple((stt * s.sy[i] - st * s.sty[i]) / det for i in range(3))
     p0 = tuple(s.y_ref[i] + a[i] - v[i] * dt for i in range(3))
     return p0, v, ok
+
+
+class FlightEstimator(NamedTuple):
+    """A flight estimator as an ``(init, update, estimate)`` triple (optax's pattern), one episode.
+
+    - ``init(dtype) -> state``: the empty state (a pytree of scalars);
+    - ``update(state, k, y, params, static) -> state``: add flight sample
+      k >= 1, observed at t = k dt (y: (x, y, z) components, m);
+    - ``estimate(state, k, params, static) -> (p0, v0, ok)``: the release
+      state at t = 0 of the fitted flight after samples 1..k, components m
+      and m/s, and whether it is defined (``ok`` bool).
+
+    Pure and elementwise: under ``vmap`` every leaf is a scalar per episode.
+    ``params`` is the traced :class:`rals_jax.config.Params` (``g`` m/s^2),
+    ``static`` the :class:`rals_jax.config.StaticConfig` (``dt`` s).
+    """
+
+    name: str
+    init: Callable
+    update: Callable
+    estimate: Callable
+
+
+def _ls_update(s: LSSums, k, y: tuple, params: Params, static: StaticConfig) -> LSSums:
+    return ls_update(s, k, y, static.dt, params.g)
+
+
+def _ls_estimate(s: LSSums, k, params: Params, static: StaticConfig):
+    return ls_estimate(s, k, static.dt)
+
+
+#: Known-g least squares on every sample so far, O(1) per sample (the paper's estimator).
+LEAST_SQUARES = FlightEstimator("least_squares", ls_init, _ls_update, _ls_estimate)
 
 
 def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81):

@@ -68,11 +68,19 @@ RALS_BAND_DB = (36.0, 50.0)
 #: Fig. 13b: "the classical method reaches about 80 %"; within this many points of it agrees.
 CLASSICAL_PAPER_PCT = 80.0
 CLASSICAL_TOLERANCE_PTS = 5.0
-#: Fig. 15: "about +10 to +12 points" over the vmax range; a median gain in this range (points) agrees.
+#: Fig. 15: "about +10 to +12 points" over the vmax range (the paper's values, points) ...
+PAPER_GAIN_VMAX_PTS = (10.0, 12.0)
+#: ... and a median gain in this range (points) agrees.
 GAIN_VMAX_AGREE_PTS = (8.0, 14.0)
 #: Fig. 13: "an average leverage of 20 %"; a mean gain within the tolerance (points) agrees.
 GAIN_OVERALL_PTS = 20.0
 GAIN_OVERALL_TOLERANCE_PTS = 5.0
+#: Fig. 11: "the highest success rate comes with a switch in the first 10-20 samples" (flight samples).
+PAPER_BEST_SWITCH = (10, 20)
+#: Fig. 11: "RALS's success is almost constant until the 20th sample": the S (flight samples) it is checked to.
+FLAT_UNTIL_S = 20
+#: The paper's figure of each grid slice (what a record built from some of the slices cites).
+SLICE_FIGURES = {"fig11_12": "11", "fig13_14": "13", "fig15": "15"}
 #: RALS counts as limited by reach, not prediction, when it is within this many points of the oracle.
 ORACLE_GAP_PTS = 2.0
 #: The gains count as inflated by a weak baseline when the classical rate at S = 20 is below this (%)
@@ -294,6 +302,26 @@ def _has(ds: xr.Dataset | None, axis: str, value: float) -> bool:
     return ds is not None and value in ds[axis].values
 
 
+def _slices(results: Mapping[str, xr.Dataset]) -> list[str]:
+    """The grid slices of :data:`SLICES` in ``results``, in that order (at least one)."""
+    names = [name for name in SLICES if name in results]
+    if not names:
+        raise ValueError(f"results hold none of the slices {SLICES}: {sorted(results)}")
+    return names
+
+
+def _figures_text(names: Sequence[str]) -> str:
+    """'Figs. 11, 13, 15' (or 'Fig. 13'): the paper's figures of some slices."""
+    nums = [SLICE_FIGURES[name] for name in names]
+    return ("Fig. " if len(nums) == 1 else "Figs. ") + ", ".join(nums)
+
+
+def _axis_values(ds: xr.Dataset, axis: str) -> list:
+    """The values of one grid axis as JSON numbers (ints for switch_samples)."""
+    kind = int if axis == "switch_samples" else float
+    return [kind(v) for v in np.asarray(ds[axis].values).reshape(-1)]
+
+
 def _claim(
     kind: str,
     verdict: Verdict,
@@ -318,7 +346,7 @@ def _claim(
     return Claim(
         id=kind + (f"_{suffix}" if suffix else ""),
         section=section,
-        figure=figure,
+        figure=f(figure),
         statement=f(statement),
         paper=f(paper, "n/a"),
         ours=num(ours),
@@ -335,8 +363,13 @@ def _claim(
 
 
 def rals_beats_classical(results: Mapping[str, xr.Dataset]) -> Claim:
-    """RALS beats the classical method everywhere (Figs. 11, 13, 15): the sign of every cell's paired gain."""
-    cells = [c for name in SLICES for c in cell_gains(results[name], name)]
+    """RALS beats the classical method everywhere (Figs. 11, 13, 15): the sign of every cell's paired gain.
+
+    ``results``: slice name -> grid result, for the slices of :data:`SLICES` it holds (a notebook of one
+    figure passes its one slice; reproduce all three).
+    """
+    names = _slices(results)
+    cells = [c for name in names for c in cell_gains(results[name], name)]
     higher = sum(c["gain"] > 0 for c in cells)
     lower = [c for c in cells if c["gain"] < 0]
     sig_lower = [c for c in lower if c["high"] < 0]
@@ -347,6 +380,8 @@ def rals_beats_classical(results: Mapping[str, xr.Dataset]) -> Claim:
         else ((Verdict.MOSTLY, "no_significant_loss") if not sig_lower else (Verdict.NO, None))
     )
     ev = {
+        "slices": names,
+        "figures": _figures_text(names),
         "n_cells": len(cells),
         "higher": higher,
         "equal": len(cells) - higher - len(lower),
@@ -363,6 +398,7 @@ def rals_above_90(ds13: xr.Dataset) -> Claim:
     snr = np.asarray(ds13["snr_db"].values, np.float64)
     band = snr[_near(snr, *RALS_BAND_DB)]
     ev = {"floor_pct": RALS_FLOOR_PCT, "band_db": list(RALS_BAND_DB), "vmax_deg_s": CLAIM_VMAX_DEG_S}
+    ev |= {"switch_samples": _axis_values(ds13, "switch_samples")}
     if not band.size or not _has(ds13, "vmax_deg_s", CLAIM_VMAX_DEG_S):
         return _claim("rals_above_90", Verdict.NOT_RUN, ev)
     cells = [_cell_rate(ds13, "rals", snr_db=float(s), vmax_deg_s=CLAIM_VMAX_DEG_S) for s in band]
@@ -391,7 +427,8 @@ def rals_above_90(ds13: xr.Dataset) -> Claim:
 
 def classical_about_80(ds13: xr.Dataset) -> Claim:
     """Fig. 13b: the classical method reaches about 80 % only at high SNR (135 deg/s, S = 20): its highest SNR."""
-    ev = {"paper_pct": CLASSICAL_PAPER_PCT, "tolerance_pts": CLASSICAL_TOLERANCE_PTS}
+    ev = {"paper_pct": CLASSICAL_PAPER_PCT, "tolerance_pts": CLASSICAL_TOLERANCE_PTS, "vmax_deg_s": CLAIM_VMAX_DEG_S}
+    ev |= {"switch_samples": _axis_values(ds13, "switch_samples")}
     if not _has(ds13, "vmax_deg_s", CLAIM_VMAX_DEG_S):
         return _claim("classical_about_80", Verdict.NOT_RUN, ev)
     snr = np.asarray(ds13["snr_db"].values, np.float64)
@@ -410,26 +447,34 @@ def gain_over_vmax(ds15: xr.Dataset) -> Claim:
     med = float(np.median(np.array([c["gain"] for c in cells])))
     lo, hi = GAIN_VMAX_AGREE_PTS
     verdict = Verdict.YES if lo <= med <= hi else (Verdict.LARGER if med > hi else Verdict.SMALLER)
+    vm = _axis_values(ds15, "vmax_deg_s")
     ev = {
         "smallest": min(cells, key=lambda c: c["gain"]),
         "largest": max(cells, key=lambda c: c["gain"]),
         "median": med,
+        "paper_pts": list(PAPER_GAIN_VMAX_PTS),
         "agree_pts": list(GAIN_VMAX_AGREE_PTS),
+        "vmax_low": min(vm),
+        "vmax_high": max(vm),
         "cells": cells,
     }
     return _claim("gain_over_vmax", verdict, ev, med)
 
 
 def gain_overall(results: Mapping[str, xr.Dataset]) -> Claim:
-    """Fig. 13 text: an average leverage of about 20 points: the mean gain over Fig. 13, the largest anywhere."""
+    """Fig. 13 text: an average leverage of about 20 points: the mean gain over Fig. 13, the largest anywhere.
+
+    ``results``: slice name -> grid result; ``"fig13_14"`` is needed, the largest gain is over every slice of
+    :data:`SLICES` it holds.
+    """
     g13 = cell_gains(results["fig13_14"], "fig13_14")
     mean = float(np.array([c["gain"] for c in g13]).mean())
-    best = max((c for name in SLICES for c in cell_gains(results[name], name)), key=lambda c: c["gain"])
+    best = max((c for name in _slices(results) for c in cell_gains(results[name], name)), key=lambda c: c["gain"])
     if abs(mean - GAIN_OVERALL_PTS) <= GAIN_OVERALL_TOLERANCE_PTS:
         verdict = Verdict.YES
     else:
         verdict = Verdict.LARGER if mean > GAIN_OVERALL_PTS else Verdict.SMALLER
-    ev = {"n_cells": len(g13), "mean_fig13": mean, "largest": best, "cells": g13}
+    ev = {"n_cells": len(g13), "mean_fig13": mean, "largest": best, "paper_pts": GAIN_OVERALL_PTS, "cells": g13}
     return _claim("gain_overall", verdict, ev, mean)
 
 
@@ -448,16 +493,19 @@ def classical_at_switch(ds15: xr.Dataset, ds11: xr.Dataset | None, oracle: xr.Da
     the one it was made for, :data:`CEILING_ESTIMATE`.
     """
     v = CLAIM_VMAX_DEG_S
-    if not _has(ds15, "vmax_deg_s", v):
-        return _claim("classical_at_switch", Verdict.NOT_RUN, {"paper_pct": CLASSICAL_PAPER_PCT, "vmax_deg_s": v})
-    dt = float(config.static.dt)
     S = int(np.asarray(ds15["switch_samples"].values).reshape(-1)[0])
+    snr = float(np.asarray(ds15["snr_db"].values).reshape(-1)[0])
+    if not _has(ds15, "vmax_deg_s", v):
+        ev = {"paper_pct": CLASSICAL_PAPER_PCT, "vmax_deg_s": v, "snr_db": snr, "switch_samples": S}
+        return _claim("classical_at_switch", Verdict.NOT_RUN, ev)
+    dt = float(config.static.dt)
     classical = _cell_rate(ds15, "classical", vmax_deg_s=v)
     fits = CEILING_ESTIMATE["vmax_deg_s"] == v and CEILING_ESTIMATE["switch_samples"] == S
     ev = {
         "paper_pct": CLASSICAL_PAPER_PCT,
         "tolerance_pts": CLASSICAL_TOLERANCE_PTS,
         "vmax_deg_s": v,
+        "snr_db": snr,
         "switch_samples": S,
         "classical": classical,
         "rals": _cell_rate(ds15, "rals", vmax_deg_s=v),
@@ -485,6 +533,7 @@ def rals_limited_by_reach(classical: Claim) -> Claim:
     """
     e = classical.evidence
     ev = {"floor_pct": RALS_FLOOR_PCT, "max_gap_pts": ORACLE_GAP_PTS, "rests_on": classical.id}
+    ev |= {"vmax_deg_s": e["vmax_deg_s"]}
     if classical.verdict is Verdict.NOT_RUN or e["oracle"] is None:
         return _claim("rals_limited_by_reach", Verdict.NOT_RUN, ev)
     ro, rr = e["oracle"]["k"] / e["oracle"]["n"], e["rals"]["k"] / e["rals"]["n"]
@@ -508,6 +557,8 @@ def gain_size_from_baseline(classical: Claim, vmax: Claim, overall: Claim) -> Cl
         "classical": c,
         "median_gain_fig15": vmax.ours,
         "mean_gain_fig13": overall.ours,
+        "paper_gain_vmax_pts": list(PAPER_GAIN_VMAX_PTS),
+        "paper_gain_overall_pts": GAIN_OVERALL_PTS,
     }
     if classical.verdict is not Verdict.NO:
         return _claim("gain_size_from_baseline", Verdict.NA, ev, deficit, qualifier="premise")
@@ -527,20 +578,24 @@ def best_switch(ds11: xr.Dataset) -> Claim:
             r = [cell_counts(ds11, m, vmax_deg_s=v, switch_samples=S)[0] for S in S_all]
             i = int(np.argmax(r))
             best.append({"method": m, "method_name": METHOD_NAMES[m], "vmax_deg_s": v, "S": S_all[i], "k": r[i]})
-    return _claim("best_switch", Verdict.NONE, {"best_by_curve": best, "switch_samples": S_all})
+    ev = {"best_by_curve": best, "switch_samples": S_all, "paper_best_switch": list(PAPER_BEST_SWITCH)}
+    return _claim("best_switch", Verdict.NONE, ev)
 
 
 def rals_flat_until_20(ds11: xr.Dataset) -> Claim:
-    """Fig. 11: "RALS's success is almost constant until the 20th sample": its range over S <= 20 per vmax."""
+    """Fig. 11: "RALS's success is almost constant until the 20th sample": its range over S <= 20 per vmax.
+
+    The 20 is :data:`FLAT_UNTIL_S`.
+    """
     S_all = [int(v) for v in ds11["switch_samples"].values]
     ranges = []
     for v in (float(x) for x in ds11["vmax_deg_s"].values):
-        r = [cell_counts(ds11, "rals", vmax_deg_s=v, switch_samples=S) for S in S_all if S <= 20]
+        r = [cell_counts(ds11, "rals", vmax_deg_s=v, switch_samples=S) for S in S_all if S <= FLAT_UNTIL_S]
         if r:
             rates = [100 * k / n for k, n in r]
             ranges.append({"vmax_deg_s": v, "min": min(rates), "max": max(rates), "n_switch": len(r)})
     verdict = Verdict.NONE if ranges else Verdict.NOT_RUN
-    return _claim("rals_flat_until_20", verdict, {"ranges": ranges})
+    return _claim("rals_flat_until_20", verdict, {"ranges": ranges, "flat_until": FLAT_UNTIL_S})
 
 
 # --------------------------------------------------------------------------- Fig. 4
@@ -754,51 +809,51 @@ def build_claims(
 CLAIM_TEXT = {
     "rals_beats_classical": (
         "headline",
-        "Figs. 11, 13, 15",
-        "RALS beats the classical method everywhere (Figs. 11, 13, 15)",
+        "{figures}",
+        "RALS beats the classical method everywhere ({figures})",
         "everywhere",
         "points",
     ),
     "rals_above_90": (
         "headline",
         "Fig. 13b",
-        "RALS at {vmax_deg_s:g} deg/s, S = 20, {band_db[0]:g}-{band_db[1]:g} dB (Fig. 13b)",
+        "RALS at {vmax_deg_s:g} deg/s, S = {switch_samples:list}, {band_db[0]:g}-{band_db[1]:g} dB (Fig. 13b)",
         "above {floor_pct:g} %",
         "%",
     ),
     "classical_about_80": (
         "headline",
         "Fig. 13b",
-        "classical at 135 deg/s, S = 20, high SNR (Fig. 13b)",
+        "classical at {vmax_deg_s:g} deg/s, S = {switch_samples:list}, high SNR (Fig. 13b)",
         "about {paper_pct:g} %, only at high SNR",
         "%",
     ),
     "gain_over_vmax": (
         "headline",
         "Fig. 15",
-        "RALS gain over the vmax range 45-225 deg/s (Fig. 15)",
-        "about +10 to +12 points",
+        "RALS gain over the vmax range {vmax_low:g}-{vmax_high:g} deg/s (Fig. 15)",
+        "about +{paper_pts[0]:g} to +{paper_pts[1]:g} points",
         "points",
     ),
     "gain_overall": (
         "headline",
         "Fig. 13",
         "RALS gain overall (Fig. 13: average leverage)",
-        "up to / about +20 points",
+        "up to / about +{paper_pts:g} points",
         "points",
     ),
     "classical_at_switch": (
         "explanation",
         "Figs. 13b, 15",
-        "the classical method at {vmax_deg_s:g} deg/s, 40 dB, S = 20 (Fig. 15 data)",
+        "the classical method at {vmax_deg_s:g} deg/s, {snr_db:g} dB, S = {switch_samples} (Fig. 15 data)",
         "about {paper_pct:g} %",
         "%",
     ),
     "rals_limited_by_reach": (
         "explanation",
         "Figs. 13b, 15",
-        "RALS's shortfall at 135 deg/s comes from reaching the ball in time, not from its predictions: within "
-        "{max_gap_pts:g} points of the oracle (not in the paper)",
+        "RALS's shortfall at {vmax_deg_s:g} deg/s comes from reaching the ball in time, not from its predictions: "
+        "within {max_gap_pts:g} points of the oracle (not in the paper)",
         "above {floor_pct:g} %",
         "points from the oracle",
     ),
@@ -812,14 +867,15 @@ CLAIM_TEXT = {
     "best_switch": (
         "fig11",
         "Fig. 11",
-        "the highest success rate comes with a switch in the first 10-20 flight samples",
-        "S = 10-20",
+        "the highest success rate comes with a switch in the first {paper_best_switch[0]}-{paper_best_switch[1]} "
+        "flight samples",
+        "S = {paper_best_switch[0]}-{paper_best_switch[1]}",
         "",
     ),
     "rals_flat_until_20": (
         "fig11",
         "Fig. 11",
-        "RALS's success is almost constant until the 20th sample",
+        "RALS's success is almost constant until the {flat_until}th sample",
         "almost constant",
         "",
     ),
@@ -901,7 +957,7 @@ _ONE_L = "{first:.3g} at L = {L_first} (one L only: no trend)"
 #: that was not run shows "—" unless it has its own "not run" template.
 OURS = {
     "rals_beats_classical": (
-        "RALS higher in {higher} of {n_cells} cells of the three slices, equal in {equal}, lower in {lower} "
+        "RALS higher in {higher} of {n_cells} cells of {slices:list}, equal in {equal}, lower in {lower} "
         "({significantly_lower} significantly); smallest gain {worst[gain]:+.1f} points [{worst[low]:+.1f}, "
         "{worst[high]:+.1f}] at {worst:where} ({worst[slice]})"
     ),
@@ -1024,8 +1080,9 @@ PROSE = {
         "yes": [
             "**The size of the gain.** With a classical baseline {ours:.0f} points below the paper's at S = "
             "{switch_samples}, our RALS gains are larger than the paper's: a median of {median_gain_fig15:+.1f} "
-            "points over the vmax range of Fig. 15 against its +10 to +12, and {mean_gain_fig13:+.1f} on average "
-            "over Fig. 13 against its +20."
+            "points over the vmax range of Fig. 15 against its +{paper_gain_vmax_pts[0]:g} to "
+            "+{paper_gain_vmax_pts[1]:g}, and {mean_gain_fig13:+.1f} on average over Fig. 13 against its "
+            "+{paper_gain_overall_pts:g}."
         ]
     },
     "fig06_h5_tradeoff": {
@@ -1057,7 +1114,9 @@ PROSE = {
         ]
     },
     "best_switch": {"none": ["Paper: {statement}. Ours, the S of the highest success: {best_by_curve}."]},
-    "rals_flat_until_20": {"none": ["Paper: {statement}. Ours, the range of RALS's success over S ≤ 20: {ranges}."]},
+    "rals_flat_until_20": {
+        "none": ["Paper: {statement}. Ours, the range of RALS's success over S ≤ {flat_until}: {ranges}."]
+    },
 }
 
 

@@ -4,7 +4,7 @@ One module, so that every figure draws a method in the same colour and under
 the same name (:data:`METHOD_COLORS`, :data:`METHOD_LABELS`) and the arm with
 the package's own kinematics (:func:`rals_jax.robot.kinematics.forward_kinematics`).
 :func:`plot_episode` is the figure of ``rals-jax demo``: one launch under
-several methods, from the per-instant traces of :func:`rals_jax.sim.rollout.trace_episodes`.
+several methods, from the per-instant traces of ``trace_episodes``.
 
 The grid figures (Figs. 11-15) take the per-episode result of :func:`rals_jax.evaluate_grid`
 (an ``xarray.Dataset`` with dims method, snr_db, vmax_deg_s, switch_samples,
@@ -884,8 +884,10 @@ def plot_episode(
       path: image file to write (matplotlib picks the format from its extension), or None.
       config: the configuration of the episode (robot, g, dt, catch radius).
       p0, v0: (3,) true release state, m and m/s; t_ground: landing time, s.
-      traces: method -> :class:`rals_jax.sim.rollout.Trace` of this episode (numpy, (K, ...) per field).
-      outcomes: method -> :class:`rals_jax.sim.rollout.Outcome` of this episode (numpy scalars).
+      traces: method -> the episode's per-instant ``Trace`` from ``trace_episodes``, as numpy; read: t (K,) s,
+        q (K, 3) rad, target (K, 3) m, has_target (K,), p_hat (K, 3) m, v_hat (K, 3) m/s, has_estimate (K,).
+      outcomes: method -> the episode's ``Outcome``, numpy scalars; read: caught, catch_time_s (s),
+        start_time_s (s).
       title: figure title.
 
     Returns:

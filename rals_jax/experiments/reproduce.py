@@ -56,7 +56,7 @@ from rals_jax.experiments.claims import (
 )
 from rals_jax.experiments.sweep import models_for, paper_grids
 from rals_jax.fileio import atomic_write
-from rals_jax.sim.rollout import CAUSES
+from rals_jax.sim.outcome import CAUSES
 
 #: Every PNG a reproduce run writes from the grids and Fig. 4.
 FIGURES = ("fig04", "fig11", "fig12", "fig13", "fig14", "fig15a", "fig15b")
@@ -195,6 +195,15 @@ def _reachable_time_s(p0, v0, t_ground, config: Config, step_s: float = 1e-3) ->
     return inside.sum(axis=1) * step_s
 
 
+def _fixed_axes(ds, *varied: str) -> str:
+    """'40 dB, S = 20': the grid axes of a result other than ``varied``, from its coordinates."""
+    parts = []
+    for axis, fmt in (("snr_db", "{} dB"), ("vmax_deg_s", "{} deg/s"), ("switch_samples", "S = {}")):
+        if axis not in varied and axis in ds.coords:
+            parts.append(fmt.format(", ".join(f"{v:g}" for v in np.asarray(ds[axis].values).reshape(-1))))
+    return ", ".join(parts)
+
+
 def bad_prediction_note(ds, config: Config) -> str | None:
     """One sentence on the bad-prediction failures of a result (Fig. 15), checked on its own launches.
 
@@ -231,8 +240,9 @@ def bad_prediction_note(ds, config: Config) -> str | None:
         head + f"their true paths stay in the reachable workspace for at most {span_ms[ids].max():.0f} ms of "
         f"flight (median launch: {np.median(span_ms):.0f} ms), so the least-squares estimate, the same for "
         "both methods after the switch whatever vmax, has a reachable candidate at only a few instants or "
-        "none, and the last target is one fixed from an early estimate more than 2 cm off the path, or "
-        "there never is one (docs/model.md §8, §9); a faster arm cannot change that."
+        f"none, and the last target is one fixed from an early estimate more than "
+        f"{100 * float(config.params.catch_radius):g} cm (the catch radius) off the path, or there never is one "
+        "(docs/model.md §8, §9); a faster arm cannot change that."
     )
 
 
@@ -271,7 +281,7 @@ def build_summary(
         lines.append("\n\n".join(explained))
 
     # Details per figure: the rates of every cell (the Fig. 15 gains are the gain_over_vmax record's cells).
-    lines += ["", "## Fig. 15: success vs joint-velocity limit (40 dB, S = 20)", ""]
+    lines += ["", f"## Fig. 15: success vs joint-velocity limit ({_fixed_axes(ds15, 'vmax_deg_s')})", ""]
     head = (
         "| vmax (deg/s) | classical | RALS | gain (points) | only RALS | only classical | both | neither | "
         "bad pred. classical | bad pred. RALS |"
@@ -301,7 +311,7 @@ def build_summary(
     if note is not None:
         lines += ["", note]
 
-    lines += ["", "## Fig. 13: success vs SNR (S = 20)", ""]
+    lines += ["", f"## Fig. 13: success vs SNR ({_fixed_axes(ds13, 'snr_db', 'vmax_deg_s')})", ""]
     vms = [float(v) for v in ds13["vmax_deg_s"].values]
     head = "| SNR (dB) | " + " | ".join(f"classical {v:g} deg/s | RALS {v:g} deg/s" for v in vms) + " |"
     lines += [head, "|" + "---|" * (1 + 2 * len(vms))]
@@ -309,7 +319,7 @@ def build_summary(
         cells_txt = [_pct(*cell_counts(ds13, m, snr_db=s, vmax_deg_s=v)) for v in vms for m in ("classical", "rals")]
         lines.append(f"| {s:g} | " + " | ".join(cells_txt) + " |")
 
-    lines += ["", "## Fig. 11: success vs switching time S (40 dB)", ""]
+    lines += ["", f"## Fig. 11: success vs switching time S ({_fixed_axes(ds11, 'switch_samples', 'vmax_deg_s')})", ""]
     vms = [float(v) for v in ds11["vmax_deg_s"].values]
     S_all = [int(v) for v in ds11["switch_samples"].values]
     shown = S_all if len(S_all) <= 9 else [s for s in S_all if s in (1, 5, 10, 15, 20, 25, 30, 35, 40)]
@@ -323,7 +333,8 @@ def build_summary(
     lines += ["\n" + p for p in render_paragraphs(in_section(claims, "fig11"))]
 
     if fig4 is not None:
-        lines += ["", f"## Fig. 4: launch classes ({fig4['n_launches']} launches, release at (3.75, 0, 1.1) m)", ""]
+        release = ", ".join(f"{x:g}" for x in FIG4_RELEASE_M)
+        lines += ["", f"## Fig. 4: launch classes ({fig4['n_launches']} launches, release at ({release}) m)", ""]
         lines += render_table(in_section(claims, "fig04"), header=("class", "paper", "ours"), verdicts=False)
     if model_studies is not None:
         lines += ["", _model_studies_section(model_studies, in_section(claims, "model_studies")).rstrip("\n")]
@@ -484,6 +495,9 @@ def _model_studies_section(studies: Mapping, claims: list[Claim]) -> str:
         "",
         *render_table(claims),
     ]
+    explained = render_paragraphs(claims)
+    if explained:
+        lines += ["", "\n\n".join(explained)]
     return "\n".join(lines) + "\n"
 
 

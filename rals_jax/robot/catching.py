@@ -32,6 +32,9 @@ axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_c`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax.numpy as jnp
 
 from rals_jax.config import Params, StaticConfig
@@ -87,6 +90,29 @@ def select_catch_point_c(p, v, k, ee, params: Params, static: StaticConfig):
     pts, d2, _ = _candidate(p, v, mf, valid, ee, params, dt)
     j = jnp.argmin(d2)
     return tuple(c[j] for c in pts), jnp.isfinite(d2[j]), mf[j]
+
+
+class CatchRule(NamedTuple):
+    """A catch-point rule, one episode at one control instant.
+
+    ``select(p, v, k, ee, params, static) -> (target, found)``: from the
+    estimated release state (p, v: (x, y, z) components, m and m/s, of the
+    parabola through it at t = 0), the instant k (int32, t = k dt) and the
+    current end effector ee (components, m), the target (components, m) and
+    whether one was found (bool). Pure and elementwise in the episode.
+    """
+
+    name: str
+    select: Callable
+
+
+def _nearest(p, v, k, ee, params: Params, static: StaticConfig):
+    target, found, _ = select_catch_point_c(p, v, k, ee, params, static)
+    return target, found
+
+
+#: The paper's rule: the reachable candidate nearest the end effector (earliest on ties).
+NEAREST_REACHABLE = CatchRule("nearest_reachable", _nearest)
 
 
 def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConfig):

@@ -7,6 +7,9 @@ views of one episode.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax.numpy as jnp
 
 from rals_jax.config import Params
@@ -64,6 +67,25 @@ def joint_velocity_c(kin: ArmKin, target: tuple, has_target, params: Params, dt:
     scale = scale * jnp.where(lin > dist, dist / jnp.where(lin > 0, lin, 1.0), 1.0)
     scale = jnp.where(ok, scale, 0.0)
     return tuple(qdi * scale for qdi in qd)
+
+
+class Controller(NamedTuple):
+    """A joint-velocity controller, one episode at one control instant.
+
+    ``command(kin, target, has_target, params, dt) -> qd``: from the arm's
+    current :class:`rals_jax.robot.kinematics.ArmKin` (pose, end effector,
+    the sines and cosines), the target ((x, y, z) components, m) and whether
+    there is one, the joint velocities (3 components, rad/s) held over the
+    next period dt s. The robot then integrates them within its joint limits
+    (:func:`integrate`). Pure and elementwise in the episode.
+    """
+
+    name: str
+    command: Callable
+
+
+#: The paper's controller: damped least squares toward the target, saturated at vmax.
+SATURATED_JACOBIAN = Controller("saturated_jacobian", joint_velocity_c)
 
 
 def integrate(q: tuple, qd: tuple, params: Params, dt: float) -> tuple:

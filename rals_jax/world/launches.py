@@ -364,7 +364,7 @@ def _sampler(devices: tuple, static: StaticConfig):
     """:func:`_sample_chunk` jitted with its index axis sharded over ``devices``.
 
     Every device runs its own rejection loop on its shard (no communication),
-    as :func:`rals_jax.sim.rollout.sharded_core` does for episodes. Returns
+    as :func:`rals_jax.engine.runner.sharded_core` does for episodes. Returns
     ``(fn(key, index, live, params), NamedSharding of the per-index inputs)``.
     """
     mesh = Mesh(np.asarray(devices), ("i",))

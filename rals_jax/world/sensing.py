@@ -17,6 +17,8 @@ mode (cast to the working dtype), so float32 and float64 runs share them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +26,7 @@ import jax.numpy as jnp
 from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.keys import PHASE_A, PHASE_B
+from rals_jax.robot.kinematics import components
 from rals_jax.world.launches import Launches
 from rals_jax.world.throws import synthesize_throw
 
@@ -81,20 +84,55 @@ def throw_sigma(throw: jnp.ndarray, params: Params, static: StaticConfig) -> jnp
     return _rms(throw) * snr_scale(params.snr_db)
 
 
-def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig) -> jnp.ndarray:
+def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig, ball=None) -> jnp.ndarray:
     """Phase-B noise std per axis, m: rms of the ball at k dt, k = 0..floor(t_ground/dt).
 
     The rms grid is capped at the horizon (k <= H), which covers every launch
-    of the paper's box (t_ground <= 1.5 s).
+    of the paper's box (t_ground <= 1.5 s). ``ball``: the true flight, a
+    :class:`rals_jax.world.flight.BallModel` (default the parabola).
     """
     if static.noise_mode == "absolute":
         return jnp.full((3,), params.noise_pos_m, p0.dtype)
     k = jnp.arange(static.horizon_steps + 1, dtype=p0.dtype)
     t = k * static.dt
-    pts = ball_position(p0, v0, t, params.g)
+    if ball is None:
+        pts = ball_position(p0, v0, t, params.g)
+    else:
+        pts = jnp.stack(ball.state(components(p0), components(v0), t, params)[0], axis=-1)
     # Small slack so t_ground = k dt exactly counts sample k despite rounding.
     mask = t <= t_ground + 1e-6
     return _rms(pts, mask[:, None]) * snr_scale(params.snr_db)
+
+
+class Observer(NamedTuple):
+    """The camera during the flight (phase B), as a stage.
+
+    - ``init(p0 (3,), v0 (3,), t_ground, params, static, ball) -> state``:
+      per-episode constants (a pytree of scalars), from the true release
+      state m, m/s, the landing time s and the ball model;
+    - ``observe(state, ball (x, y, z) m, z (x, y, z) unit draws, k, params)
+      -> (y (x, y, z) m, seen bool)``: flight sample k >= 1 as the estimator
+      receives it, and whether it arrived (a dropped frame is ``seen`` False).
+
+    Per-episode and elementwise: under ``vmap`` every leaf is a scalar.
+    """
+
+    name: str
+    init: Callable
+    observe: Callable
+
+
+def _camera_init(p0, v0, t_ground, params: Params, static: StaticConfig, ball=None) -> tuple:
+    sigma = flight_sigma(p0, v0, t_ground, params, static, ball)
+    return sigma[0], sigma[1], sigma[2]
+
+
+def _camera_observe(sigma: tuple, ball: tuple, z: tuple, k, params: Params):
+    return tuple(ball[i] + sigma[i] * z[i] for i in range(3)), jnp.ones((), bool)
+
+
+#: The paper's camera: every sample arrives, with additive noise at the SNR (or absolute) level.
+CAMERA = Observer("camera", _camera_init, _camera_observe)
 
 
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:

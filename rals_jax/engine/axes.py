@@ -1,0 +1,405 @@
+"""Grid axes: ``method`` plus any traced parameter by its path (docs/algorithm.md, "Grids").
+
+A :class:`Grid` is a Cartesian product of named axes, each simulated on the
+same ``n_launches`` launches and noise draws. Axis names are ``"method"``
+(preset names or :class:`rals_jax.Method` values), ``"vmax_deg_s"`` (the
+joint-velocity limit in deg/s, the paper's unit) and any field of the traced
+:class:`rals_jax.Params` by its dotted path, in SI units: ``"snr_db"`` (dB),
+``"switch_samples"`` (samples), ``"catch_radius"`` (m), ``"hold_tol"`` (m),
+``"noise_pos_m"``, ``"noise_vel_m_s"``, ``"vmax"`` (rad/s),
+``"robot.links"`` (three lengths per value, m), ``"robot.base"``,
+``"robot.lower"`` / ``"robot.upper"`` / ``"robot.q0"`` (rad),
+``"robot.dls_lambda"``, ``"robot.dls_w0"``. :func:`axis_names` lists them.
+
+Two kinds of field cannot be axes, and say so: gravity ``g`` and the launch
+box ``launch.*`` set how the launches are drawn (validity, landing time),
+and a grid's cells share their launches (the paired design).
+
+Every value is checked as :func:`rals_jax.paper` (or
+:func:`rals_jax.config.make_robot`) would check it, before anything compiles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from rals_jax.config import (
+    Config,
+    RobotParams,
+    StaticConfig,
+    check_params,
+    check_value,
+    make_robot,
+    paper,
+    param_paths,
+    replace_path,
+)
+from rals_jax.sim.methods import METHODS, PRESETS, Method
+
+#: The paper's four axes: the dims of a grid made the classic way, ``Grid(method, snr_db, vmax_deg_s, S, n)``.
+GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
+#: Axes whose values are given in other units than their field: name -> (field path, factor to SI, unit).
+ALIASES = {"vmax_deg_s": ("vmax", math.pi / 180.0, "deg/s")}
+#: Units of the fields (SI), for the result's coordinate attributes.
+UNITS = {
+    "snr_db": "dB",
+    "vmax": "rad/s",
+    "switch_samples": "samples",
+    "noise_pos_m": "m",
+    "noise_vel_m_s": "m/s",
+    "catch_radius": "m",
+    "hold_tol": "m",
+    "robot.base": "m",
+    "robot.links": "m",
+    "robot.lower": "rad",
+    "robot.upper": "rad",
+    "robot.q0": "rad",
+    "robot.dls_lambda": "m",
+    "robot.dls_w0": "m^3",
+}
+#: The paper() range name of each scalar field (config.TRACED_RANGES).
+_RANGE_NAME = {
+    "snr_db": "snr_db",
+    "vmax": "vmax_deg_s",
+    "noise_pos_m": "noise_pos_m",
+    "noise_vel_m_s": "noise_vel_m_s",
+    "catch_radius": "catch_radius_m",
+    "hold_tol": "hold_tol_m",
+}
+_NOT_AN_AXIS = (
+    "sets how the launches are drawn (validity, landing time), and a grid's cells share their launches "
+    "(the paired design); run one grid per value instead"
+)
+
+
+def _paths() -> dict[str, tuple[int, ...]]:
+    return param_paths(paper().params)
+
+
+def axis_names() -> tuple[str, ...]:
+    """Every valid axis name: ``method``, ``vmax_deg_s`` and the sweepable Params paths."""
+    paths = [p for p in _paths() if p != "g" and not p.startswith("launch.")]
+    return ("method", *ALIASES, *paths)
+
+
+def field_of(name: str) -> str:
+    """The Params path an axis sets (``"vmax_deg_s"`` -> ``"vmax"``)."""
+    return ALIASES[name][0] if name in ALIASES else name
+
+
+def axis_unit(name: str) -> str:
+    """The unit of an axis's values ("" for method)."""
+    if name == "method":
+        return ""
+    return ALIASES[name][2] if name in ALIASES else UNITS.get(name, "")
+
+
+def to_si(name: str, value):
+    """An axis value in its field's SI units."""
+    return value * ALIASES[name][1] if name in ALIASES else value
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_axis_name(name: Any) -> str:
+    """``name`` if it is a valid axis, else a ValueError listing the valid ones."""
+    if not isinstance(name, str):
+        raise TypeError(f"grid axis names are strings, got {type(name).__name__} {name!r}")
+    if name == "g" or name.startswith("launch."):
+        raise ValueError(f"{name!r} cannot be a grid axis: it {_NOT_AN_AXIS}")
+    valid = axis_names()
+    if name not in valid:
+        raise ValueError(f"unknown grid axis {name!r}; valid axes: {', '.join(valid)}")
+    return name
+
+
+def _values(name: str, values) -> tuple:
+    """Normalise one axis's values (types and shapes; ranges are checked against a configuration later)."""
+    if name == "method":
+        if isinstance(values, (str, Method)):
+            values = [values]
+    elif _is_number(values) or isinstance(values, (str, bytes)):
+        values = [values]
+    if isinstance(values, np.ndarray):
+        values = list(values) if values.ndim else [values.item()]
+    if not isinstance(values, Sequence):
+        raise ValueError(f"grid axis {name!r} needs a list of values, got {type(values).__name__}")
+    values = list(values)
+    if not values:
+        raise ValueError(f"grid axis {name!r} is empty")
+    out: list = []
+    if name == "method":
+        for v in values:
+            if isinstance(v, Method):
+                out.append(v)
+            elif isinstance(v, str) and v in PRESETS:
+                out.append(PRESETS[v])
+            else:
+                raise ValueError(
+                    f"unknown method {v!r} in the grid; choose from {METHODS} or pass rals_jax.Method values"
+                )
+        names = [m.name for m in out]
+        if len(set(names)) != len(names):
+            raise ValueError(f"grid axis 'method' has repeated method names: {names}")
+        return tuple(out)
+    shape = _paths()[field_of(name)]
+    for v in values:
+        if shape == ():
+            if name == "switch_samples":
+                if not _is_number(v) or float(v) != int(v):
+                    raise ValueError(f"grid axis {name!r} needs integers, got {v!r}")
+                out.append(int(v))
+            else:
+                if not _is_number(v) or not math.isfinite(float(v)):
+                    raise ValueError(f"grid axis {name!r} needs finite numbers, got {v!r}")
+                out.append(float(v))
+        else:
+            ok = not isinstance(v, (str, bytes))
+            a = np.asarray(v, dtype=float) if ok and np.asarray(v).dtype.kind in "iuf" else None
+            if a is None or a.shape != shape or not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"grid axis {name!r} needs values of {len(shape) and shape[0]} finite numbers, got {v!r}"
+                )
+            out.append(tuple(float(x) for x in a))
+    if len(set(out)) != len(out):
+        raise ValueError(f"grid axis {name!r} has repeated values: {out}")
+    return tuple(out)
+
+
+class Grid:
+    """A Cartesian grid of cells, each simulated on the same ``n_launches`` launches.
+
+    Two ways to make one:
+
+    - the paper's four axes, as before: ``Grid(method=("classical", "rals"),
+      snr_db=(40.0,), vmax_deg_s=(135.0,), switch_samples=(20,),
+      n_launches=1000)`` (positional in that order too); every one of the
+      four is a dim of the result, with those defaults;
+    - any axes: ``Grid(axes={"method": ["classical"], "catch_radius": [0.01,
+      0.02], "vmax_deg_s": [90.0, 135.0]}, n_launches=500)``: exactly those
+      dims, in that order (``method`` is required). Fields not swept take the
+      configuration's value.
+
+    Attributes:
+      axes: ((name, values), ...) in dim order.
+      n_launches: launches per cell (the same launches in every cell).
+    """
+
+    __slots__ = ("axes", "n_launches", "paper_form")
+
+    def __init__(
+        self,
+        method: Any = None,
+        snr_db: Any = None,
+        vmax_deg_s: Any = None,
+        switch_samples: Any = None,
+        n_launches: int = 1000,
+        *,
+        axes: Mapping[str, Any] | None = None,
+    ) -> None:
+        classic = {"method": method, "snr_db": snr_db, "vmax_deg_s": vmax_deg_s, "switch_samples": switch_samples}
+        if axes is not None:
+            given = [k for k, v in classic.items() if v is not None]
+            if given:
+                raise ValueError(f"give the axes either as axes= or as the paper's keywords, not both ({given})")
+            if not isinstance(axes, Mapping):
+                raise TypeError(f"axes must be a mapping of axis name to values, got {type(axes).__name__}")
+            if not axes:
+                raise ValueError("a grid needs at least the 'method' axis")
+            names = [check_axis_name(k) for k in axes]
+            if "method" not in names:
+                raise ValueError("a grid needs a 'method' axis (e.g. axes={'method': ['classical'], ...})")
+            fields = [field_of(n) for n in names]
+            if len(set(fields)) != len(fields):
+                raise ValueError(f"two axes set the same field: {names}")
+            paper_form = False
+        else:
+            defaults = {
+                "method": ("classical", "rals"),
+                "snr_db": (40.0,),
+                "vmax_deg_s": (135.0,),
+                "switch_samples": (20,),
+            }
+            axes = {k: defaults[k] if v is None else v for k, v in classic.items()}
+            paper_form = True
+        normal = tuple((name, _values(name, vals)) for name, vals in axes.items())
+        set_ = object.__setattr__
+        set_(self, "axes", normal)
+        set_(self, "paper_form", paper_form)
+        if paper_form:
+            if any(v <= 0 for v in self["vmax_deg_s"]):
+                raise ValueError(f"vmax_deg_s must be > 0 deg/s, got {self['vmax_deg_s']}")
+            if any(s < 1 for s in self["switch_samples"]):
+                raise ValueError(f"switch_samples S must be >= 1, got {self['switch_samples']}")
+        if not _is_number(n_launches) or float(n_launches) != int(n_launches) or int(n_launches) < 1:
+            raise ValueError(f"n_launches must be a positive integer, got {n_launches!r}")
+        set_(self, "n_launches", int(n_launches))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Grid is immutable")
+
+    def __getitem__(self, name: str) -> tuple:
+        """The values of axis ``name`` (methods as :class:`rals_jax.Method`)."""
+        for n, v in self.axes:
+            if n == name:
+                return v
+        raise KeyError(f"the grid has no axis {name!r}; its axes: {self.names}")
+
+    def __getattr__(self, name: str):
+        # grid.snr_db, grid.vmax_deg_s, ... as before; grid.method gives the names.
+        if name in ("axes", "n_launches", "paper_form"):
+            raise AttributeError(name)
+        for n, v in object.__getattribute__(self, "axes"):
+            if n == name:
+                return tuple(m.name for m in v) if n == "method" else v
+        raise AttributeError(f"{type(self).__name__} has no axis or attribute {name!r}")
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Grid) and self.axes == other.axes and self.n_launches == other.n_launches
+
+    def __hash__(self) -> int:
+        return hash((self.axes, self.n_launches))
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{n}={self.__getattr__(n)!r}" for n in self.names)
+        return f"Grid({inner}, n_launches={self.n_launches})"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Axis names, in dim order."""
+        return tuple(n for n, _ in self.axes)
+
+    @property
+    def methods(self) -> tuple[Method, ...]:
+        return self["method"]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Cells per axis, in dim order."""
+        return tuple(len(v) for _, v in self.axes)
+
+    @property
+    def n_cells(self) -> int:
+        return math.prod(self.shape)
+
+    @property
+    def n_episodes(self) -> int:
+        return self.n_cells * self.n_launches
+
+    def with_launches(self, n: int) -> Grid:
+        """The same axes with ``n`` launches per cell."""
+        if self.paper_form:
+            return Grid(self["method"], *(self[a] for a in GRID_AXES[1:]), n_launches=n)
+        return Grid(axes=dict(self.axes), n_launches=n)
+
+    def check(self, config: Config | StaticConfig) -> None:
+        """Refuse, as :func:`rals_jax.paper` would, any axis value out of range for this configuration.
+
+        A :class:`StaticConfig` alone checks only S against the horizon.
+        """
+        if isinstance(config, StaticConfig):
+            names = self.names
+            bad = [s for s in self["switch_samples"] if s > config.horizon_steps] if "switch_samples" in names else []
+            if bad:
+                raise ValueError(f"switch_samples {bad} are beyond the horizon H = {config.horizon_steps} samples")
+            return
+        for name, values in self.axes:
+            if name != "method":
+                for v in values:
+                    check_axis_value(name, v, config)
+
+    def to_dict(self) -> dict:
+        """JSON-able description (methods by name). The paper form gives its four axes as keys."""
+        d = {
+            n: [m.name for m in v] if n == "method" else [list(x) if isinstance(x, tuple) else x for x in v]
+            for n, v in self.axes
+        }
+        if self.paper_form:
+            return d | {"n_launches": self.n_launches}
+        return {"axes": d, "n_launches": self.n_launches}
+
+    @staticmethod
+    def from_dict(d: dict) -> Grid:
+        """The inverse of :meth:`to_dict` (preset methods only)."""
+        if not isinstance(d, dict):
+            raise TypeError(f"a grid description must be a dict, got {type(d).__name__}")
+        if "axes" in d:
+            unknown = set(d) - {"axes", "n_launches"}
+            if unknown:
+                raise ValueError(f"unknown grid field(s): {sorted(unknown)}")
+            return Grid(axes=d["axes"], n_launches=d.get("n_launches", 1000))
+        unknown = set(d) - set(GRID_AXES) - {"n_launches"}
+        if unknown:
+            raise ValueError(f"unknown grid field(s): {sorted(unknown)}; for other axes use {{'axes': {{...}}}}")
+        return Grid(**d)
+
+    def cells(self) -> dict[str, np.ndarray]:
+        """Every cell's axis values and ``<axis>_index`` positions, flattened in C order: (n_cells, ...) arrays.
+
+        ``method`` holds the method names; vector fields are (n_cells, 3).
+        """
+        mesh = np.meshgrid(*(np.arange(n) for n in self.shape), indexing="ij")
+        idx = [m.ravel() for m in mesh]
+        out = {}
+        for (name, values), i in zip(self.axes, idx, strict=True):
+            vals = [m.name for m in values] if name == "method" else values
+            out[name] = np.asarray(vals)[i]
+            out[f"{name}_index"] = i
+        return out
+
+
+def check_axis_value(name: str, value, config: Config) -> None:
+    """Refuse one axis value as :func:`rals_jax.paper` / :func:`~rals_jax.config.make_robot` would."""
+    field = field_of(name)
+    if field in _RANGE_NAME:
+        # paper()'s ranges are in its units: vmax in deg/s.
+        check_value(_RANGE_NAME[field], math.degrees(value) if name == "vmax" else value)
+    if field == "switch_samples":
+        si: Any = value
+    else:
+        si = np.asarray(to_si(name, np.asarray(value, float)))
+        si = float(si) if si.ndim == 0 else si
+    params = replace_path(config.params, field, si)
+    check_params(params, config.static)
+    if field.startswith("robot."):
+        _check_robot(params.robot)
+
+
+def _check_robot(robot: RobotParams) -> None:
+    """Run the robot through :func:`rals_jax.config.make_robot`'s checks (angles back in degrees)."""
+    make_robot(
+        base=np.asarray(robot.base),
+        links=np.asarray(robot.links),
+        lower_deg=np.degrees(np.asarray(robot.lower)),
+        upper_deg=np.degrees(np.asarray(robot.upper)),
+        q0_deg=np.degrees(np.asarray(robot.q0)),
+        dls_lambda=float(np.asarray(robot.dls_lambda)),
+        dls_w0=float(np.asarray(robot.dls_w0)),
+    )
+
+
+def cell_value(name: str, value, dtype):
+    """One cell's value of axis ``name`` as the SI array its field takes."""
+    if field_of(name) == "switch_samples":
+        return np.asarray(value, np.int32)
+    return np.asarray(to_si(name, np.asarray(value, np.float64)), dtype)
+
+
+__all__ = [
+    "ALIASES",
+    "GRID_AXES",
+    "UNITS",
+    "Grid",
+    "axis_names",
+    "axis_unit",
+    "cell_value",
+    "check_axis_name",
+    "check_axis_value",
+    "field_of",
+]

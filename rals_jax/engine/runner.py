@@ -1,0 +1,357 @@
+"""The one chunk runner: every batched kernel in fixed-shape chunks, sharded over the local devices.
+
+Every per-episode kernel (the rollout of a :class:`~rals_jax.sim.methods.Program`,
+the release states a predictor gives, the exit times) runs in chunks of
+``static.chunk`` episodes per device, the last one padded, so no batch size
+compiles anything new. A chunk's episode axis is sharded over the devices
+with a ``Mesh`` and ``shard_map``: every device runs its shard's loop with
+its own early stop and nothing is communicated. An episode's outcome
+depends only on (key, launch index, cell), so neither chunking nor device
+count change it.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from rals_jax.config import Params, StaticConfig
+from rals_jax.estimate.anticipation import Predictor, as_predictor
+from rals_jax.sim.episode import Cells, rollout_batch
+from rals_jax.sim.methods import PAPER_WORLD, Program
+from rals_jax.sim.outcome import OUTCOME_VARS
+from rals_jax.world.launches import Launches, working_dtype
+from rals_jax.world.sensing import noisy_throw, unit_noise
+
+#: How often each sharded kernel has been traced (tests count compilations).
+TRACES: collections.Counter = collections.Counter()
+
+
+def devices_or_local(devices=None) -> tuple:
+    """``devices`` as a tuple, default every local device."""
+    return tuple(jax.local_devices() if devices is None else devices)
+
+
+def rollout_core(prog: Program, key, p0, v0, t_ground, index, release_est, cells: Cells, params: Params, static):
+    """The batched rollout on per-episode arrays, the noise drawn per launch index (jit it).
+
+    Args:
+      prog: the static stages. key: noise key; index: (n,) stable launch indices.
+      p0, v0: (n, 3) true release state, m, m/s. t_ground: (n,) s.
+      release_est: (n, 6) release state used before the switch, m, m/s.
+      cells: per-episode swept parameters.
+
+    Returns:
+      :class:`rals_jax.Outcome` (n,).
+    """
+    z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
+    return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
+
+
+def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = None):
+    """:func:`rollout_core` of ``prog`` jitted with its episode axis sharded over ``devices``.
+
+    Returns ``(fn, sharding)``: ``fn(key_data, p0, v0, t_ground, index,
+    release_est, cells, params)`` and the ``NamedSharding`` its per-episode
+    inputs should have (episodes divisible by the device count). ``prog``
+    defaults to the paper's stages. Cached per (devices, static, program).
+    """
+    from rals_jax.sim.methods import CLASSICAL
+
+    return _sharded_core(tuple(devices), static, CLASSICAL.program(PAPER_WORLD) if prog is None else prog)
+
+
+@functools.cache
+def _sharded_core(devices: tuple, static: StaticConfig, prog: Program):
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(key_data, p0, v0, t_ground, index, release_est, cells, params):
+        TRACES["grid"] += 1
+        key = jax.random.wrap_key_data(key_data)
+        return rollout_core(prog, key, p0, v0, t_ground, index, release_est, cells, params, static)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
+
+
+def run_chunks(
+    make_inputs,
+    todo: np.ndarray,
+    key_data,
+    params: Params,
+    static: StaticConfig,
+    devices=None,
+    prog: Program | None = None,
+):
+    """Run episodes chunk by chunk through :func:`sharded_core`, two chunks in flight.
+
+    Args:
+      make_inputs: ``fn(ids (m,)) -> (p0, v0, t_ground, index, release_est, cells)``
+        host arrays of those episodes.
+      todo: (n,) episode ids in run order; chunks are consecutive runs of
+        ``static.chunk`` ids per device (the last one padded).
+      key_data: the noise key's raw data.
+      devices: devices to shard over (default ``jax.local_devices()``).
+
+    Yields:
+      (ids (m,), {field: numpy (m,)} of :data:`OUTCOME_VARS`) per chunk.
+    """
+    devices = devices_or_local(devices)
+    kernel, sharding = sharded_core(devices, static, prog)
+    size = static.chunk * len(devices)
+    key_data = jnp.asarray(key_data)
+    inflight: collections.deque = collections.deque()
+
+    def fetch():
+        idx, m, out = inflight.popleft()
+        host = jax.device_get(out)
+        return idx, {v: np.asarray(getattr(host, v))[:m] for v in OUTCOME_VARS}
+
+    for start in range(0, todo.size, size):
+        idx = todo[start : start + size]
+        m = idx.size
+        padded = np.concatenate([idx, np.full(size - m, idx[-1])]) if m < size else idx
+        args = jax.device_put(make_inputs(padded), sharding)
+        inflight.append((idx, m, kernel(key_data, *args, params)))
+        if len(inflight) > 1:
+            yield fetch()
+    while inflight:
+        yield fetch()
+
+
+def pad_rows(a: np.ndarray, size: int) -> np.ndarray:
+    """``a`` (m, ...) with copies of its last row appended up to ``size`` rows (m <= size)."""
+    m = a.shape[0]
+    return a if m == size else np.concatenate([a, np.repeat(a[-1:], size - m, axis=0)])
+
+
+def map_chunks(call, per_episode: tuple, size: int, sharding) -> tuple:
+    """Run ``call(*chunk)`` on fixed-size chunks of per-episode host arrays; numpy outputs, padding dropped.
+
+    Every chunk has ``size`` rows (the last one padded with copies of its last
+    row), so one compiled program serves any number of episodes. All chunks
+    are dispatched before the first result is fetched.
+
+    Args:
+      call: ``fn(*arrays (size, ...)) -> tuple of (size, ...)`` arrays.
+      per_episode: host arrays with a leading axis of n episodes.
+      size: rows per chunk (``static.chunk`` per device).
+      sharding: where a chunk's inputs go (episode axis over the devices).
+
+    Returns:
+      the outputs concatenated over chunks, (n, ...) numpy arrays.
+    """
+    n = per_episode[0].shape[0]
+    pending = []
+    for start in range(0, n, size):
+        chunk = tuple(pad_rows(a[start : start + size], size) for a in per_episode)
+        pending.append((min(size, n - start), call(*jax.device_put(chunk, sharding))))
+    parts = [(m, jax.device_get(out)) for m, out in pending]
+    return tuple(np.concatenate([np.asarray(o[i])[:m] for m, o in parts]) for i in range(len(parts[0][1])))
+
+
+@functools.cache
+def sharded_exit_times(devices: tuple, static: StaticConfig, ball=None) -> tuple[Callable, NamedSharding]:
+    """The ball model's exit time of a chunk of launches, its episode axis sharded over ``devices``.
+
+    Returns ``(fn, sharding)``: ``fn(p0 (m, 3), v0 (m, 3), t_ground (m,), params) -> (t_exit (m,),)``
+    with m = ``static.chunk`` per device (``static`` sets only that shape).
+    """
+    ball = PAPER_WORLD.ball if ball is None else ball
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(p0, v0, t_ground, params):
+        TRACES["exit"] += 1
+        return (jax.vmap(ball.exit_time, in_axes=(0, 0, 0, None))(p0, v0, t_ground, params),)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, rep), out_specs=(ep,), check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
+
+
+def exit_times(p0, v0, t_ground, params: Params, static: StaticConfig, devices=None, ball=None) -> np.ndarray:
+    """(n,) (n,) exit times of n launches (host arrays, m, m/s, s), in fixed-shape chunks: one compile for any n.
+
+    ``ball``: the ball model whose exit time it is (default the parabola).
+    """
+    devices = devices_or_local(devices)
+    kernel, sharding = sharded_exit_times(devices, static, ball)
+    call = lambda p, v, tg: kernel(p, v, tg, params)  # noqa: E731
+    return map_chunks(call, (p0, v0, t_ground), static.chunk * len(devices), sharding)[0]
+
+
+def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Callable):
+    """Release states from the predictor applied to the first L noisy throw samples.
+
+    Args:
+      key: noise key; p0, v0: (n, 3); index: (n,) stable launch indices.
+
+    Returns:
+      (n, 6) predicted release states.
+    """
+
+    def one(p, v, i):
+        return predictor(noisy_throw(key, p, v, i, params, static)[: static.memory])
+
+    return jax.vmap(one)(p0, v0, index)
+
+
+@functools.cache
+def sharded_release(devices: tuple, static: StaticConfig, indexed: bool) -> tuple[Callable, NamedSharding]:
+    """:func:`release_estimates` of a chunk of launches, its episode axis sharded over ``devices``.
+
+    The predictor is an argument, not a constant: a :class:`Predictor`'s
+    ``params`` (weights, scaler, mask) are traced inputs and its static
+    ``apply`` is part of the cache key, so another model of the same
+    architecture runs the same compiled program. Returns ``(fn, sharding)``:
+    ``fn(key_data, p0 (m, 3), v0 (m, 3), index (m,), params, predictor,
+    snr_index ()) -> (release states (m, 6),)``, m = ``static.chunk`` per
+    device; ``snr_index`` is passed to the predictor when ``indexed`` (a
+    model per SNR), ignored otherwise.
+    """
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(key_data, p0, v0, index, params, predictor, snr_index):
+        TRACES["release"] += 1
+        key = jax.random.wrap_key_data(key_data)
+        net = (lambda obs: predictor(obs, snr_index)) if indexed else predictor
+        return (release_estimates(key, p0, v0, index, params, static, net),)
+
+    ep, rep = P("ep"), P()
+    specs = (rep, ep, ep, ep, rep, rep, rep)
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=specs, out_specs=(ep,), check_vma=False)
+    return jax.jit(sharded), NamedSharding(mesh, ep)
+
+
+def release_states(
+    key_data: jax.Array | np.ndarray,
+    p0,
+    v0,
+    index,
+    params: Params,
+    static: StaticConfig,
+    predictor: Predictor | Callable,
+    snr_index: int | None = None,
+    devices=None,
+) -> np.ndarray:
+    """The predictor's release states for n launches, in fixed-shape chunks (one compile for any n).
+
+    Args:
+      key_data: the noise key's raw data (the throw noise, per launch index).
+      p0, v0: (n, 3) host arrays, true release state, m, m/s. index: (n,) stable launch indices.
+      params: the configuration's traced parameters (the SNR scales the throw noise).
+      predictor: a :class:`Predictor` (weights traced) or a plain function (a constant), (L, 6) -> (6,).
+      snr_index: for a predictor with a model per SNR, which one (``pred(obs, snr_index)``).
+      devices: devices to shard over (default ``jax.local_devices()``).
+
+    Returns:
+      (n, 6) numpy release states [p m, v m/s].
+    """
+    devices = devices_or_local(devices)
+    kernel, sharding = sharded_release(devices, static, snr_index is not None)
+    predictor = as_predictor(predictor)
+    key_data, row = jax.device_put(np.asarray(key_data)), np.int32(0 if snr_index is None else snr_index)
+    call = lambda p, v, i: kernel(key_data, p, v, i, params, predictor, row)  # noqa: E731
+    return map_chunks(call, (p0, v0, index), static.chunk * len(devices), sharding)[0]
+
+
+def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:
+    """Refuse, before anything compiles, a predictor that cannot map one (L, 6) input to a (6,) release state.
+
+    The predictor is traced once on an abstract (L, 6) input of ``dtype``
+    (``jax.eval_shape``: nothing runs or compiles); its output must be one
+    (6,) floating array. Its static part (a :class:`Predictor`'s ``apply``,
+    or a plain function itself) is part of the compiled programs' cache key,
+    so it must be hashable.
+
+    Raises:
+      TypeError: not callable, or not hashable.
+      ValueError: it fails on an (L, 6) input, or returns anything but (6,) floating.
+    """
+    if not callable(predictor):
+        raise TypeError(f"predictor must be a function (L, 6) -> (6,), got {type(predictor).__name__}")
+    try:
+        hash(as_predictor(predictor).apply)
+    except TypeError:
+        raise TypeError(
+            f"predictor must be hashable (a plain function is a static argument of the jitted rollout; "
+            f"a rals_jax.estimate.anticipation.Predictor needs a hashable apply), got {type(predictor).__name__}"
+        ) from None
+    L = static.memory
+    obs = jax.ShapeDtypeStruct((L, 6), working_dtype() if dtype is None else dtype)
+    try:
+        out = jax.eval_shape(predictor, obs)
+    except Exception as e:  # any failure: report it as the predictor's, with the input it got
+        raise ValueError(
+            f"the predictor fails on one ({L}, 6) {obs.dtype} input (the first L = memory = {L} noisy throw "
+            f"samples [p m, v m/s]); check that it was made for memory L = {L}: {type(e).__name__}: {e}"
+        ) from e
+    ok = isinstance(out, jax.ShapeDtypeStruct) and out.shape == (6,) and jnp.issubdtype(out.dtype, jnp.floating)
+    if not ok:
+        got = jax.tree_util.tree_map(lambda a: f"{a.dtype}{list(a.shape)}", out)
+        raise ValueError(
+            f"the predictor must return one (6,) floating array (release state [p m, v m/s]) "
+            f"for a ({L}, 6) input, got {got}"
+        )
+
+
+def check_release_states(est, index=None) -> None:
+    """Refuse predicted release states that are not all finite (the predictor's output, n launches).
+
+    Args:
+      est: (..., n, 6) release states, m and m/s.
+      index: (n,) stable launch indices, named in the message.
+
+    Raises:
+      ValueError: some state is NaN or infinite.
+    """
+    est = np.asarray(est)
+    bad = ~np.all(np.isfinite(est), axis=-1)
+    if bad.any():
+        first = np.argwhere(bad)[0][-1]
+        name = int(np.asarray(index)[first]) if index is not None else int(first)
+        raise ValueError(
+            f"the predictor predicted a non-finite release state (NaN or inf) for {int(bad.sum())} of "
+            f"{bad.size} launches (first: launch index {name}); its outcome would be meaningless"
+        )
+
+
+def check_launches(launches: Launches) -> None:
+    """Types, shapes, dtypes and finiteness of a :class:`Launches` (simulate's and evaluate_grid's)."""
+    if not isinstance(launches, Launches):
+        raise TypeError(f"launches must be a rals_jax.Launches (from sample_launches), got {type(launches).__name__}")
+    for name in ("p0", "v0", "tof", "t_ground", "index"):
+        a = getattr(launches, name)
+        if not (hasattr(a, "shape") and hasattr(a, "dtype")):
+            raise TypeError(f"launches.{name} must be an array, got {type(a).__name__}")
+    if len(launches.index.shape) != 1:
+        raise ValueError(f"launches.index must have shape (n,), got {tuple(launches.index.shape)}")
+    n = launches.index.shape[0]
+    if n == 0:
+        raise ValueError("launches is empty")
+    shapes = {"p0": (n, 3), "v0": (n, 3), "tof": (n,), "t_ground": (n,), "index": (n,)}
+    for name, shape in shapes.items():
+        got = tuple(getattr(launches, name).shape)
+        if got != shape:
+            raise ValueError(f"launches.{name} must have shape {shape}, got {got}")
+    if not jnp.issubdtype(launches.index.dtype, jnp.integer):
+        raise TypeError(f"launches.index must be integers (stable launch indices), got {launches.index.dtype}")
+    for name in ("p0", "v0", "tof", "t_ground"):
+        a = getattr(launches, name)
+        if not jnp.issubdtype(a.dtype, jnp.floating):
+            raise TypeError(f"launches.{name} must be a floating array (m, m/s, s), got {a.dtype}")
+        # A NaN or inf launch would be scored as an ordinary miss.
+        finite = np.isfinite(np.asarray(a))
+        if not finite.all():
+            first = int(np.argwhere(~finite)[0][0])
+            raise ValueError(
+                f"launches.{name} must be finite: {int((~finite).sum())} NaN/inf value(s), first at launch {first}"
+            )

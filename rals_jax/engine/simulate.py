@@ -1,0 +1,232 @@
+"""``simulate``: a batch of episodes of one method, as a one-cell grid through the one chunk runner.
+
+:func:`simulate` plans a grid of one cell (the configuration's own SNR,
+vmax and S, the given method) on the given launches, with the given key as
+the noise key, and runs it through :meth:`rals_jax.engine.grid.Plan.run`,
+the same fixed-shape, sharded runner every grid uses: no batch size
+compiles anything new, and a grid cell equals ``simulate`` on that cell.
+:func:`trace_episodes` also records every instant (for plots), and
+:func:`simulate_episode` runs one episode from its arrays (jittable).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rals_jax.config import Config, Params, StaticConfig, check_params
+from rals_jax.engine.axes import Grid
+from rals_jax.engine.grid import _resolve_models, make_plan
+from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, release_states
+from rals_jax.estimate.anticipation import Predictor
+from rals_jax.sim.episode import Cells, Trace, rollout_batch, uniform_cells
+from rals_jax.sim.methods import CLASSICAL, METHODS, PAPER_WORLD, Method, World, as_method, check_world
+from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
+from rals_jax.world.launches import Launches, check_key
+from rals_jax.world.sensing import unit_noise
+
+
+def _check_call(key, launches: Launches, config: Config, method, predictor, world) -> Method:
+    """Every argument check of :func:`simulate` and :func:`trace_episodes`, before anything compiles."""
+    check_key(key)
+    check_launches(launches)
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (from rals_jax.paper), got {type(config).__name__}")
+    check_params(config.params, config.static)
+    check_world(world)
+    if isinstance(method, str) and method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose one of {METHODS} or pass a rals_jax.Method")
+    method = as_method(method)
+    if method.needs_predictor:
+        if predictor is None or not callable(predictor):
+            raise ValueError(
+                f"method {method.name!r} needs a predictor: fn((L, 6) noisy samples) -> (6,) release state"
+            )
+        check_predictor(predictor, config.static)  # on JAX's default float, the dtype the launches run in
+    elif predictor is not None:
+        raise ValueError(
+            f"a predictor is only used by a method whose release comes from one (rals), not {method.name!r}"
+        )
+    return method
+
+
+def _one_cell(method: Method, n: int) -> Grid:
+    return Grid(axes={"method": [method]}, n_launches=n)
+
+
+def _release_error(release_error, method: Method, n: int):
+    if release_error is None:
+        return None
+    if method.release != "truth":
+        raise ValueError("release_error is only used by a method whose release is the truth (oracle)")
+    release_error = np.asarray(release_error, dtype=np.float64)
+    try:
+        release_error = np.broadcast_to(release_error, (n, 6))
+    except ValueError:
+        raise ValueError(f"release_error must broadcast to ({n}, 6), got shape {release_error.shape}") from None
+    if not np.all(np.isfinite(release_error)):
+        raise ValueError("release_error must be finite")
+    return release_error
+
+
+def simulate(
+    key: jax.Array,
+    launches: Launches,
+    config: Config,
+    method: Method | str = "classical",
+    predictor: Predictor | Callable | None = None,
+    release_error=None,
+    *,
+    world: World = PAPER_WORLD,
+) -> Outcome:
+    """Simulate a batch of catching episodes, in fixed-shape chunks: one compile serves every batch size.
+
+    Args:
+      key: the noise key; with the same key and launches every method sees
+        the same noise draws (per launch index).
+      launches: from :func:`rals_jax.sample_launches`; run in JAX's default
+        float dtype (float32, or float64 under ``jax.enable_x64``), cast to
+        it first (:meth:`Launches.cast`: float32 launches widen exactly in
+        x64 mode, float64 ones round to float32 otherwise).
+      config: configuration (:func:`rals_jax.paper`).
+      method: a :class:`rals_jax.Method`, or a preset's name: "classical",
+        "rals" or "oracle".
+      predictor: for a method whose release comes from a predictor (rals),
+        (L, 6) noisy throw samples -> (6,) release state [p m, v m/s],
+        vmapped over episodes: a :class:`Predictor` (from
+        :func:`rals_jax.make_predictor`; its weights are traced, so another
+        model of the same architecture compiles nothing new) or a plain pure
+        function (a compile-time constant: each new function object compiles
+        the release-state kernel anew).
+      release_error: for a method whose release is the truth (oracle), an
+        error added to the true release state, broadcastable to (n, 6) (m, m/s).
+      world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
+
+    Returns:
+      :class:`Outcome` with leading axis n.
+
+    Raises:
+      TypeError, ValueError: a bad argument, before anything compiles: key
+        not one PRNG key; launches not a :class:`Launches` of (n, 3) / (n,)
+        finite floating arrays and integer indices; config not a :class:`Config` or
+        its parameters out of range (:func:`rals_jax.config.check_params`);
+        an unknown method; a predictor that does not map one (L, 6) input to
+        a (6,) floating state (:func:`rals_jax.engine.runner.check_predictor`).
+      ValueError: after the predictor ran, a non-finite predicted release
+        state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
+    """
+    method = _check_call(key, launches, config, method, predictor, world)
+    host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast), numpy leaves
+    n = host.index.shape[0]
+    error = _release_error(release_error, method, n)
+    key_data = np.asarray(jax.random.key_data(key))
+    models = _resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
+    plan = make_plan(
+        _one_cell(method, n),
+        config,
+        key_data,
+        noise_key_data=key_data,
+        launches=host,
+        models=models,
+        world=world,
+        release_error=error,
+    )
+    flat = empty_outcomes(n, host.p0.dtype)
+    for idx, out in plan.run(plan.order):
+        for v in OUTCOME_VARS:
+            flat[v][idx] = out[v]
+    # The result keeps the rollout's dtypes (int32 codes), not the grid's compact storage.
+    kinds = {"cause": np.int32, "catch_step": np.int32}
+    # device_put, not jnp.asarray: in this jax the latter stages a small program per shape and dtype.
+    return Outcome(**{v: jax.device_put(a.astype(kinds.get(v, a.dtype))) for v, a in flat.items()})
+
+
+def _trace_kernel(prog, key, p0, v0, t_ground, index, est, cells, params, static):
+    z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
+    return rollout_batch(prog, p0, v0, t_ground, z_b, est, cells, params, static, record=True)
+
+
+_trace_jit = jax.jit(_trace_kernel, static_argnames=("prog", "static"))
+
+
+def trace_episodes(
+    key, launches: Launches, config: Config, method: Method | str = "classical", predictor=None, *, world=PAPER_WORLD
+):
+    """Like :func:`simulate`, also returning the per-instant :class:`Trace` (for plots; compiles per n).
+
+    Returns:
+      (Outcome (n,), Trace (n, K)), K = ``static.n_steps`` control instants.
+    """
+    method = _check_call(key, launches, config, method, predictor, world)
+    host = launches.to_host()
+    params, static = config.params, config.static
+    if method.needs_predictor:
+        est = release_states(jax.random.key_data(key), host.p0, host.v0, host.index, params, static, predictor)
+        check_release_states(est, host.index)
+    else:
+        est = np.concatenate([host.p0, host.v0], axis=-1)
+    cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
+    prog = method.program(world)
+    return _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
+
+
+def simulate_episode(
+    p0,
+    v0,
+    t_ground,
+    z_b,
+    release_est,
+    anticipate,
+    params: Params,
+    static: StaticConfig,
+    record: bool = False,
+    *,
+    method: Method = CLASSICAL,
+    world: World = PAPER_WORLD,
+):
+    """One catching episode from its arrays (jittable, vmappable): the batch driver on a batch of one.
+
+    Args:
+      p0, v0: (3,) true release state, m, m/s.
+      t_ground: () landing time, s.
+      z_b: (H, 3) unit noise of the flight samples.
+      release_est: (6,) release state used before the switch (rals/oracle), m, m/s.
+      anticipate: () bool, move from the L-th throw sample on release_est.
+      params, static: the configuration.
+      record: also return the per-instant :class:`Trace` (static).
+      method: the stages (its ``release`` is ignored: ``anticipate`` and
+        ``release_est`` say it); world: the ball and camera.
+
+    Returns:
+      :class:`Outcome` of this episode (scalars), and the trace if recorded.
+    """
+    one = lambda a: jnp.asarray(a)[None]  # noqa: E731
+    p0 = jnp.asarray(p0)
+    cells = Cells(
+        values={
+            "snr_db": one(jnp.asarray(params.snr_db, p0.dtype)),
+            "vmax": one(jnp.asarray(params.vmax, p0.dtype)),
+            "switch_samples": one(jnp.asarray(params.switch_samples, jnp.int32)),
+        },
+        anticipate=one(jnp.asarray(anticipate, bool)),
+    )
+    out = rollout_batch(
+        method.program(world),
+        one(p0),
+        one(v0),
+        one(t_ground),
+        one(z_b),
+        one(release_est),
+        cells,
+        params,
+        static,
+        record=record,
+    )
+    squeeze = lambda t: jax.tree_util.tree_map(lambda a: a[0], t)  # noqa: E731
+    return tuple(squeeze(o) for o in out) if record else squeeze(out)
+
+
+__all__ = ["Trace", "simulate", "simulate_episode", "trace_episodes"]

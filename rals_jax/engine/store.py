@@ -1,0 +1,216 @@
+"""The resumable results directory of a grid (``evaluate_grid(..., out_dir=...)``).
+
+``manifest.json`` says which sweep the directory holds, ``chunks/cNNNNNN.npz``
+hold finished episodes while the sweep runs, ``results.nc`` the result at
+the end. Every file is written atomically (a temporary file renamed into
+place), so a killed run leaves only whole files and stale temporaries,
+which the next run deletes.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from rals_jax.fileio import atomic_write, remove_stale_temps
+from rals_jax.sim.outcome import OUTCOME_VARS
+
+MANIFEST = "manifest.json"
+
+
+def manifest_identity(grid, config, seed: int | None) -> dict:
+    """What a manifest records about the sweep, apart from the outcome fingerprint."""
+    from rals_jax.estimate.model_io import config_hash, config_to_dict
+
+    return {"grid": grid.to_dict(), "config_hash": config_hash(config_to_dict(config)), "seed": seed}
+
+
+def _read_manifest(out_dir: str) -> dict | None:
+    path = os.path.join(out_dir, MANIFEST)
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path) as f:
+            have = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise ValueError(f"{path} is unreadable or corrupt (not JSON); use a new --out directory") from None
+    if not isinstance(have, dict):
+        raise ValueError(f"{path} is not a sweep manifest (a JSON object); use a new --out directory")
+    return have
+
+
+#: What a results directory may hold: name -> is it a directory.
+_DIR_ENTRIES = {MANIFEST: False, "results.nc": False, "summary.csv": False, "models.msgpack": False, "chunks": True}
+#: Suffixes of the temporary files (``.tmp-*``) a killed write leaves in a results directory or its chunks.
+_TMP_SUFFIXES = (".npz", ".nc", ".json", ".msgpack", ".csv")
+
+
+def check_dir_entries(out_dir: str) -> None:
+    """A path that exists must be a directory whose known entries have the right kind (file / directory)."""
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"{out_dir} is an existing file, not a results directory; give a directory (--out)")
+    for name, is_dir in _DIR_ENTRIES.items():
+        p = os.path.join(out_dir, name)
+        if os.path.exists(p) and os.path.isdir(p) != is_dir:
+            raise ValueError(f"{p} must be a {'directory' if is_dir else 'file'}; move it away or use a new --out")
+
+
+def check_sweep_dir(out_dir: str | os.PathLike, grid, config, seed: int | None) -> None:
+    """Refuse, before any work (training included), a directory that holds another sweep's results.
+
+    Also refused: a path that is a file, or whose manifest.json, results.nc,
+    chunks, ... are of the wrong kind. The full check (the outcome
+    fingerprint, which needs the models) runs when :func:`evaluate_grid`
+    opens the directory.
+    """
+    out_dir = os.fspath(out_dir)
+    check_dir_entries(out_dir)
+    have = _read_manifest(out_dir)
+    if have is None:
+        return
+    want = manifest_identity(grid, config, seed)
+    if any(have.get(k) != v for k, v in want.items()):
+        raise ValueError(f"{out_dir} holds another sweep (grid, configuration or seed differ); use a new --out")
+
+
+class SweepDir:
+    """A results directory: manifest.json, chunks/*.npz while running, results.nc at the end.
+
+    Files (all written atomically): ``manifest.json`` is written whenever the
+    directory is opened or (re)created without one, so a directory deleted
+    during a run comes back with it; ``chunks/cNNNNNN.npz`` hold finished
+    episodes. A chunk file that cannot be read or is malformed (a disk
+    error, a truncated copy) is not an error: it is deleted with a
+    RuntimeWarning and its episodes are recomputed (they depend only on the
+    key, launch and cell, so the result is the same). A chunk of another
+    sweep (its fingerprint differs) is refused. Once ``results.nc`` exists
+    the chunk files are deleted, on this run or on the next. The ``.tmp-*``
+    files a killed write leaves are deleted when the directory is opened and
+    when the result is written (a directory is used by one run at a time).
+    """
+
+    RESULTS = "results.nc"
+
+    def __init__(self, path: str, plan: Any):
+        self.path, self.plan = path, plan
+        self.fingerprint = plan.fingerprint()
+        check_dir_entries(path)
+        have = _read_manifest(path)
+        self._manifest = {"format": "rals_jax.sweep", "version": 1, "fingerprint": self.fingerprint}
+        self._manifest |= {"n_episodes": plan.grid.n_episodes} | manifest_identity(plan.grid, plan.config, plan.seed)
+        if have is not None and have.get("fingerprint") != self.fingerprint:
+            raise ValueError(
+                f"{path} holds another sweep (different grid, configuration, key, launches or models); "
+                "use a new --out directory or delete it"
+            )
+        self._ensure_manifest()
+        self._remove_temps()
+        os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
+        self._next = 1 + max((self._number(p) for p in self._chunk_files()), default=-1)
+
+    def _ensure_manifest(self) -> None:
+        """Write manifest.json if it is missing (a new directory, or one deleted while running)."""
+        manifest = os.path.join(self.path, MANIFEST)
+        if not os.path.exists(manifest):
+            os.makedirs(self.path, exist_ok=True)
+            text = json.dumps(self._manifest, indent=1)
+            atomic_write(manifest, lambda tmp: _write_text(tmp, text), ".json")
+
+    def _remove_temps(self) -> None:
+        for folder in (self.path, os.path.join(self.path, "chunks")):
+            remove_stale_temps(folder, _TMP_SUFFIXES)
+
+    def _chunk_files(self) -> list[str]:
+        import re
+
+        files = glob.glob(os.path.join(glob.escape(self.path), "chunks", "c*.npz"))
+        return sorted(p for p in files if re.fullmatch(r"c\d+\.npz", os.path.basename(p)) and os.path.isfile(p))
+
+    @staticmethod
+    def _number(p: str) -> int:
+        return int(os.path.basename(p)[1:-4])
+
+    def _clean(self) -> None:
+        """Delete the chunk files and stale temporary files once results.nc holds everything."""
+        for p in self._chunk_files():
+            os.unlink(p)
+        self._remove_temps()
+
+    def finished(self):
+        path = os.path.join(self.path, self.RESULTS)
+        if not os.path.exists(path):
+            return None
+        from rals_jax.engine.results import load_results
+
+        try:
+            ds = load_results(path)
+        except ValueError as e:
+            raise ValueError(f"{e}; delete {path} to recompute it (from the chunk files left, if any)") from None
+        if ds.attrs.get("fingerprint") != self.fingerprint:
+            raise ValueError(f"{path} is the result of another sweep")
+        self._clean()  # a run killed after writing results.nc left them
+        return ds
+
+    def _read_chunk(self, p: str):
+        """((episode ids, outcomes), None) of a chunk file, or (None, why) if it is unreadable or malformed."""
+        import zipfile
+        import zlib
+
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                fingerprint = str(z["fingerprint"])
+                idx = np.asarray(z["idx"])
+                out = {v: np.asarray(z[v]) for v in OUTCOME_VARS}
+        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+            return None, f"unreadable: {type(e).__name__}: {e}"
+        if fingerprint != self.fingerprint:
+            raise ValueError(f"{p} belongs to another sweep; delete it or use a new --out directory")
+        n = self.plan.grid.n_episodes
+        if idx.ndim != 1 or idx.dtype.kind not in "iu" or (idx.size and (idx.min() < 0 or idx.max() >= n)):
+            return None, f"episode ids are not in [0, {n})"
+        bad = [v for v in OUTCOME_VARS if out[v].shape != idx.shape]
+        if bad:
+            return None, f"{bad} do not have one value per episode id"
+        return (idx, out), None
+
+    def chunks(self):
+        import warnings
+
+        for p in self._chunk_files():
+            got, why = self._read_chunk(p)
+            if got is None:
+                warnings.warn(
+                    f"{p}: corrupt chunk file ({why}); deleting it, its episodes are recomputed",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                os.unlink(p)
+                continue
+            yield got
+
+    def write_chunk(self, idx: np.ndarray, out: dict) -> None:
+        self._ensure_manifest()
+        path = os.path.join(self.path, "chunks", f"c{self._next:06d}.npz")
+        self._next += 1
+
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, idx=idx, fingerprint=np.asarray(self.fingerprint), **out)
+
+        atomic_write(path, write, ".npz")
+
+    def finish(self, ds) -> None:
+        from rals_jax.engine.results import save_results
+
+        self._ensure_manifest()
+        save_results(ds, os.path.join(self.path, self.RESULTS))
+        self._clean()
+
+
+def _write_text(path: str, text: str) -> None:
+    with open(path, "w") as f:
+        f.write(text)

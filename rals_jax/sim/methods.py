@@ -1,0 +1,211 @@
+"""A method is a value: a frozen composition of stages (docs/algorithm.md, "Methods").
+
+A :class:`Method` says where the release estimate comes from before the
+switch (``release``: none, the predictor, or the truth) and which stages run
+at every control instant: the flight estimator
+(:class:`rals_jax.estimate.least_squares.FlightEstimator`), the switch rule
+(:class:`SwitchRule`: which estimate is in use), the catch-point rule
+(:class:`rals_jax.robot.catching.CatchRule`) and the controller
+(:class:`rals_jax.robot.control.Controller`). The world the methods are
+compared in (the ball model and the camera) is a :class:`World`, shared by
+every method of a grid so that cells stay paired.
+
+``"classical"``, ``"rals"`` and ``"oracle"`` are presets (:data:`PRESETS`);
+everywhere a method is taken, its name works too. The stages of a method
+and the world form its :class:`Program`: the static part of one compiled
+rollout. Methods that differ only in ``release`` (the three presets) share
+one program, hence one compile; a method with another stage compiles its own.
+
+A user's method needs no edit of the package::
+
+    def earliest(p, v, k, ee, params, static): ...  # a catch rule
+    mine = Method("mine", catch_rule=CatchRule("earliest", earliest))
+    rals_jax.simulate(key, launches, cfg, mine)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from rals_jax.config import Params
+from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator
+from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule
+from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
+from rals_jax.world.flight import PARABOLA, BallModel
+from rals_jax.world.sensing import CAMERA, Observer
+
+#: Where a method's release estimate comes from before the switch.
+RELEASE_SOURCES = ("none", "predictor", "truth")
+
+
+class SwitchRule(NamedTuple):
+    """Which estimate drives the arm at instant k, one episode.
+
+    - ``select(flight, release, anticipate, k, params) -> (p, v, has)``:
+      ``flight`` is the flight estimator's ``(p, v, ok)``, ``release`` the
+      release estimate ``(p, v)`` (components, m and m/s), ``anticipate``
+      whether the method has one; returns the estimate in use (components)
+      and whether there is one (bool);
+    - ``may_estimate(anticipate, k, params) -> bool``: whether an episode can
+      have an estimate at instant k. It must be True whenever ``select``'s
+      ``has`` can be: where it is False for the whole batch, the catch-point
+      search is skipped.
+    """
+
+    name: str
+    select: Callable
+    may_estimate: Callable
+
+
+def switch_instant(params: Params):
+    """The instant of the hard switch: S, and never before two samples (least squares needs two)."""
+    return jnp.maximum(params.switch_samples, 2)
+
+
+def _hard_select(flight, release, anticipate, k, params: Params):
+    p_ls, v_ls, ok = flight
+    use_ls = ok & (k >= switch_instant(params))
+    has = use_ls | anticipate
+    p = tuple(jnp.where(use_ls, p_ls[i], release[0][i]) for i in range(3))
+    v = tuple(jnp.where(use_ls, v_ls[i], release[1][i]) for i in range(3))
+    return p, v, has
+
+
+def _hard_may(anticipate, k, params: Params):
+    return anticipate | (k >= switch_instant(params))
+
+
+#: The paper's rule: the release estimate (if any) until S flight samples, then the flight estimate.
+HARD_SWITCH = SwitchRule("hard_switch", _hard_select, _hard_may)
+
+
+@dataclasses.dataclass(frozen=True)
+class World:
+    """The world methods are evaluated in: the true flight and the camera (static stages)."""
+
+    ball: BallModel = PARABOLA
+    observer: Observer = CAMERA
+
+
+#: The paper's world: a drag-free ball seen by a noisy camera that never drops a frame.
+PAPER_WORLD = World()
+
+
+class Program(NamedTuple):
+    """The static stages of one compiled rollout (hashable: a jit static argument)."""
+
+    world: World
+    estimator: FlightEstimator
+    switch: SwitchRule
+    catch_rule: CatchRule
+    controller: Controller
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """A catching method: where its release estimate comes from, and its stages.
+
+    Attributes:
+      name: the method's name (a grid's ``method`` coordinate; unique in a grid).
+      release: "none" (no estimate before the switch: classical), "predictor"
+        (a trained predictor's estimate from the throw: rals) or "truth"
+        (the true release state: oracle).
+      estimator: the flight estimator.
+      switch: which estimate is in use at each instant.
+      catch_rule: the catch-point rule.
+      controller: the joint-velocity controller.
+    """
+
+    name: str
+    release: str = "none"
+    estimator: FlightEstimator = LEAST_SQUARES
+    switch: SwitchRule = HARD_SWITCH
+    catch_rule: CatchRule = NEAREST_REACHABLE
+    controller: Controller = SATURATED_JACOBIAN
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise TypeError(f"Method name must be a non-empty string, got {self.name!r}")
+        if self.release not in RELEASE_SOURCES:
+            raise ValueError(f"Method {self.name!r}: release must be one of {RELEASE_SOURCES}, got {self.release!r}")
+        for field, cls in (
+            ("estimator", FlightEstimator),
+            ("switch", SwitchRule),
+            ("catch_rule", CatchRule),
+            ("controller", Controller),
+        ):
+            if not isinstance(getattr(self, field), cls):
+                raise TypeError(
+                    f"Method {self.name!r}: {field} must be a {cls.__module__}.{cls.__name__}, "
+                    f"got {type(getattr(self, field)).__name__}"
+                )
+
+    @property
+    def anticipates(self) -> bool:
+        """It moves on a release estimate before the switch (rals, oracle)."""
+        return self.release != "none"
+
+    @property
+    def needs_predictor(self) -> bool:
+        return self.release == "predictor"
+
+    def program(self, world: World = PAPER_WORLD) -> Program:
+        """The static stages this method runs in ``world``."""
+        return Program(world, self.estimator, self.switch, self.catch_rule, self.controller)
+
+
+CLASSICAL = Method("classical", release="none")
+RALS = Method("rals", release="predictor")
+ORACLE = Method("oracle", release="truth")
+#: The named presets; every call that takes a method accepts these names.
+PRESETS: dict[str, Method] = {m.name: m for m in (CLASSICAL, RALS, ORACLE)}
+#: The preset names, in the paper's order.
+METHODS = tuple(PRESETS)
+
+
+def as_method(method: Method | str) -> Method:
+    """A :class:`Method` from itself or a preset's name.
+
+    Raises:
+      TypeError: neither a Method nor a string.
+      ValueError: an unknown name.
+    """
+    if isinstance(method, Method):
+        return method
+    if not isinstance(method, str):
+        raise TypeError(f"method must be a rals_jax.Method or one of {METHODS}, got {type(method).__name__} {method!r}")
+    if method not in PRESETS:
+        raise ValueError(f"unknown method {method!r}; choose one of {METHODS} or pass a rals_jax.Method")
+    return PRESETS[method]
+
+
+def check_world(world: World) -> World:
+    """``world`` if it is a :class:`World` of a BallModel and an Observer, else a TypeError."""
+    if not isinstance(world, World):
+        raise TypeError(f"world must be a rals_jax.World, got {type(world).__name__}")
+    if not isinstance(world.ball, BallModel) or not isinstance(world.observer, Observer):
+        raise TypeError("World.ball must be a rals_jax.world.flight.BallModel and World.observer a sensing.Observer")
+    return world
+
+
+__all__ = [
+    "CLASSICAL",
+    "HARD_SWITCH",
+    "METHODS",
+    "ORACLE",
+    "PAPER_WORLD",
+    "PRESETS",
+    "RALS",
+    "RELEASE_SOURCES",
+    "Method",
+    "Program",
+    "SwitchRule",
+    "World",
+    "as_method",
+    "check_world",
+    "switch_instant",
+]
