@@ -56,7 +56,7 @@ from rals_jax.experiments.claims import (
 )
 from rals_jax.experiments.sweep import models_for, paper_grids
 from rals_jax.fileio import atomic_write
-from rals_jax.sim.rollout import CAUSES
+from rals_jax.sim.outcome import CAUSES
 
 #: Every PNG a reproduce run writes from the grids and Fig. 4.
 FIGURES = ("fig04", "fig11", "fig12", "fig13", "fig14", "fig15a", "fig15b")
