@@ -390,3 +390,60 @@ def test_summary_from_dir_writes_the_records(tmp_path):
     for c in C.in_section(recs, "headline") + C.in_section(recs, "fig04"):
         assert C.ours_text(c) in text  # every claim row of summary.md is its record's
     assert all(isinstance(c, Claim) for c in recs)
+
+
+# --------------------------------------------------------------------------- records of part of the data
+
+
+def test_records_of_one_slice():
+    """A figure notebook builds the headline records from its own slice: counts, figures and texts from it."""
+    res = results()
+    one = C.rals_beats_classical({"fig15": res["fig15"]})
+    snrs, vms, Ss = AXES["fig15"]
+    assert one.evidence["n_cells"] == len(snrs) * len(vms) * len(Ss) and one.evidence["slices"] == ["fig15"]
+    assert one.figure == "Fig. 15" and one.statement.endswith("(Fig. 15)") and "cells of fig15," in C.ours_text(one)
+    full = C.rals_beats_classical(res)
+    assert full.figure == "Figs. 11, 13, 15" and full.evidence["n_cells"] == len(all_cells())
+    g13 = C.gain_overall({"fig13_14": res["fig13_14"]})
+    assert g13.ours == C.gain_overall(res).ours and g13.evidence["largest"]["slice"] == "fig13_14"
+    with pytest.raises(ValueError, match="none of the slices"):
+        C.rals_beats_classical({"other": res["fig15"]})
+
+
+def test_statements_and_paper_values_come_from_the_records():
+    """Grid axes in a statement are the data's; the paper's numbers are the module's named constants."""
+    ax = AXES | {"fig13_14": ((40.0, 50.0), (135.0,), (25,)), "fig15": ((38.0,), (45.0, 135.0), (25,))}
+    res = results(axes=ax)
+    above = C.rals_above_90(res["fig13_14"])
+    assert "S = 25," in above.statement and above.evidence["switch_samples"] == [25]
+    assert "S = 25," in C.classical_about_80(res["fig13_14"]).statement
+    vmax = C.gain_over_vmax(res["fig15"])
+    assert "45-135 deg/s" in vmax.statement
+    assert vmax.paper == "about +{:g} to +{:g} points".format(*C.PAPER_GAIN_VMAX_PTS)
+    assert C.gain_overall(res).paper == f"up to / about +{C.GAIN_OVERALL_PTS:g} points"
+    at = C.classical_at_switch(res["fig15"], None, None, paper())
+    assert "38 dB, S = 25" in at.statement and at.evidence["snr_db"] == 38.0
+    best = C.best_switch(res["fig11_12"])
+    assert best.paper == "S = {}-{}".format(*C.PAPER_BEST_SWITCH)
+    flat = C.rals_flat_until_20(res["fig11_12"])
+    assert f"until the {C.FLAT_UNTIL_S}th sample" in flat.statement
+    assert all(r["n_switch"] == sum(S <= C.FLAT_UNTIL_S for S in AXES["fig11_12"][2]) for r in flat.evidence["ranges"])
+
+
+def test_model_study_paragraphs_quote_their_records():
+    """The Fig. 6 rank explanation only where the knee is at Model 1's output count; Figs. 9-10 velocity-only."""
+    s = studies(H=(2, 5, 6, 8))  # mean MSE 0.1, 0.025, 0.011, 0.0063: the knee (2 x the best) at H = 6
+    t1 = np.asarray(s["studies"]["memory_model1"]["test"])
+    s["studies"]["memory_model2"]["test"] = (t1 * np.array([1.0, 2.0, 0.2])).tolist()  # position above Model 1
+    recs = C.by_id(C.model_study_claims(s))
+    fig6, m21 = recs["fig06_h5_tradeoff"], recs["fig09_10_model2_below_model1"]
+    assert fig6.verdict is Verdict.NO and fig6.evidence["knee"] == 6 == fig6.evidence["model1_outputs"]
+    assert m21.verdict is Verdict.NO and m21.evidence["velocity_only"] is True
+    paragraphs = C.render_paragraphs([fig6, m21])
+    assert len(paragraphs) == 2
+    assert "That knee is the number of Model 1's linear outputs, 6" in paragraphs[0]
+    assert f"({fig6.ours:.1f} × the best)" in paragraphs[0]
+    assert "hidden units for 3 outputs, where Model 1 has 5 for 6" in paragraphs[1]
+    # Knee at H = 8 (not the output count): the rank sentence is left out, not misquoted.
+    (other,) = C.render_paragraphs([C.by_id(C.model_study_claims(studies()))["fig06_h5_tradeoff"]])
+    assert "That knee" not in other and "the smallest H within 2 × of the best is 8" in other
