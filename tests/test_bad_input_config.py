@@ -27,8 +27,9 @@ from rals_jax.config import (
     check_seed,
 )
 from rals_jax.engine import grid as grid_mod
+from rals_jax.engine import runner as rollout
+from rals_jax.engine import simulate as sim_mod
 from rals_jax.engine.grid import Grid, evaluate_grid
-from rals_jax.sim import rollout
 
 CFG = rals_jax.paper()
 KEY = jax.random.key(1)
@@ -76,7 +77,8 @@ def nothing_runs(monkeypatch):
         return fail
 
     for mod, names in (
-        (rollout, ("_trace_jit", "release_states", "exit_times", "run_chunks", "sharded_core", "sharded_release")),
+        (sim_mod, ("_trace_jit", "release_states", "make_plan")),
+        (rollout, ("release_states", "exit_times", "run_chunks", "sharded_core", "sharded_release")),
         (rollout, ("sharded_exit_times",)),
         (grid_mod, ("sample_launches", "release_states", "exit_times", "run_chunks")),
     ):
@@ -95,7 +97,8 @@ def no_rollout(monkeypatch):
         raise AssertionError("the rollout was reached with non-finite release states")
 
     for mod, names in (
-        (rollout, ("_trace_jit", "exit_times", "run_chunks", "sharded_core", "sharded_exit_times")),
+        (sim_mod, ("_trace_jit",)),
+        (rollout, ("exit_times", "run_chunks", "sharded_core", "sharded_exit_times")),
         (grid_mod, ("sample_launches", "exit_times", "run_chunks")),
     ):
         for name in names:

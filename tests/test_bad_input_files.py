@@ -432,7 +432,7 @@ def fast(monkeypatch):
     """
     import rals_jax.engine.grid as grid_mod
 
-    def run_chunks(plan, todo, devices=None):
+    def run(plan, todo, devices=None):
         for start in range(0, todo.size, 8):
             idx = todo[start : start + 8]
             yield (
@@ -449,7 +449,7 @@ def fast(monkeypatch):
                 },
             )
 
-    monkeypatch.setattr(grid_mod, "_run_chunks", run_chunks)
+    monkeypatch.setattr(grid_mod.Plan, "run", run)
     monkeypatch.setattr(grid_mod, "exit_times", lambda p0, v0, t_ground, params, static, **kw: np.zeros(len(t_ground)))
     n = GRID.n_launches
     f32 = np.float32
@@ -556,7 +556,7 @@ def test_evaluate_grid_refuses_a_file_as_out_dir_before_planning(tmp_path, monke
     def no_plan(*args, **kwargs):
         raise AssertionError("planned (and compiled) before checking out_dir")
 
-    monkeypatch.setattr(grid_mod, "_plan", no_plan)
+    monkeypatch.setattr(grid_mod, "plan_grid", no_plan)
     f = tmp_path / "results"
     f.write_text("not a directory")
     g = grid_mod.Grid(("classical",), (40.0,), (135.0,), (20,), 4)

@@ -18,7 +18,7 @@ import pytest
 import rals_jax
 from rals_jax.engine.grid import Grid, evaluate_grid
 from rals_jax.engine.results import format_summary, load_results, paired_split, save_results, summarize, wilson_interval
-from rals_jax.sim.rollout import TRACES
+from rals_jax.engine.runner import TRACES
 
 DISCRETE = ("caught", "cause", "catch_step", "has_target")
 CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax.sim import rollout
+from rals_jax.engine import runner as rollout
 
 N = 1000
 
@@ -193,7 +193,7 @@ def test_bad_input(launches):
         rals_jax.simulate(jax.random.key(0), launches, cfg, "rals")
     with pytest.raises(ValueError, match="release_error must broadcast"):
         rals_jax.simulate(jax.random.key(0), launches, cfg, "oracle", release_error=np.zeros(5))
-    with pytest.raises(ValueError, match="only used by method 'oracle'"):
+    with pytest.raises(ValueError, match="only used by a method whose release is the truth"):
         rals_jax.simulate(jax.random.key(0), launches, cfg, "classical", release_error=np.zeros(6))
     broken = launches.replace(p0=launches.p0[:, :2])
     with pytest.raises(ValueError, match="p0 must have shape"):

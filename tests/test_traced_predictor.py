@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import rals_jax
+from rals_jax.engine import runner as rollout
 from rals_jax.engine.grid import Grid, evaluate_grid
 from rals_jax.estimate.anticipation import MLPApply, Predictor
-from rals_jax.sim import rollout
 from rals_jax.world.sensing import noisy_throws
 
 LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"

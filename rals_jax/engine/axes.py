@@ -309,6 +309,7 @@ class Grid:
             if bad:
                 raise ValueError(f"switch_samples {bad} are beyond the horizon H = {config.horizon_steps} samples")
             return
+        self.check(config.static)
         for name, values in self.axes:
             if name != "method":
                 for v in values:

@@ -5,6 +5,10 @@ writes ``tests/golden/golden_v1.npz`` and ``tests/golden/golden_model.msgpack``.
 The fixture pins today's behaviour so that refactors can be held to it
 (``tests/test_golden.py``); regenerate it only when a result is meant to
 change, and say why in the commit.
+
+The committed fixture was recorded on main 0ef298e, before the redesign
+(this script then read the fields from ``rals_jax.rollout.OUTCOME_VARS``;
+only that import path has changed since).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import jax
 import numpy as np
 
 import rals_jax
+import rals_jax.sim.outcome
 
 HERE = pathlib.Path(__file__).parent
 N = 2000
@@ -23,7 +28,7 @@ CONFIGS = {
     "c30_90_s10": dict(snr_db=30.0, vmax_deg_s=90.0, switch_samples=10),
     "c50_180_s30": dict(snr_db=50.0, vmax_deg_s=180.0, switch_samples=30),
 }
-FIELDS = rals_jax.sim.rollout.OUTCOME_VARS
+FIELDS = rals_jax.sim.outcome.OUTCOME_VARS
 
 
 def main() -> None:
