@@ -159,6 +159,8 @@ def format_summary(ds, max_rows: int = 60) -> str:
     """
     s = summarize(ds)
     n_cells = int(np.prod([s.sizes[d] for d in s["successes"].dims]))
+    if set(s["successes"].dims) != {"method", "snr_db", "vmax_deg_s", "switch_samples"}:
+        return _format_cells(s, n_cells, max_rows)
     header = f"{'method':>9} {'SNR dB':>7} {'vmax deg/s':>10} {'S':>4}  {'success':>7} {'95% CI':>15} "
     header += f"{'bad pred':>8} {'no time':>8}"
     lines = []
@@ -186,4 +188,30 @@ def format_summary(ds, max_rows: int = 60) -> str:
                 f"{m:>9} {vm:10.1f}  {float(c.success_rate):7.1%} "
                 f"{float(c.bad_prediction_rate):8.1%} {float(c.no_time_rate):8.1%}"
             )
+    return "\n".join(lines)
+
+
+def _format_cells(s, n_cells: int, max_rows: int) -> str:
+    """format_summary of a grid over any axes: one row per cell (the first ``max_rows``)."""
+    dims = list(s["successes"].dims)
+    units = {d: s[d].attrs.get("units", "") for d in dims}
+    head = [f"{d} ({units[d]})" if units[d] else d for d in dims]
+    width = [max(10, len(h)) for h in head]
+    lines = [f"{int(s['n'])} launches per cell, {n_cells} cells"]
+    row = " ".join(f"{h:>{w}}" for h, w in zip(head, width, strict=True))
+    lines.append(f"{row}  {'success':>7} {'95% CI':>15} {'bad pred':>8} {'no time':>8}")
+    flat = s.stack(cell=dims)
+    for i in range(min(n_cells, max_rows)):
+        c = flat.isel(cell=i)
+        vals = []
+        for d, w in zip(dims, width, strict=True):
+            v = c[d].values.item()
+            vals.append(f"{v:>{w}.4g}" if isinstance(v, float) else f"{v!s:>{w}}")
+        lines.append(
+            f"{' '.join(vals)}  {float(c.success_rate):7.1%} "
+            f"[{float(c.success_low):5.1%}, {float(c.success_high):5.1%}] "
+            f"{float(c.bad_prediction_rate):8.1%} {float(c.no_time_rate):8.1%}"
+        )
+    if n_cells > max_rows:
+        lines.append(f"... {n_cells - max_rows} more cells (reduce the result with rals_jax.summarize)")
     return "\n".join(lines)

@@ -26,7 +26,17 @@ A sweep file::
     [config]                       # keyword overrides of rals_jax.paper()
     # catch_radius_m = 0.02
 
-Any axis is a list or an inclusive ``{start, stop, step}`` range.
+Any axis is a list or an inclusive ``{start, stop, step}`` range. Instead
+of the paper's four keys, ``[grid]`` may hold a ``[grid.axes]`` table of any
+axes (:func:`rals_jax.axis_names`: ``method`` plus any traced parameter by
+its path, SI units; vector fields take lists of three numbers)::
+
+    [grid]
+    n_launches = 500
+    [grid.axes]
+    method = ["classical", "oracle"]
+    catch_radius = [0.01, 0.02, 0.04]        # m
+    "robot.links" = [[0.1, 0.3, 0.3], [0.1, 0.35, 0.35]]   # m
 
 Bad input is refused before anything is expanded, trained or compiled, with
 a ValueError naming the file, the key and the allowed range: an axis has
@@ -61,7 +71,8 @@ from typing import Any
 import numpy as np
 
 from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
-from rals_jax.engine.grid import GRID_AXES, Grid, check_sweep_dir
+from rals_jax.engine.axes import GRID_AXES, Grid, check_axis_name
+from rals_jax.engine.store import check_sweep_dir
 from rals_jax.fileio import atomic_write
 from rals_jax.keys import SWEEP_TRAINING
 
@@ -138,7 +149,7 @@ class Sweep:
         """The same sweep with ``n`` launches per cell (1 <= n, at most :data:`MAX_EPISODES` episodes in all)."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"launches per cell must be an integer >= 1, got {n!r}")
-        grid = Grid(**{**self.grid.to_dict(), "n_launches": int(n)})
+        grid = self.grid.with_launches(int(n))
         _check_size(grid, "launches per cell")
         return dataclasses.replace(self, grid=grid)
 
@@ -279,20 +290,38 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
     if "grid" not in d or not isinstance(d["grid"], dict):
         raise ValueError(f"{where}: a [grid] table is required")
     g = dict(d["grid"])
-    unknown = set(g) - set(GRID_AXES) - {"n_launches"}
-    if unknown:
-        raise ValueError(f"{where}: unknown [grid] key(s) {sorted(unknown)}; axes are {GRID_AXES} and n_launches")
-    missing = set(GRID_AXES) - set(g)
-    if missing:
-        raise ValueError(f"{where}: [grid] needs {sorted(missing)}")
-    axes = {a: _expand(a, g[a], where) for a in GRID_AXES}
     n_launches = g.get("n_launches", 1000)
     if not _is_int(n_launches) or not 1 <= n_launches <= MAX_EPISODES:
         raise ValueError(f"{where}: [grid] n_launches must be an integer in [1, {MAX_EPISODES:,}], got {n_launches!r}")
-    try:
-        grid = Grid(**axes, n_launches=n_launches)
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
+    if "axes" in g:
+        # [grid.axes]: any axes by name, in the file's order ("robot.links" quoted).
+        unknown = set(g) - {"axes", "n_launches"}
+        if unknown:
+            raise ValueError(f"{where}: with [grid.axes], [grid] holds only n_launches; got {sorted(unknown)}")
+        if not isinstance(g["axes"], dict):
+            raise ValueError(f"{where}: [grid.axes] must be a table of axis = values")
+        try:
+            for name in g["axes"]:
+                check_axis_name(name)
+            axes = {a: _expand(a, v, where) for a, v in g["axes"].items()}
+            grid = Grid(axes=axes, n_launches=n_launches)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: [grid.axes]: {e}") from None
+    else:
+        unknown = set(g) - set(GRID_AXES) - {"n_launches"}
+        if unknown:
+            raise ValueError(
+                f"{where}: unknown [grid] key(s) {sorted(unknown)}; axes are {GRID_AXES} and n_launches "
+                "(any other axis: a [grid.axes] table)"
+            )
+        missing = set(GRID_AXES) - set(g)
+        if missing:
+            raise ValueError(f"{where}: [grid] needs {sorted(missing)}")
+        axes = {a: _expand(a, g[a], where) for a in GRID_AXES}
+        try:
+            grid = Grid(**axes, n_launches=n_launches)
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None
     _check_size(grid, where)
     m = d.get("model", {})
     model = check_model_table(m, f"{where}: [model]")
@@ -316,7 +345,7 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
     except (TypeError, ValueError) as e:
         raise ValueError(f"{where}: [config]: {e}") from None
     try:
-        grid.check(cfg.static)
+        grid.check(cfg)
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
     return sweep
@@ -333,10 +362,12 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
 
 def model_snrs(sweep: Sweep) -> list[float]:
     """The training SNRs the sweep's rals cells need (dB); empty without rals."""
-    if "rals" not in sweep.grid.method:
+    if not any(m.needs_predictor for m in sweep.grid.methods):
         return []
     fixed = sweep.model["fixed_snr_db"]
-    return [float(fixed)] if fixed is not None else list(sweep.grid.snr_db)
+    if fixed is not None:
+        return [float(fixed)]
+    return list(sweep.grid["snr_db"]) if "snr_db" in sweep.grid.names else [float(sweep.config().params.snr_db)]
 
 
 def get_models(sweep: Sweep, out_dir: str | None = None, log=print):

@@ -288,7 +288,8 @@ def init_batch(prog: Program, p0, v0, t_ground, release_est, cells: Cells, param
         return _make_episode(prog, p, v, tg, r, cell.anticipate, cell.apply(params), static)
 
     eps = jax.vmap(make)(p0, v0, t_ground, release_est, cells)
-    carry = jax.vmap(lambda _: _init_carry(prog, params.robot, p0.dtype))(jnp.arange(p0.shape[0]))
+    # The arm starts at q0 of the episode's own robot (a grid may sweep it).
+    carry = jax.vmap(lambda cell: _init_carry(prog, cell.apply(params).robot, p0.dtype))(cells)
     return eps, carry
 
 

@@ -1,0 +1,162 @@
+"""Any traced parameter as a grid axis: cells equal per-cell simulate, dims and units, files, bad axes."""
+
+import jax
+import numpy as np
+import pytest
+
+import rals_jax
+from rals_jax.config import make_robot
+from rals_jax.engine.axes import Grid, axis_names
+from rals_jax.engine.grid import evaluate_grid
+from rals_jax.engine.results import format_summary, load_results, save_results, summarize
+from rals_jax.engine.runner import TRACES
+from rals_jax.experiments.sweep import parse_sweep
+
+DISCRETE = ("caught", "cause", "catch_step", "has_target")
+CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
+N = 96
+CFG = rals_jax.paper(chunk=128)
+
+
+def _noise_key(seed):
+    return jax.random.fold_in(jax.random.key(seed), 1)
+
+
+def _same(cell, out):
+    for v in DISCRETE:
+        np.testing.assert_array_equal(cell[v].values, np.asarray(getattr(out, v)), err_msg=v)
+    for v in CONTINUOUS:
+        np.testing.assert_allclose(cell[v].values, np.asarray(getattr(out, v)), rtol=1e-5, atol=1e-6, err_msg=v)
+
+
+@pytest.fixture(scope="module")
+def radius_vmax():
+    grid = Grid(
+        axes={"method": ["classical", "oracle"], "catch_radius": [0.01, 0.04], "vmax_deg_s": [90.0, 180.0]},
+        n_launches=N,
+    )
+    return evaluate_grid(grid, CFG, 7)
+
+
+def test_catch_radius_by_vmax_equals_per_cell_simulate(radius_vmax):
+    ds = radius_vmax
+    assert ds["caught"].dims == ("method", "catch_radius", "vmax_deg_s", "launch")
+    assert ds["catch_radius"].attrs["units"] == "m" and ds["vmax_deg_s"].attrs["units"] == "deg/s"
+    launches = rals_jax.sample_launches(jax.random.fold_in(jax.random.key(7), 0), N, CFG)
+    for method in ("classical", "oracle"):
+        for r in (0.01, 0.04):
+            for vm in (90.0, 180.0):
+                cfg = rals_jax.paper(chunk=128, catch_radius_m=r, vmax_deg_s=vm)
+                out = rals_jax.simulate(_noise_key(7), launches, cfg, method)
+                _same(ds.sel({"method": method, "catch_radius": r, "vmax_deg_s": vm}), out)
+    # The axis does something: a larger radius catches at least as often, launch by launch is not
+    # guaranteed (the arm moves the same way), but in total it must catch more here.
+    rate = ds["caught"].mean("launch")
+    assert float(rate.sel({"catch_radius": 0.04}).mean()) > float(rate.sel({"catch_radius": 0.01}).mean())
+
+
+def test_vector_axis_robot_links_round_trips(tmp_path):
+    links = [(0.10, 0.30, 0.30), (0.10, 0.36, 0.34)]
+    grid = Grid(axes={"method": ["oracle"], "robot.links": links}, n_launches=N)
+    ds = evaluate_grid(grid, CFG, 3)
+    assert ds["caught"].dims == ("method", "robot.links", "launch")
+    np.testing.assert_allclose(ds["robot.links_value"].values, np.asarray(links))
+    assert ds["robot.links_value"].attrs["units"] == "m"
+    launches = rals_jax.sample_launches(jax.random.fold_in(jax.random.key(3), 0), N, CFG)
+    for i, lk in enumerate(links):
+        cfg = rals_jax.paper(chunk=128, robot=make_robot(links=lk))
+        _same(
+            ds.isel({"robot.links": i}).sel({"method": "oracle"}),
+            rals_jax.simulate(_noise_key(3), launches, cfg, "oracle"),
+        )
+    path = tmp_path / "links.nc"
+    save_results(ds, path)
+    back = load_results(path)
+    np.testing.assert_array_equal(back["caught"].values, ds["caught"].values)
+    np.testing.assert_allclose(back["robot.links_value"].values, np.asarray(links))
+    assert "robot.links" in format_summary(ds)
+
+
+def test_axes_form_of_the_paper_axes_equals_the_paper_form():
+    paper_form = Grid(("classical", "oracle"), (30.0, 40.0), (135.0,), (10,), n_launches=N)
+    axes_form = Grid(
+        axes={"switch_samples": [10], "method": ["classical", "oracle"], "snr_db": [30.0, 40.0]}, n_launches=N
+    )
+    a = evaluate_grid(paper_form, CFG, 11)
+    b = evaluate_grid(axes_form, CFG, 11)
+    assert b["caught"].dims == ("switch_samples", "method", "snr_db", "launch")
+    for v in (*DISCRETE, *CONTINUOUS):
+        np.testing.assert_array_equal(
+            a[v].isel({"vmax_deg_s": 0}).transpose("switch_samples", "method", "snr_db", "launch").values,
+            b[v].values,
+            err_msg=v,
+        )
+    s = summarize(b)
+    assert set(s["success_rate"].dims) == {"switch_samples", "method", "snr_db"}
+
+
+def test_unknown_and_unsweepable_axes_are_refused_with_the_valid_names():
+    with pytest.raises(ValueError, match="unknown grid axis 'catch_radius_m'.*catch_radius") as e:
+        Grid(axes={"method": ["classical"], "catch_radius_m": [0.02]})
+    assert "robot.links" in str(e.value) and "vmax_deg_s" in str(e.value)
+    for name in ("g", "launch.tf_lo"):
+        with pytest.raises(ValueError, match="cannot be a grid axis.*launches"):
+            Grid(axes={"method": ["classical"], name: [1.0]})
+    with pytest.raises(ValueError, match="needs a 'method' axis"):
+        Grid(axes={"catch_radius": [0.02]})
+    with pytest.raises(ValueError, match="same field"):
+        Grid(axes={"method": ["classical"], "vmax": [2.0], "vmax_deg_s": [90.0]})
+    with pytest.raises(ValueError, match="values of 3"):
+        Grid(axes={"method": ["classical"], "robot.links": [0.3]})
+    assert set(axis_names()) >= {"method", "snr_db", "vmax_deg_s", "switch_samples", "catch_radius", "robot.links"}
+    assert not any(n == "g" or n.startswith("launch.") for n in axis_names())
+
+
+@pytest.mark.parametrize(
+    "axis, value, paper_kw, match",
+    [
+        ("catch_radius", 0.0, {"catch_radius_m": 0.0}, "catch_radius_m must be"),
+        ("catch_radius", 2.0, {"catch_radius_m": 2.0}, "catch_radius_m must be"),
+        ("vmax_deg_s", -5.0, {"vmax_deg_s": -5.0}, "vmax_deg_s must be"),
+        ("hold_tol", 0.0, {"hold_tol_m": 0.0}, "hold_tol_m must be"),
+        ("snr_db", 400.0, {"snr_db": 400.0}, "snr_db must be"),
+        ("switch_samples", 151, {"switch_samples": 151}, "switch_samples"),
+        ("robot.links", (0.1, -0.3, 0.3), {"robot": "links"}, "link lengths must be > 0"),
+        ("robot.q0", (0.0, 3.0, 1.0), {"robot": "q0"}, "q0 .* must lie strictly inside the joint limits"),
+    ],
+)
+def test_a_value_paper_refuses_is_refused_the_same_way_before_compiling(axis, value, paper_kw, match):
+    # paper() (or make_robot) refuses it with this message ...
+    with pytest.raises(ValueError, match=match):
+        if "robot" in paper_kw:
+            field = paper_kw["robot"]
+            deg = np.degrees(value) if field == "q0" else value
+            make_robot(**{("q0_deg" if field == "q0" else field): deg})
+        else:
+            rals_jax.paper(**paper_kw)
+    # ... and so does the grid, before any kernel is traced.
+    before = dict(TRACES)
+    with pytest.raises(ValueError, match=match):
+        evaluate_grid(Grid(axes={"method": ["classical"], axis: [value]}, n_launches=4), CFG, 0)
+    assert dict(TRACES) == before
+
+
+def test_sweep_file_with_grid_axes():
+    text = """
+name = "radius"
+seed = 1
+[grid]
+n_launches = 50
+[grid.axes]
+method = ["classical"]
+catch_radius = { start = 0.01, stop = 0.03, step = 0.01 }
+"robot.links" = [[0.1, 0.3, 0.3]]
+"""
+    sweep = parse_sweep(text)
+    assert sweep.grid.names == ("method", "catch_radius", "robot.links")
+    assert sweep.grid["catch_radius"] == (0.01, 0.02, 0.03)
+    assert Grid.from_dict(sweep.grid.to_dict()) == sweep.grid
+    with pytest.raises(ValueError, match="unknown grid axis 'radius'"):
+        parse_sweep(text.replace("catch_radius =", "radius ="))
+    with pytest.raises(ValueError, match="catch_radius_m must be"):
+        parse_sweep(text.replace("stop = 0.03", "stop = 3.0").replace("step = 0.01", "step = 1.0"))
