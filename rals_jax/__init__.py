@@ -63,9 +63,9 @@ from rals_jax.sim.outcome import CAUSES, Outcome
 from rals_jax.world.flight import PARABOLA, BallModel
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
 from rals_jax.world.sensing import CAMERA, Observer, noisy_throws, unit_noise
+from rals_jax.version import __version__
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
 
-__version__ = "0.1.0"
 
 __all__ = [
     "CAMERA",

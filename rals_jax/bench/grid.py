@@ -22,7 +22,7 @@ from rals_jax.fileio import write_json
 
 def _models(path: str | None, snrs: list[float], log=print):
     """The RALS models at ``snrs`` (dB): loaded from ``path``, or trained as a sweep would; (models, training s)."""
-    from rals_jax import paper
+    from rals_jax.config import paper
     from rals_jax.experiments.sweep import models_for
 
     t = time.perf_counter()
@@ -56,7 +56,7 @@ def run_grid_bench(
     log=print,
 ) -> dict:
     """Time the figure slices (median of ``repeats``) and optionally the full grid; print and return the numbers."""
-    from rals_jax import paper
+    from rals_jax.config import paper
     from rals_jax.engine.grid import evaluate_grid
     from rals_jax.engine.results import summarize
     from rals_jax.experiments.sweep import paper_grids

@@ -72,7 +72,7 @@ class _Predictors:
         return self.fixed_row if self.fixed_row is not None else self.trained.snr_index(snr_db)
 
 
-def _resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Config, models, model_snr_db):
+def resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Config, models, model_snr_db):
     """The validated predictor for the predictor cells (None when no method needs one)."""
     if not any(m.needs_predictor for m in methods):
         if models is not None and not isinstance(models, Trained) and not callable(models):
@@ -333,7 +333,7 @@ def plan_grid(grid, config, key, models=None, launches=None, model_snr_db=None, 
     key_data = key_data_of(key)
     seed = int(key) if _is_number(key) else None
     snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
-    predictors = _resolve_models(grid.methods, snrs, config, models, model_snr_db)
+    predictors = resolve_models(grid.methods, snrs, config, models, model_snr_db)
     if launches is not None:
         check_launches(launches)
         # The grid runs in JAX's working dtype, as simulate does (float32
@@ -388,8 +388,8 @@ def _coords(grid: Grid) -> tuple[dict, dict]:
 def _dataset(plan: Plan, flat: dict, models_note: str):
     import xarray as xr
 
-    import rals_jax
     from rals_jax.estimate.model_io import config_hash, config_to_dict
+    from rals_jax.version import __version__
 
     g = plan.grid
     shape = (*g.shape, g.n_launches)
@@ -410,7 +410,7 @@ def _dataset(plan: Plan, flat: dict, models_note: str):
     cfg = config_to_dict(plan.config)
     attrs = {
         "title": "rals_jax grid evaluation",
-        "rals_jax_version": rals_jax.__version__,
+        "rals_jax_version": __version__,
         "jax_version": jax.__version__,
         "grid": json.dumps(g.to_dict(), sort_keys=True),
         "methods": json.dumps([_method_description(m) for m in g.methods]),

@@ -19,7 +19,7 @@ import numpy as np
 
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
-from rals_jax.engine.grid import _resolve_models, make_plan
+from rals_jax.engine.grid import resolve_models, make_plan
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, release_states
 from rals_jax.estimate.anticipation import Predictor
 from rals_jax.sim.episode import Cells, Trace, rollout_batch, uniform_cells
@@ -123,7 +123,7 @@ def simulate(
     n = host.index.shape[0]
     error = _release_error(release_error, method, n)
     key_data = np.asarray(jax.random.key_data(key))
-    models = _resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
+    models = resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
     plan = make_plan(
         _one_cell(method, n),
         config,

@@ -401,7 +401,8 @@ def run_model_studies(
     """
     import jax
 
-    import rals_jax
+    from rals_jax.estimate.training import train_models
+    from rals_jax.experiments.studies import compare_baselines, mse_vs_hidden, mse_vs_memory, noisy_copies_prediction
 
     out_dir = os.fspath(out_dir)
     st = dict(PAPER_STUDIES if settings is None else settings) | {"seed": int(seed)}
@@ -428,23 +429,21 @@ def run_model_studies(
 
     def copies(model: str) -> dict:
         # The predictor uses, per head, the restart with the lowest validation loss.
-        t = rals_jax.train_models(key, cfg, snr, hidden=h, seeds=seeds, model=model, **kw)
-        c = rals_jax.noisy_copies_prediction(jax.random.key(int(seed) + 1), t, n_copies=st["copies"], snr_db=snr)
+        t = train_models(key, cfg, snr, hidden=h, seeds=seeds, model=model, **kw)
+        c = noisy_copies_prediction(jax.random.key(int(seed) + 1), t, n_copies=st["copies"], snr_db=snr)
         return c | {"noise": "uniform"}
 
     jobs = {
-        "memory_model1": lambda: rals_jax.mse_vs_memory(
+        "memory_model1": lambda: mse_vs_memory(
             key, cfg, st["memories"], model="model1", snr_db=snr, hidden=h, seeds=seeds, **kw
         ),
-        "memory_model2": lambda: rals_jax.mse_vs_memory(
+        "memory_model2": lambda: mse_vs_memory(
             key, cfg, st["memories"], model="model2", snr_db=snr, hidden=h, seeds=seeds, **kw
         ),
-        "hidden_model1": lambda: rals_jax.mse_vs_hidden(
-            key, cfg, st["hidden"], model="model1", snr_db=snr, seeds=seeds, **kw
-        ),
+        "hidden_model1": lambda: mse_vs_hidden(key, cfg, st["hidden"], model="model1", snr_db=snr, seeds=seeds, **kw),
         "copies_model1": lambda: copies("model1"),
         "copies_model2": lambda: copies("model2"),
-        "baselines": lambda: rals_jax.compare_baselines(key, cfg, snr, model="model2", hidden=h, seeds=seeds, **kw),
+        "baselines": lambda: compare_baselines(key, cfg, snr, model="model2", hidden=h, seeds=seeds, **kw),
     }
     for name, job in jobs.items():
         if name in state["studies"]:
