@@ -60,12 +60,11 @@ from rals_jax.robot.kinematics import forward_kinematics, inverse_kinematics, is
 from rals_jax.sim.episode import Trace
 from rals_jax.sim.methods import CLASSICAL, HARD_SWITCH, METHODS, ORACLE, PAPER_WORLD, RALS, Method, SwitchRule, World
 from rals_jax.sim.outcome import CAUSES, Outcome
+from rals_jax.version import __version__ as __version__
 from rals_jax.world.flight import PARABOLA, BallModel
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
 from rals_jax.world.sensing import CAMERA, Observer, noisy_throws, unit_noise
-from rals_jax.version import __version__
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
-
 
 __all__ = [
     "CAMERA",

@@ -114,8 +114,8 @@ def run_bench(
     json_out: str | None = None,
 ) -> dict:
     """Run the benchmark and print a table; returns the numbers."""
-    from rals_jax.config import paper
     from rals_jax.bench.grid import compile_time
+    from rals_jax.config import paper
     from rals_jax.engine.simulate import simulate
     from rals_jax.testing import reference
     from rals_jax.world.launches import sample_launches

@@ -19,7 +19,7 @@ import numpy as np
 
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
-from rals_jax.engine.grid import resolve_models, make_plan
+from rals_jax.engine.grid import make_plan, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, release_states
 from rals_jax.estimate.anticipation import Predictor
 from rals_jax.sim.episode import Cells, Trace, rollout_batch, uniform_cells
