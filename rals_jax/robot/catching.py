@@ -37,15 +37,13 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from rals_jax.ballistics import position_c
 from rals_jax.config import Params, StaticConfig
 from rals_jax.robot.kinematics import components, reach_c, reach_window_c
 
 
 def _candidate(p, v, m, valid, ee, params: Params, dt: float):
-    t = m.astype(p[0].dtype) * dt
-    x = p[0] + v[0] * t
-    y = p[1] + v[1] * t
-    z = p[2] + (v[2] - 0.5 * params.g * t) * t
+    x, y, z = position_c(p, v, m.astype(p[0].dtype) * dt, params.g)
     ok = valid & reach_c(x, y, z, params.robot)
     d2 = (x - ee[0]) ** 2 + (y - ee[1]) ** 2 + (z - ee[2]) ** 2
     return (x, y, z), jnp.where(ok, d2, jnp.inf), ok
