@@ -4,6 +4,8 @@ Nothing here edits or monkeypatches the package: the method is a new
 composition of stages, built from public pieces only.
 """
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -126,3 +128,27 @@ def test_bad_methods_are_refused():
         Grid(axes={"method": ["classical", Method("classical")]})
     with pytest.raises(TypeError, match="method must be"):
         rals_jax.simulate(jax.random.key(0), rals_jax.sample_launches(jax.random.key(0), 2, CFG), CFG, 5)
+
+
+def _doc_estimator():
+    """The estimator of docs/algorithm.md, "Adding a stage" (a), run from the page's own code block."""
+    text = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "algorithm.md").read_text()
+    start = text.index("**(a) A flight estimator.**")
+    code = text[
+        text.index("```python", start) + len("```python") : text.index("```", text.index("```python", start) + 3)
+    ]
+    scope: dict = {}
+    exec(compile(code, "docs/algorithm.md", "exec"), scope)
+    return scope["two_point"]
+
+
+def test_the_documented_estimator_recovers_the_release_state_without_noise():
+    two_point = _doc_estimator()
+    cfg = rals_jax.paper(chunk=128, noise_mode="absolute", noise_pos_m=0.0)
+    la = rals_jax.sample_launches(jax.random.key(5), 16, cfg)
+    _, tr = rals_jax.trace_episodes(jax.random.key(6), la, cfg, two_point)
+    ks = np.arange(cfg.static.first_step, cfg.static.horizon_steps)
+    j = int(np.flatnonzero(ks == 30)[0])  # past S = 20: the flight estimate is in use
+    assert bool(np.all(tr.has_estimate[:, j]))
+    np.testing.assert_allclose(np.asarray(tr.p_hat[:, j]), np.asarray(la.p0), atol=2e-4)
+    np.testing.assert_allclose(np.asarray(tr.v_hat[:, j]), np.asarray(la.v0), atol=2e-3)
