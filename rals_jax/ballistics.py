@@ -2,9 +2,9 @@
 
 ``p(t) = p0 + v0 t - g t^2/2 z``, velocity ``v0 - g t z``: the true flight of
 the paper's drag-free ball and the model every estimator fits. Array forms
-take (..., 3) arrays; the ``*_c`` forms take and return (x, y, z) component
+take (..., 3) arrays; the ``*_xyz`` forms take and return (x, y, z) component
 tuples, which keep the episode axis the only array axis under ``vmap`` (see
-:func:`rals_jax.robot.kinematics.reach_c`).
+:func:`rals_jax.robot.kinematics.reach_xyz`).
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ import jax
 import jax.numpy as jnp
 
 
-def position_c(p, v, t, g) -> tuple:
+def position_xyz(p, v, t, g) -> tuple:
     """Ballistic position at time t, components: p, v (x, y, z) m, m/s; t s; g m/s^2 -> (x, y, z) m."""
     return p[0] + v[0] * t, p[1] + v[1] * t, p[2] + (v[2] - 0.5 * g * t) * t
 
 
-def velocity_c(v, t, g) -> tuple:
+def velocity_xyz(v, t, g) -> tuple:
     """Ballistic velocity at time t, components, m/s."""
     return v[0], v[1], v[2] - g * t
 
@@ -37,7 +37,7 @@ def ball_position(p0: jnp.ndarray, v0: jnp.ndarray, t: jnp.ndarray, g: float) ->
     return jnp.stack([x, y, z], axis=-1)
 
 
-def interval_min_distance_c(ball_p, ball_v, ee0, ee1, g, dt):
+def interval_min_distance_xyz(ball_p, ball_v, ee0, ee1, g, dt):
     """Closest approach over one control period, in components.
 
     The ball moves on its parabola from (ball_p, ball_v), the end effector

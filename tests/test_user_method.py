@@ -13,10 +13,10 @@ import pytest
 
 import rals_jax
 from rals_jax import CatchRule, Method, SwitchRule
-from rals_jax.ballistics import ball_position, position_c
+from rals_jax.ballistics import ball_position, position_xyz
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import evaluate_grid
-from rals_jax.robot.kinematics import reach_c
+from rals_jax.robot.kinematics import reach_xyz
 from rals_jax.testing import reference as ref
 from rals_jax.world.flight import parabola_exit_time
 
@@ -28,9 +28,9 @@ DISCRETE = ("caught", "cause", "catch_step", "has_target")
 def earliest_reachable(p, v, k, ee, params, static):
     """Catch rule: the earliest reachable candidate instant (not the one nearest the end effector)."""
     m = jnp.maximum(k + 1, 1) + jnp.arange(static.lookahead_steps, dtype=jnp.int32)
-    ok = (m <= k + static.lookahead_steps) & reach_c(*position_c(p, v, m * static.dt, params.g), params.robot)
+    ok = (m <= k + static.lookahead_steps) & reach_xyz(*position_xyz(p, v, m * static.dt, params.g), params.robot)
     j = jnp.argmax(ok)  # the first True (0 when none: then found is False)
-    target = position_c(p, v, m[j] * static.dt, params.g)
+    target = position_xyz(p, v, m[j] * static.dt, params.g)
     return target, jnp.any(ok)
 
 

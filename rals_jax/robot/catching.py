@@ -27,7 +27,7 @@ the hole of the reach shell); tests measure how often against the full
 search and the numpy reference.
 
 All geometry is in (x, y, z) components so that under ``vmap`` the episode
-axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_c`).
+axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_xyz`).
 """
 
 from __future__ import annotations
@@ -37,19 +37,19 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from rals_jax.ballistics import position_c
+from rals_jax.ballistics import position_xyz
 from rals_jax.config import Params, StaticConfig
-from rals_jax.robot.kinematics import components, reach_c, reach_window_c
+from rals_jax.robot.kinematics import components, reach_window_xyz, reach_xyz
 
 
 def _candidate(p, v, m, valid, ee, params: Params, dt: float):
-    x, y, z = position_c(p, v, m.astype(p[0].dtype) * dt, params.g)
-    ok = valid & reach_c(x, y, z, params.robot)
+    x, y, z = position_xyz(p, v, m.astype(p[0].dtype) * dt, params.g)
+    ok = valid & reach_xyz(x, y, z, params.robot)
     d2 = (x - ee[0]) ** 2 + (y - ee[1]) ** 2 + (z - ee[2]) ** 2
     return (x, y, z), jnp.where(ok, d2, jnp.inf), ok
 
 
-def select_catch_point_c(p, v, k, ee, params: Params, static: StaticConfig):
+def select_catch_point_xyz(p, v, k, ee, params: Params, static: StaticConfig):
     """Target of one episode at control instant k, in components.
 
     Args:
@@ -70,7 +70,7 @@ def select_catch_point_c(p, v, k, ee, params: Params, static: StaticConfig):
         j = jnp.argmin(d2)
         return tuple(c[j] for c in pts), jnp.any(ok), m[j]
 
-    t_a, t_b = reach_window_c(p, v, params)
+    t_a, t_b = reach_window_xyz(p, v, params)
     big = 1.0e6
     m_a = jnp.maximum(jnp.ceil(jnp.clip(t_a / dt, -big, big) - 1e-4).astype(jnp.int32), m_lo)
     m_b = jnp.minimum(jnp.floor(jnp.clip(t_b / dt, -big, big) + 1e-4).astype(jnp.int32), m_hi)
@@ -105,7 +105,7 @@ class CatchRule(NamedTuple):
 
 
 def _nearest(p, v, k, ee, params: Params, static: StaticConfig):
-    target, found, _ = select_catch_point_c(p, v, k, ee, params, static)
+    target, found, _ = select_catch_point_xyz(p, v, k, ee, params, static)
     return target, found
 
 
@@ -114,12 +114,12 @@ NEAREST_REACHABLE = CatchRule("nearest_reachable", _nearest)
 
 
 def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConfig):
-    """:func:`select_catch_point_c` for (3,) arrays of one episode.
+    """:func:`select_catch_point_xyz` for (3,) arrays of one episode.
 
     Returns:
       (target (3,) m, found bool, m_target int32).
     """
-    target, found, m = select_catch_point_c(
+    target, found, m = select_catch_point_xyz(
         components(p_hat0), components(v_hat0), jnp.asarray(k, jnp.int32), components(ee), params, static
     )
     return jnp.stack(target, axis=-1), found, m

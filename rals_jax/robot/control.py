@@ -1,6 +1,6 @@
 """The saturated Jacobian controller (docs/model.md §8).
 
-Written in scalar components (see :func:`rals_jax.robot.kinematics.reach_c` for
+Written in scalar components (see :func:`rals_jax.robot.kinematics.reach_xyz` for
 why); :func:`joint_velocity` and :func:`control_step` are the array-level
 views of one episode.
 """
@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from rals_jax.config import Params
-from rals_jax.robot.kinematics import ArmKin, arm_kin, components, jacobian_c
+from rals_jax.robot.kinematics import ArmKin, arm_kin, components, jacobian_xyz
 
 
 def _det(a):
@@ -24,7 +24,7 @@ def _det(a):
     )
 
 
-def joint_velocity_c(kin: ArmKin, target: tuple, has_target, params: Params, dt: float) -> tuple:
+def joint_velocity_xyz(kin: ArmKin, target: tuple, has_target, params: Params, dt: float) -> tuple:
     """Joint velocity command toward a target (components), rad/s.
 
     e = target - p. With no target or |e| < hold_tol: zero. Else
@@ -37,7 +37,7 @@ def joint_velocity_c(kin: ArmKin, target: tuple, has_target, params: Params, dt:
     written out (adjugate): a LAPACK call per episode would dominate.
     """
     robot = params.robot
-    jac = jacobian_c(kin, robot)
+    jac = jacobian_xyz(kin, robot)
     e = tuple(target[i] - kin.ee[i] for i in range(3))
     dist = jnp.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
     move = has_target & (dist >= params.hold_tol)
@@ -85,7 +85,7 @@ class Controller(NamedTuple):
 
 
 #: The paper's controller: damped least squares toward the target, saturated at vmax.
-SATURATED_JACOBIAN = Controller("saturated_jacobian", joint_velocity_c)
+SATURATED_JACOBIAN = Controller("saturated_jacobian", joint_velocity_xyz)
 
 
 def integrate(q: tuple, qd: tuple, params: Params, dt: float) -> tuple:
@@ -95,9 +95,9 @@ def integrate(q: tuple, qd: tuple, params: Params, dt: float) -> tuple:
 
 
 def joint_velocity(q, target, has_target, params: Params, dt: float) -> jnp.ndarray:
-    """Array view of :func:`joint_velocity_c` for one episode: q (3,) rad, target (3,) m -> (3,) rad/s."""
+    """Array view of :func:`joint_velocity_xyz` for one episode: q (3,) rad, target (3,) m -> (3,) rad/s."""
     kin = arm_kin(components(jnp.asarray(q)), params.robot)
-    return jnp.stack(joint_velocity_c(kin, components(jnp.asarray(target)), has_target, params, dt), axis=-1)
+    return jnp.stack(joint_velocity_xyz(kin, components(jnp.asarray(target)), has_target, params, dt), axis=-1)
 
 
 def control_step(q, target, has_target, params: Params, dt: float):

@@ -23,7 +23,9 @@ def components(a: jnp.ndarray) -> tuple:
 
     The hot path works on components so that under ``vmap`` the episode axis
     is the only array axis, which XLA's CPU code vectorises well (a trailing
-    axis of 3 does not).
+    axis of 3 does not). Throughout the package, a function named ``*_xyz``
+    takes and returns such (x, y, z) component tuples; its array form has
+    the plain name (``reach_xyz`` / :func:`is_reachable`).
     """
     return a[..., 0], a[..., 1], a[..., 2]
 
@@ -59,7 +61,7 @@ def arm_kin(q: tuple, robot: RobotParams) -> ArmKin:
     return ArmKin(s1=s1, c1=c1, s23=s23, c23=c23, r=r, d=d, ee=ee)
 
 
-def jacobian_c(kin: ArmKin, robot: RobotParams) -> tuple:
+def jacobian_xyz(kin: ArmKin, robot: RobotParams) -> tuple:
     """Rows of the analytic Jacobian, J[i][j] = dp_i/dq_j (m/rad).
 
     dr/dq2 = d, dd/dq2 = -r; dr/dq3 = l3 c23, dd/dq3 = -l3 s23; p_z = -(l1 + d).
@@ -99,7 +101,7 @@ def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
       (..., 3, 3) with J[..., i, j] = d p_i / d q_j, m/rad.
     """
     robot = _robot(robot)
-    rows = jacobian_c(arm_kin(components(jnp.asarray(q)), robot), robot)
+    rows = jacobian_xyz(arm_kin(components(jnp.asarray(q)), robot), robot)
     return jnp.stack([jnp.stack(row, axis=-1) for row in rows], axis=-2)
 
 
@@ -144,7 +146,7 @@ def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tupl
     return q, inside & exists[..., None]
 
 
-def reach_c(x, y, z, robot: RobotParams):
+def reach_xyz(x, y, z, robot: RobotParams):
     """Reachability of points given by components (elementwise, any shape).
 
     No trigonometric calls: every angle test is a cosine comparison
@@ -189,7 +191,7 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
     """Whether a point has an IK solution strictly inside the joint limits.
 
     Same answer as ``inverse_kinematics(p)[1].any(-1)``, computed without
-    trigonometric calls (see :func:`reach_c`).
+    trigonometric calls (see :func:`reach_xyz`).
 
     Args:
       p: (..., 3) positions, m.
@@ -198,7 +200,7 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
     Returns:
       (...) bool.
     """
-    return reach_c(*components(jnp.asarray(p)), _robot(robot))
+    return reach_xyz(*components(jnp.asarray(p)), _robot(robot))
 
 
 def _slab(c0, vc, lo, hi):
@@ -212,7 +214,7 @@ def _slab(c0, vc, lo, hi):
     return t_lo, t_hi
 
 
-def reach_window_c(p, v, params: Params):
+def reach_window_xyz(p, v, params: Params):
     """A time interval that contains every reachable point of a parabola.
 
     The reachable set lies in the ball of radius l2 + l3 about the shoulder,
@@ -241,5 +243,5 @@ def reach_window_c(p, v, params: Params):
 
 
 def reach_window(p0, v0, params: Params):
-    """:func:`reach_window_c` for (..., 3) arrays."""
-    return reach_window_c(components(p0), components(v0), params)
+    """:func:`reach_window_xyz` for (..., 3) arrays."""
+    return reach_window_xyz(components(p0), components(v0), params)

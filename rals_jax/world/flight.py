@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from rals_jax.ballistics import distance_to_path, interval_min_distance_c, position_c, velocity_c
+from rals_jax.ballistics import distance_to_path, interval_min_distance_xyz, position_xyz, velocity_xyz
 from rals_jax.config import Params
 from rals_jax.robot.kinematics import reach_window
 
@@ -44,11 +44,11 @@ class BallModel(NamedTuple):
 
 
 def _state(p0, v0, t, params: Params):
-    return position_c(p0, v0, t, params.g), velocity_c(v0, t, params.g)
+    return position_xyz(p0, v0, t, params.g), velocity_xyz(v0, t, params.g)
 
 
 def _closest(ball_p, ball_v, ee0, ee1, params: Params, dt: float):
-    return interval_min_distance_c(ball_p, ball_v, ee0, ee1, params.g, dt)
+    return interval_min_distance_xyz(ball_p, ball_v, ee0, ee1, params.g, dt)
 
 
 def _to_path(point, p0, v0, t_ground, params: Params):
@@ -61,7 +61,7 @@ def parabola_exit_time(p0, v0, t_ground, params: Params):
     The end effector never leaves the ball of radius l2 + l3 about the
     shoulder, so a ball outside that ball grown by the catch radius (tested
     on its bounding box: x, y slabs and a floor in z, see
-    :func:`rals_jax.robot.kinematics.reach_window_c`) is out of reach for
+    :func:`rals_jax.robot.kinematics.reach_window_xyz`) is out of reach for
     good: x and y move linearly and z only falls once below the floor.
     Capped at t_ground. Arrays (..., 3) -> (...).
     """
