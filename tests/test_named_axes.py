@@ -160,3 +160,25 @@ catch_radius = { start = 0.01, stop = 0.03, step = 0.01 }
         parse_sweep(text.replace("catch_radius =", "radius ="))
     with pytest.raises(ValueError, match="catch_radius_m must be"):
         parse_sweep(text.replace("stop = 0.03", "stop = 3.0").replace("step = 0.01", "step = 1.0"))
+
+
+def test_one_compile_serves_grids_over_any_scalar_axes():
+    """Every traced scalar is a per-episode input already: sweeping one compiles nothing new."""
+    la = rals_jax.sample_launches(jax.random.key(1), 8, CFG)
+    evaluate_grid(Grid(("classical",), n_launches=8), CFG, 0, launches=la)  # the paper-form program
+    before = TRACES["grid"]
+    for axes in (
+        {"method": ["classical", "oracle"], "catch_radius": [0.01, 0.03], "hold_tol": [0.001, 0.004]},
+        {"method": ["oracle"], "noise_pos_m": [0.0], "robot.dls_lambda": [0.02, 0.08], "snr_db": [20.0]},
+    ):
+        evaluate_grid(Grid(axes=axes, n_launches=8), CFG, 0, launches=la)
+    assert TRACES["grid"] == before, "a scalar axis recompiled the rollout"
+    evaluate_grid(
+        Grid(axes={"method": ["oracle"], "robot.links": [(0.1, 0.3, 0.3)]}, n_launches=8), CFG, 0, launches=la
+    )
+    once = TRACES["grid"]
+    assert once == before + 1, "a vector axis compiles its set of fields once"
+    evaluate_grid(
+        Grid(axes={"method": ["oracle"], "robot.links": [(0.1, 0.32, 0.3)]}, n_launches=8), CFG, 0, launches=la
+    )
+    assert TRACES["grid"] == once

@@ -22,7 +22,7 @@ from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import make_plan, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, release_states
 from rals_jax.estimate.anticipation import Predictor
-from rals_jax.sim.episode import Cells, Trace, rollout_batch, uniform_cells
+from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
 from rals_jax.sim.methods import CLASSICAL, METHODS, PAPER_WORLD, Method, World, as_method, check_world
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
 from rals_jax.world.launches import Launches, check_key
@@ -205,14 +205,8 @@ def simulate_episode(
     """
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731
     p0 = jnp.asarray(p0)
-    cells = Cells(
-        values={
-            "snr_db": one(jnp.asarray(params.snr_db, p0.dtype)),
-            "vmax": one(jnp.asarray(params.vmax, p0.dtype)),
-            "switch_samples": one(jnp.asarray(params.switch_samples, jnp.int32)),
-        },
-        anticipate=one(jnp.asarray(anticipate, bool)),
-    )
+    cells = uniform_cells(1, params, False, p0.dtype)
+    cells = cells.replace(anticipate=one(jnp.asarray(anticipate, bool)))
     out = rollout_batch(
         method.program(world),
         one(p0),

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax.config import Params, StaticConfig, replace_path
+from rals_jax.config import Params, StaticConfig, get_path, replace_path
 from rals_jax.robot.control import integrate
 from rals_jax.robot.kinematics import ArmKin, arm_kin
 from rals_jax.sim.methods import Program
@@ -79,20 +79,29 @@ class Cells:
         return params
 
 
-#: Fields every batch carries per episode, swept or not: one compiled
-#: program serves ``simulate`` and every grid over them.
-BASE_PATHS = ("snr_db", "vmax", "switch_samples")
+#: Fields every batch carries per episode, swept or not (every traced scalar
+#: but gravity): one compiled program serves ``simulate`` and every grid
+#: over them. Sweeping a vector field (``robot.links``, ...) adds it to the
+#: per-episode pytree, so that set of fields compiles once more.
+BASE_PATHS = (
+    "snr_db",
+    "vmax",
+    "switch_samples",
+    "noise_pos_m",
+    "noise_vel_m_s",
+    "catch_radius",
+    "hold_tol",
+    "robot.dls_lambda",
+    "robot.dls_w0",
+)
 
 
 def uniform_cells(n: int, params: Params, anticipate, dtype, paths=BASE_PATHS, xp=jnp) -> Cells:
     """The same cell for all n episodes (what :func:`rals_jax.simulate` runs); ``xp=np`` builds host arrays."""
-    from rals_jax.config import get_path
-
     values = {}
     for p in paths:
-        v = np.asarray(get_path(params, p))
-        dt = np.int32 if p == "switch_samples" else dtype
-        values[p] = xp.broadcast_to(xp.asarray(v, dt), (n, *v.shape))
+        v = xp.asarray(get_path(params, p), np.int32 if p == "switch_samples" else dtype)
+        values[p] = xp.broadcast_to(v, (n, *v.shape))
     return Cells(values=values, anticipate=xp.full((n,), anticipate, bool))
 
 
