@@ -182,3 +182,17 @@ def test_one_compile_serves_grids_over_any_scalar_axes():
         Grid(axes={"method": ["oracle"], "robot.links": [(0.1, 0.32, 0.3)]}, n_launches=8), CFG, 0, launches=la
     )
     assert TRACES["grid"] == once
+
+
+def test_every_shipped_sweep_file_loads():
+    import pathlib
+
+    from rals_jax.experiments.sweep import load_sweep
+
+    files = sorted((pathlib.Path(__file__).resolve().parents[1] / "sweeps").glob("*.toml"))
+    assert len(files) >= 5
+    for f in files:
+        s = load_sweep(f)
+        assert s.grid.n_episodes > 0
+    radius = load_sweep(files[0].parent / "catch_radius.toml")
+    assert radius.grid.names == ("method", "catch_radius", "vmax_deg_s") and radius.grid.n_cells == 24
