@@ -198,7 +198,7 @@ def _sweep(args: argparse.Namespace) -> int:
         sweep = dataclasses.replace(sweep, model=sweep.model | {"file": args.models})
     g = sweep.grid
     print(
-        f"sweep {sweep.name!r}: {' x '.join(map(str, g.shape))} cells (method x SNR x vmax x S) x {g.n_launches} "
+        f"sweep {sweep.name!r}: {' x '.join(map(str, g.shape))} cells ({' x '.join(g.names)}) x {g.n_launches} "
         f"launches = {g.n_episodes:,} episodes on {jax.local_device_count()} device(s) -> {args.out}",
         flush=True,
     )
