@@ -130,7 +130,7 @@ def test_save_load_predict_identical(tiny, cfg, tmp_path):
     back = load_models(path, config=cfg, memory=L_SMALL)
     assert back.model == tiny.model and back.h_max == tiny.h_max
     np.testing.assert_array_equal(back.snr_db, tiny.snr_db)
-    for a, b in zip(jax.tree.leaves(tiny.params), jax.tree.leaves(back.params), strict=True):
+    for a, b in zip(jax.tree.leaves(tiny.weights), jax.tree.leaves(back.weights), strict=True):
         np.testing.assert_array_equal(a, b)
     obs = jax.random.normal(jax.random.key(5), (3, L_SMALL, 6)) + 1.0
     for s in range(2):

@@ -114,7 +114,7 @@ def test_model2_paper_accuracy_at_40db():
 
 
 def _assert_same_training(a, b, what):
-    for u, v in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+    for u, v in zip(jax.tree.leaves(a.weights), jax.tree.leaves(b.weights), strict=True):
         assert u.dtype == np.float64
         np.testing.assert_allclose(u, v, rtol=1e-7, atol=1e-9, err_msg=what)
     np.testing.assert_array_equal(a.curves["stop_iter"], b.curves["stop_iter"], err_msg=what)

@@ -27,7 +27,7 @@ def _models(path: str | None, snrs: list[float], log=print):
 
     t = time.perf_counter()
     tr = models_for(snrs, paper(), 0, {"file": path}, log=log)
-    jax.block_until_ready(jax.tree.leaves(tr.params))
+    jax.block_until_ready(jax.tree.leaves(tr.weights))
     return tr, 0.0 if path else time.perf_counter() - t
 
 

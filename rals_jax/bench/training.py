@@ -34,7 +34,7 @@ from rals_jax.estimate.training import train_models
 def _timed(fn):
     t = time.perf_counter()
     out = fn()
-    jax.block_until_ready(jax.tree.leaves(out.params))
+    jax.block_until_ready(jax.tree.leaves(out.weights))
     return out, time.perf_counter() - t
 
 

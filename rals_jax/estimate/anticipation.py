@@ -177,7 +177,7 @@ class Trained:
       hidden: (n_hidden,) hidden widths H.
       seeds: (n_seeds,) seed indices (init key ``fold_in(key, seed)``).
       h_max: padded hidden width of the stored weights.
-      params: flax params, leaves (n_snr, n_hidden, n_seeds, n_heads, ...).
+      weights: the nets' flax parameters, leaves (n_snr, n_hidden, n_seeds, n_heads, ...).
       scaler: :class:`Scaler`, leaves (n_snr, ...) (one per SNR's training split).
       metrics: ``train_mse``, ``val_mse``, ``test_mse``: (n_snr, n_hidden, n_seeds, 3)
         MSE in physical units of [all 6 outputs, position (m^2), velocity ((m/s)^2)]
@@ -195,7 +195,7 @@ class Trained:
     hidden: np.ndarray
     seeds: np.ndarray
     h_max: int
-    params: Any
+    weights: Any
     scaler: Scaler
     metrics: dict
     curves: dict
@@ -224,7 +224,7 @@ def _select(trained: Trained, hidden_index: int, seed_index: int | None):
     n_snr, n_h, n_seed = len(trained.snr_db), len(trained.hidden), len(trained.seeds)
     if not 0 <= hidden_index < n_h:
         raise ValueError(f"hidden_index must be in [0, {n_h}), got {hidden_index}")
-    p = jax.tree.map(lambda a: jnp.asarray(a)[:, hidden_index], trained.params)  # (n_snr, n_seed, n_heads, ...)
+    p = jax.tree.map(lambda a: jnp.asarray(a)[:, hidden_index], trained.weights)  # (n_snr, n_seed, n_heads, ...)
     if seed_index is None:
         # Best of the restarts, head by head (the heads are independent nets).
         best = np.argmin(np.asarray(trained.curves["best_val"])[:, hidden_index], axis=1)  # (n_snr, n_heads)
@@ -248,7 +248,7 @@ class MLPApply:
       model: "model1" or "model2" (:data:`HEADS`).
       memory: L, the input samples.
       h_max: the padded hidden width of the weights (H itself is the traced mask).
-      indexed: the params stack one model per training SNR on a leading axis,
+      indexed: the weights stack one model per training SNR on a leading axis,
         and the call takes the SNR's index.
     """
 
@@ -257,7 +257,7 @@ class MLPApply:
     h_max: int
     indexed: bool = False
 
-    def __call__(self, params: MLPParams, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
+    def __call__(self, weights: MLPWeights, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
         """(L, 6) first noisy throw samples [p m, v m/s] (and an int SNR index, may be traced) -> (6,) release state."""
         obs = jnp.asarray(obs)
         if obs.shape != (self.memory, 6):
@@ -267,32 +267,32 @@ class MLPApply:
         if len(snr_index) != int(self.indexed):
             want = "obs and an snr_index (a model per training SNR)" if self.indexed else "obs only (one model)"
             raise TypeError(f"this predictor takes {want}, got {1 + len(snr_index)} argument(s)")
-        weights, scaler = params.weights, params.scaler
+        heads, scaler = weights.heads, weights.scaler
         if self.indexed:
             s = snr_index[0]
-            weights, scaler = jax.tree.map(lambda a: a[s], (weights, scaler))
+            heads, scaler = jax.tree.map(lambda a: a[s], (heads, scaler))
         x = scaler.scale_x(features(obs, self.memory))
-        return scaler.unscale_y(predict_scaled(weights, x, params.mask, self.model))
+        return scaler.unscale_y(predict_scaled(heads, x, weights.mask, self.model))
 
 
 @struct.dataclass
-class MLPParams:
+class MLPWeights:
     """The traced half of a trained model's :class:`Predictor` (one model, or one per SNR when indexed).
 
     Attributes:
-      weights: flax params of the heads, leaves ([n_snr,] n_heads, ...).
+      heads: flax parameters of the heads, leaves ([n_snr,] n_heads, ...).
       scaler: :class:`Scaler`, leaves ([n_snr,] 6L) and ([n_snr,] 6).
       mask: (h_max,) 0/1 hidden-unit mask, 1 for the first H units.
     """
 
-    weights: Any
+    heads: Any
     scaler: Scaler
     mask: jnp.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
 class StaticApply:
-    """A plain predictor function as the static half of a :class:`Predictor` (its params are empty).
+    """A plain predictor function as the static half of a :class:`Predictor` (its weights are empty).
 
     The function is a compile-time constant: whatever it closes over (weights
     included) is baked into the compiled program, and another function object
@@ -301,41 +301,41 @@ class StaticApply:
 
     fn: Callable
 
-    def __call__(self, params: Any, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
+    def __call__(self, weights: Any, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
         return self.fn(obs, *snr_index)
 
 
 @struct.dataclass
 class Predictor:
-    """A release-state predictor: a static ``apply`` function and a traced parameter pytree.
+    """A release-state predictor: a static ``apply`` function and a traced ``weights`` pytree.
 
     ``pred(obs)`` (or ``pred(obs, snr_index)`` for a model per SNR) calls
-    ``apply(params, obs[, snr_index])``: obs (L, 6) first L noisy phase-A
+    ``apply(weights, obs[, snr_index])``: obs (L, 6) first L noisy phase-A
     samples (position m, velocity m/s) -> (6,) release position (m) and
-    velocity (m/s). A Predictor is a pytree whose only leaves are ``params``,
+    velocity (m/s). A Predictor is a pytree whose only leaves are ``weights``,
     so passed to a jitted function its weights are traced inputs: another
     model with an equal ``apply`` (the same architecture, :class:`MLPApply`)
     reuses the compiled program. ``jax.vmap(pred)`` predicts a batch.
 
     Attributes:
-      apply: hashable ``apply(params, obs, *snr_index) -> (6,)`` (static).
-      params: the weights, scaler and mask (:class:`MLPParams`), or any pytree.
+      apply: hashable ``apply(weights, obs, *snr_index) -> (6,)`` (static).
+      weights: the nets' parameters, scaler and mask (:class:`MLPWeights`), or any pytree.
 
     >>> import jax, jax.numpy as jnp
-    >>> def scaled_last(params, obs):  # a module-level function: hashable, shared by every params
-    ...     return params * obs[-1]
-    >>> pred = Predictor(apply=scaled_last, params=jnp.float32(2.0))
+    >>> def scaled_last(weights, obs):  # a module-level function: hashable, shared by all weights
+    ...     return weights * obs[-1]
+    >>> pred = Predictor(apply=scaled_last, weights=jnp.float32(2.0))
     >>> pred(jnp.ones((20, 6))).tolist()
     [2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
-    >>> len(jax.tree_util.tree_leaves(pred))  # only the params are traced
+    >>> len(jax.tree_util.tree_leaves(pred))  # only the weights are traced
     1
     """
 
     apply: Callable = struct.field(pytree_node=False)
-    params: Any = ()
+    weights: Any = ()
 
     def __call__(self, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
-        return self.apply(self.params, obs, *snr_index)
+        return self.apply(self.weights, obs, *snr_index)
 
 
 def as_predictor(predictor: Predictor | Callable) -> Predictor:
@@ -351,7 +351,7 @@ def as_predictor(predictor: Predictor | Callable) -> Predictor:
     """
     if isinstance(predictor, Predictor):
         return predictor
-    return Predictor(apply=StaticApply(predictor), params=())
+    return Predictor(apply=StaticApply(predictor), weights=())
 
 
 def make_predictor(
@@ -391,7 +391,7 @@ def make_predictor(
         fixed = 0 if snr_index is None else int(snr_index)
         weights, scaler = jax.tree.map(lambda a: a[fixed], (weights, scaler))
     apply = MLPApply(model=trained.model, memory=trained.memory, h_max=int(trained.h_max), indexed=indexed)
-    return Predictor(apply=apply, params=MLPParams(weights=weights, scaler=scaler, mask=mask))
+    return Predictor(apply=apply, weights=MLPWeights(heads=weights, scaler=scaler, mask=mask))
 
 
 @jax.jit

@@ -124,7 +124,7 @@ def save_models(path: str | os.PathLike, trained: Trained) -> None:
         "hidden": np.asarray(trained.hidden, np.int64),
         "seeds": np.asarray(trained.seeds, np.int64),
         "h_max": int(trained.h_max),
-        "params": _np_tree(trained.params),
+        "params": _np_tree(trained.weights),  # the file keeps its key
         "scaler": {k: np.asarray(getattr(trained.scaler, k)) for k in ("x_min", "x_max", "y_min", "y_max")},
         "metrics": _np_tree(trained.metrics),
         "curves": _np_tree(trained.curves),
@@ -223,7 +223,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
         hidden=field("hidden"),
         seeds=field("seeds"),
         h_max=field("h_max"),
-        params=field("params"),
+        weights=field("params"),
         scaler=Scaler(**scaler),
         metrics=field("metrics"),
         curves=field("curves"),
@@ -315,7 +315,7 @@ def check_trained(t: Trained, where: str = "the models") -> None:
     heads = HEADS[t.model]
     grid = (snr.size, hidden.size, seeds.size, len(heads))
     n_in, n_out = 6 * t.memory, heads[0][1] - heads[0][0]
-    p = _map(where, "params", t.params, ("params",))["params"]
+    p = _map(where, "params", t.weights, ("params",))["params"]
     p = _map(where, "params.params", p, ("hidden", "out"))
     want = {
         "hidden": {"kernel": (*grid, n_in, h_max), "bias": (*grid, h_max)},

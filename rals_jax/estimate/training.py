@@ -633,7 +633,7 @@ def train_models(
         hidden=np.asarray(hs, np.int64),
         seeds=np.asarray(seed_ids, np.int64),
         h_max=h_max,
-        params=jax.tree.map(np.asarray, res.params),
+        weights=jax.tree.map(np.asarray, res.params),
         scaler=jax.tree.map(np.asarray, scaler),
         metrics=metrics,
         curves=curves,
