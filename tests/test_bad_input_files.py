@@ -1,7 +1,7 @@
 """Bad input through model files, sweep files, the CLI and result/chunk files: a clear error before any work.
 
 Nothing here trains a model: model files are built from hand-made
-:class:`rals_jax.Trained` objects (``train_models`` is replaced by a function
+:class:`rals_jax.TrainedModels` objects (``train_models`` is replaced by a function
 that fails the test, so a refusal is known to come before any training).
 """
 
@@ -20,7 +20,7 @@ import rals_jax
 from rals_jax.cli.main import _out_path, main
 from rals_jax.engine.grid import Grid, evaluate_grid
 from rals_jax.engine.results import load_results, save_results
-from rals_jax.estimate.anticipation import HEADS, Scaler, Trained
+from rals_jax.estimate.anticipation import HEADS, Scaler, TrainedModels
 from rals_jax.estimate.datasets import PAPER_SPLITS
 from rals_jax.estimate.model_io import config_hash, load_models, save_models
 from rals_jax.experiments.sweep import MODEL_DEFAULTS, _training_key_data, models_for, parse_sweep
@@ -39,8 +39,8 @@ DEFAULT_OPTIONS = {
 }
 
 
-def fake_trained(config=CFG, snrs=(40.0,), hidden=5, seeds=1, kind="model2", options=None) -> Trained:
-    """A Trained of the right shapes and finite values (random weights): for file plumbing, not predictions."""
+def fake_trained(config=CFG, snrs=(40.0,), hidden=5, seeds=1, kind="model2", options=None) -> TrainedModels:
+    """A TrainedModels of the right shapes and finite values (random weights): for file plumbing, not predictions."""
     heads = HEADS[kind]
     grid = (len(snrs), 1, seeds, len(heads))
     n_in, n_out = 6 * config.static.memory, heads[0][1] - heads[0][0]
@@ -62,7 +62,7 @@ def fake_trained(config=CFG, snrs=(40.0,), hidden=5, seeds=1, kind="model2", opt
         "best_val": np.zeros(grid),
     }
     opts = DEFAULT_OPTIONS | {"key_data": _training_key_data(SEED)} | (options or {})
-    return Trained(
+    return TrainedModels(
         kind, config, np.asarray(snrs, float), np.asarray([hidden]), np.arange(seeds), hidden, params, scaler,
         metrics, curves, opts,
     )  # fmt: skip
@@ -179,7 +179,7 @@ def test_unreadable_model_files_and_refused_saves(tmp_path):
     with pytest.raises(ValueError, match="cannot read model file.*nope.msgpack"):
         load_models(tmp_path / "nope.msgpack")
     bad = fake_trained()
-    bad.params["params"]["hidden"]["kernel"][0, 0, 0, 0, 0, 0] = np.nan
+    bad.weights["params"]["hidden"]["kernel"][0, 0, 0, 0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="models for .*m.msgpack.*params.hidden.kernel.*non-finite"):
         save_models(tmp_path / "m.msgpack", bad)
     with pytest.raises(ValueError, match="is a directory"):
@@ -295,7 +295,7 @@ def test_cached_models_of_other_settings_are_refused_before_training(
 def test_cache_without_a_recorded_key_is_refused_and_a_matching_one_reused(tmp_path, no_training):
     out = tmp_path / "D"
     tr = fake_trained()
-    old = Trained(**{**tr.__dict__, "options": DEFAULT_OPTIONS})  # as written before keys were recorded
+    old = TrainedModels(**{**tr.__dict__, "options": DEFAULT_OPTIONS})  # as written before keys were recorded
     save_models(out / "models.msgpack", old)
     with pytest.raises(ValueError, match="training key: not recorded.*pass it as --models"):
         models_for([40.0], CFG, SEED, None, str(out), log=lambda s: None)

@@ -39,7 +39,7 @@ from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of
 from rals_jax.engine.runner import check_launches, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
-from rals_jax.estimate.anticipation import Trained, as_predictor, make_predictor
+from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
 from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
 from rals_jax.sim.episode import BASE_PATHS, Cells
 from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_world
@@ -62,11 +62,11 @@ class _Predictors:
     """The predictor of a grid's predictor cells and how a cell's SNR picks its model."""
 
     predictor: Any  # a Predictor
-    trained: Trained | None  # when models= was a Trained
+    trained: TrainedModels | None  # when models= was a TrainedModels
     fixed_row: int | None  # model_snr_db's model, if given
 
     def row(self, snr_db: float) -> int | None:
-        """The model (row of the Trained) a cell at this SNR uses; None for a single model or a function."""
+        """The model (row of the TrainedModels) a cell at this SNR uses; None for a single model or a function."""
         if self.trained is None or len(self.trained.snr_db) == 1:
             return None
         return self.fixed_row if self.fixed_row is not None else self.trained.snr_index(snr_db)
@@ -75,16 +75,18 @@ class _Predictors:
 def resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Config, models, model_snr_db):
     """The validated predictor for the predictor cells (None when no method needs one)."""
     if not any(m.needs_predictor for m in methods):
-        if models is not None and not isinstance(models, Trained) and not callable(models):
-            raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
+        if models is not None and not isinstance(models, TrainedModels) and not callable(models):
+            raise TypeError(
+                f"models must be a rals_jax.TrainedModels or a predictor function, got {type(models).__name__}"
+            )
         return None
     names = [m.name for m in methods if m.needs_predictor]
     if models is None:
         raise ValueError(
             f"the grid has method(s) {names} that need a predictor: pass models= "
-            "(a rals_jax.Trained, or a predictor function)"
+            "(a rals_jax.TrainedModels, or a predictor function)"
         )
-    if isinstance(models, Trained):
+    if isinstance(models, TrainedModels):
         for f in ("dt", "throw_samples", "memory"):
             if getattr(models.config.static, f) != getattr(config.static, f):
                 raise ValueError(
@@ -109,15 +111,15 @@ def resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Con
         return _Predictors(make_predictor(models), models, fixed)
     if callable(models):
         if model_snr_db is not None:
-            raise ValueError("model_snr_db only applies to a rals_jax.Trained")
+            raise ValueError("model_snr_db only applies to a rals_jax.TrainedModels")
         return _Predictors(as_predictor(models), None, None)
-    raise TypeError(f"models must be a rals_jax.Trained or a predictor function, got {type(models).__name__}")
+    raise TypeError(f"models must be a rals_jax.TrainedModels or a predictor function, got {type(models).__name__}")
 
 
 def _models_note(models, model_snr_db) -> str:
     if models is None:
         return "none"
-    if isinstance(models, Trained):
+    if isinstance(models, TrainedModels):
         fixed = "" if model_snr_db is None else f", fixed model of {model_snr_db} dB"
         return (
             f"{models.model}, hidden {np.asarray(models.hidden).tolist()}, "
@@ -341,7 +343,7 @@ def plan_grid(grid, config, key, models=None, launches=None, model_snr_db=None, 
         launches = launches.to_host()
         if len(launches) != grid.n_launches:
             raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
-    if predictors is not None and not isinstance(models, Trained):
+    if predictors is not None and not isinstance(models, TrainedModels):
         from rals_jax.engine.runner import check_predictor
 
         check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
@@ -437,7 +439,7 @@ def evaluate_grid(
     grid: Grid | dict,
     config: Config,
     key: jax.Array | int,
-    models: Trained | Callable | None = None,
+    models: TrainedModels | Callable | None = None,
     *,
     launches: Launches | None = None,
     model_snr_db: float | None = None,
@@ -458,10 +460,10 @@ def evaluate_grid(
         ``sample_launches(fold_in(key, GRID_LAUNCHES = 0), n_launches)`` (evaluation stream),
         the noise draws from ``fold_in(key, GRID_NOISE = 1)`` (:mod:`rals_jax.keys`).
       models: for the cells of a method whose release comes from a predictor
-        (rals), a :class:`rals_jax.Trained` (each cell uses the model trained
+        (rals), a :class:`rals_jax.TrainedModels` (each cell uses the model trained
         at its SNR) or a predictor ``fn((L, 6) obs) -> (6,)`` (one fixed model).
       launches: use these launches instead of sampling them (``n_launches`` of them).
-      model_snr_db: with a ``Trained``, use its model of this SNR for every cell.
+      model_snr_db: with a ``TrainedModels``, use its model of this SNR for every cell.
       out_dir: resumable sweep: finished chunks go to ``out_dir/chunks``, the
         result to ``out_dir/results.nc``; a rerun continues where it stopped.
       progress: show a tqdm bar over episodes (its rate is episodes/s).

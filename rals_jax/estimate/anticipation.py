@@ -165,7 +165,7 @@ def predict_scaled(head_params: dict, x_scaled: jnp.ndarray, mask: jnp.ndarray, 
 
 
 @dataclasses.dataclass(frozen=True)
-class Trained:
+class TrainedModels:
     """A grid of trained anticipation models (output of ``train_models``).
 
     Grid axes, in order: SNR (n_snr), hidden width (n_hidden), seed (n_seeds).
@@ -219,7 +219,11 @@ class Trained:
         return int(hit[0])
 
 
-def _select(trained: Trained, hidden_index: int, seed_index: int | None):
+#: The old name of :class:`TrainedModels`, kept so that existing code still runs.
+Trained = TrainedModels
+
+
+def _select(trained: TrainedModels, hidden_index: int, seed_index: int | None):
     """Per-SNR params (n_snr, n_heads, ...) of one hidden width and chosen seeds."""
     n_snr, n_h, n_seed = len(trained.snr_db), len(trained.hidden), len(trained.seeds)
     if not 0 <= hidden_index < n_h:
@@ -355,7 +359,7 @@ def as_predictor(predictor: Predictor | Callable) -> Predictor:
 
 
 def make_predictor(
-    trained: Trained, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None
+    trained: TrainedModels, snr_index: int | None = None, hidden_index: int = 0, seed_index: int | None = None
 ) -> Predictor:
     """A pure, jit- and vmap-friendly release-state predictor with traced weights.
 
@@ -401,7 +405,7 @@ def _predict_batch(predictor: Predictor, obs_batch: jnp.ndarray) -> jnp.ndarray:
 
 
 def predict_release(
-    trained: Trained, obs_batch, snr_index: int = 0, hidden_index: int = 0, seed_index: int | None = None
+    trained: TrainedModels, obs_batch, snr_index: int = 0, hidden_index: int = 0, seed_index: int | None = None
 ) -> jnp.ndarray:
     """Batch convenience: (n, L, 6) observations [p m, v m/s] -> (n, 6) predicted release states (m, m/s)."""
     obs_batch = jnp.asarray(obs_batch)

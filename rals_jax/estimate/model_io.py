@@ -38,7 +38,7 @@ import numpy as np
 from flax import serialization
 
 from rals_jax.config import Config, make_launch_box, make_robot, paper
-from rals_jax.estimate.anticipation import HEADS, Scaler, Trained
+from rals_jax.estimate.anticipation import HEADS, Scaler, TrainedModels
 from rals_jax.fileio import atomic_write
 
 FORMAT = "rals_jax.anticipation"
@@ -100,7 +100,7 @@ def _np_tree(t):
     return jax.tree.map(np.asarray, t)
 
 
-def save_models(path: str | os.PathLike, trained: Trained) -> None:
+def save_models(path: str | os.PathLike, trained: TrainedModels) -> None:
     """Write ``trained`` to ``path`` atomically (msgpack; see the module docstring).
 
     Raises:
@@ -157,7 +157,7 @@ def _read_file(path: str) -> bytes:
         raise ValueError(f"cannot read model file {path!r}: {e.strerror or e}") from None
 
 
-def load_models(path: str | os.PathLike, config: Config | None = None, memory: int | None = None) -> Trained:
+def load_models(path: str | os.PathLike, config: Config | None = None, memory: int | None = None) -> TrainedModels:
     """Read a file written by :func:`save_models`.
 
     Every field is checked before anything is built from it (see
@@ -172,7 +172,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
       memory: if given, the file's L must equal it.
 
     Returns:
-      the :class:`rals_jax.estimate.anticipation.Trained`, with the configuration stored in the file.
+      the :class:`rals_jax.estimate.anticipation.TrainedModels`, with the configuration stored in the file.
 
     Raises:
       ValueError: unreadable, not a model file, unsupported version,
@@ -216,7 +216,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
     except json.JSONDecodeError as e:
         raise ValueError(f"{where}: field 'options' is not JSON ({e})") from None
     scaler = _map(where, "scaler", field("scaler"), _SCALER)
-    trained = Trained(
+    trained = TrainedModels(
         model=field("model"),
         config=stored,
         snr_db=field("snr_db"),
@@ -282,8 +282,8 @@ def _array(where: str, name: str, value, kinds: str, shape: tuple | None = None,
     return a
 
 
-def check_trained(t: Trained, where: str = "the models") -> None:
-    """Check every field of a :class:`Trained` (kinds, ranges, shapes, finite values); ValueError names the field.
+def check_trained(t: TrainedModels, where: str = "the models") -> None:
+    """Check every field of a :class:`TrainedModels` (kinds, ranges, shapes, finite values); ValueError names the field.
 
     :func:`load_models` runs it on every file and :func:`save_models` before
     writing one (so a file that would be refused is never written). Checked:

@@ -49,7 +49,7 @@ except ImportError:  # pragma: no cover - a private module; pyproject pins the o
     _linesearch = None
 
 from rals_jax.config import Config
-from rals_jax.estimate.anticipation import HEADS, MODELS, Scaler, Trained, hidden_mask, init_mlp, predict_scaled
+from rals_jax.estimate.anticipation import HEADS, MODELS, Scaler, TrainedModels, hidden_mask, init_mlp, predict_scaled
 from rals_jax.estimate.datasets import PAPER_SPLITS, Splits, make_splits
 from rals_jax.keys import TRAINING_INIT
 
@@ -553,7 +553,7 @@ def train_models(
     splits: Sequence[Splits] | None = None,
     loop: str = "flat",
     segment: int | None = None,
-) -> Trained:
+) -> TrainedModels:
     """Train a grid of anticipation models (SNR x H x seed) in one vmapped call.
 
     Args:
@@ -581,7 +581,7 @@ def train_models(
         (the same result; faster for large grids whose stop iterations vary).
 
     Returns:
-      :class:`rals_jax.estimate.anticipation.Trained` with grid axes (SNR, H, seed).
+      :class:`rals_jax.estimate.anticipation.TrainedModels` with grid axes (SNR, H, seed).
     """
     snrs, hs, seed_ids, max_iter, patience, h_max, memory_size = check_train_args(
         snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max
@@ -626,7 +626,7 @@ def train_models(
         "best_iter": np.asarray(res.best_iter),
         "best_val": np.asarray(res.best_val),
     }
-    return Trained(
+    return TrainedModels(
         model=model,
         config=config,
         snr_db=np.asarray(snrs, np.float64),

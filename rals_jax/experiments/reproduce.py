@@ -40,7 +40,7 @@ import numpy as np
 from rals_jax.config import Config, paper
 from rals_jax.engine.grid import Grid, evaluate_grid
 from rals_jax.engine.results import load_results, paired_split, wilson_interval
-from rals_jax.estimate.anticipation import Trained
+from rals_jax.estimate.anticipation import TrainedModels
 from rals_jax.experiments.claims import (
     CLAIMS_JSON,
     SLICES,
@@ -150,8 +150,8 @@ def launch_class_shares(config: Config, n_launches: int, seed: int = 0) -> dict:
 
 
 def _resolve_models(models, snrs: list[float], cfg: Config, out_dir: str, seed: int, training: Mapping, log):
-    """A Trained covering ``snrs`` (dB): the given one, the given file, the cached out_dir/models.msgpack, or new."""
-    if isinstance(models, Trained):
+    """TrainedModels covering ``snrs`` (dB): given, from the given file, cached in out_dir, or trained anew."""
+    if isinstance(models, TrainedModels):
         missing = models.missing_snrs(snrs)
         if missing:
             raise ValueError(f"the models have no net trained at SNR {missing} dB (needed: {snrs})")
@@ -159,7 +159,7 @@ def _resolve_models(models, snrs: list[float], cfg: Config, out_dir: str, seed: 
     else:
         if models is not None and not isinstance(models, (str, os.PathLike)):
             raise TypeError(
-                f"models must be None, a model file path or a rals_jax.Trained, got {type(models).__name__}"
+                f"models must be None, a model file path or a rals_jax.TrainedModels, got {type(models).__name__}"
             )
         spec = dict(training) | {"file": None if models is None else os.fspath(models)}
         tr = models_for(snrs, cfg, seed, spec, out_dir, log)
@@ -512,7 +512,7 @@ def reproduce(
     out_dir: str | os.PathLike,
     launches: int = 1000,
     seed: int = 0,
-    models: Trained | str | os.PathLike | None = None,
+    models: TrainedModels | str | os.PathLike | None = None,
     log: Callable[[str], None] = print,
     *,
     small: bool = False,
@@ -531,7 +531,7 @@ def reproduce(
         finished slices, and resumes an interrupted one).
       launches: launches per grid cell (the paper: 1000); overrides the grids'.
       seed: grid key (launches, noise) and training key.
-      models: a :class:`rals_jax.Trained` or a model file covering the SNRs
+      models: a :class:`rals_jax.TrainedModels` or a model file covering the SNRs
         of the grids; None trains Model 2 (H = 5) into ``out_dir/models.msgpack``
         (or reuses it).
       log: progress messages.

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Config, paper
-from rals_jax.estimate.anticipation import Scaler, Trained, predict_release
+from rals_jax.estimate.anticipation import Scaler, TrainedModels, predict_release
 from rals_jax.estimate.datasets import (
     PAPER_SPLITS,
     Split,
@@ -46,7 +46,7 @@ def with_memory(config: Config, memory: int) -> Config:
     return config.replace(static=dataclasses.replace(config.static, memory=int(memory)))
 
 
-def _metrics_dict(trained: Trained, axis_name: str, axis_values) -> dict:
+def _metrics_dict(trained: TrainedModels, axis_name: str, axis_values) -> dict:
     return {
         axis_name: np.asarray(axis_values),
         "train": trained.metrics["train_mse"],
@@ -127,7 +127,7 @@ def copies_of_throw(p0, v0, n: int) -> Launches:
 
 def noisy_copies_prediction(
     key: jax.Array,
-    trained: Trained,
+    trained: TrainedModels,
     config: Config | None = None,
     n_copies: int = 500,
     snr_db: float = 40.0,

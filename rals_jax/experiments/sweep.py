@@ -412,7 +412,7 @@ def model_mismatch(tr, snrs, config: Config, model: dict, compare=(), key_data=N
     """What keeps ``tr`` from being the models a sweep asks for: "field: file X, sweep Y" items (empty: it is).
 
     Args:
-      tr: the :class:`rals_jax.Trained`.
+      tr: the :class:`rals_jax.TrainedModels`.
       snrs: training SNRs needed, dB (``tr`` must cover them).
       config: the sweep's configuration; the training-relevant fields
         (all but :data:`EVAL_ONLY_FIELDS`) must equal the file's.
