@@ -28,6 +28,7 @@ from rals_jax.config import (
     paper_robot,
 )
 from rals_jax.devices import available_cores, use_all_cores
+from rals_jax.distributed import init_processes
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_names
 from rals_jax.engine.grid import evaluate_grid
 from rals_jax.engine.results import load_results, paired_split, save_results, summarize, wilson_interval
@@ -151,6 +152,7 @@ __all__ = [
     "train_models",
     "unit_noise",
     "use_all_cores",
+    "init_processes",
     "as_predictor",
     "available_cores",
     "wilson_interval",

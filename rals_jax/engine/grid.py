@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Config, check_params, check_seed, get_path
+from rals_jax.distributed import sync
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of
 from rals_jax.engine.runner import check_launches, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
@@ -491,20 +492,25 @@ def evaluate_grid(
     n = grid.n_episodes
     flat = empty_outcomes(n, plan.dtype)
     done = np.zeros(n, bool)
-    store = None if out_dir is None else SweepDir(os.fspath(out_dir), plan)
+    me, procs = jax.process_index(), jax.process_count()
+    store = None if out_dir is None else SweepDir(os.fspath(out_dir), plan, me, procs)
     if store is not None:
+        sync("rals_jax.grid.open")  # process 0 has written the manifest and cleared stale temporaries
         final = store.finished()
         if final is not None:
             return final
         for idx, out in store.chunks():
             _store(flat, idx, out)
             done[idx] = True
+        sync("rals_jax.grid.read")  # every process has read the same chunks before any writes more
     # The order holds every episode once, so the rest of it is exactly what is missing.
     todo = plan.order[~done[plan.order]]
+    owner = _owners(todo.size, plan.config.static.chunk, procs)
+    mine = todo[owner == me]
     n_done = n - todo.size
     bar = tqdm(total=n, initial=n_done, unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
     try:
-        for idx, out in plan.run(todo, devices):
+        for idx, out in plan.run(mine, devices):
             if store is not None:
                 store.write_chunk(idx, out)
             _store(flat, idx, out)
@@ -514,10 +520,34 @@ def evaluate_grid(
                 on_chunk(n_done, n)
     finally:
         bar.close()
+    if procs > 1:
+        _gather(flat, todo, owner)
     ds = _dataset(plan, flat, note)
     if store is not None:
         store.finish(ds)
+        sync("rals_jax.grid.finish")  # results.nc exists before any process returns
     return ds
+
+
+def _owners(n_todo: int, block: int, processes: int) -> np.ndarray:
+    """(n_todo,) process of each episode still to run: blocks of ``block`` consecutive episodes, round robin.
+
+    Consecutive episodes in run order end at about the same time, so a
+    block keeps a chunk's early stop; every process gets about 1/processes
+    of each part of the order.
+    """
+    return ((np.arange(n_todo) // block) % processes).astype(np.int32)
+
+
+def _gather(flat: dict, todo: np.ndarray, owner: np.ndarray) -> None:
+    """Fill ``flat`` with every process's episodes (each process ran ``todo[owner == its index]``)."""
+    from jax.experimental import multihost_utils
+
+    for v in OUTCOME_VARS:
+        a = flat[v]
+        wire = a.view(np.uint8) if a.dtype == bool else a  # gloo moves numbers, not bools
+        every = np.asarray(multihost_utils.process_allgather(wire))  # (processes, n)
+        a[todo] = every[owner, todo].view(a.dtype) if a.dtype == bool else every[owner, todo]
 
 
 __all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "Plan", "check_sweep_dir", "evaluate_grid", "make_plan", "plan_grid"]

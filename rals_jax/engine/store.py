@@ -95,8 +95,14 @@ class SweepDir:
 
     RESULTS = "results.nc"
 
-    def __init__(self, path: str, plan: Any):
+    def __init__(self, path: str, plan: Any, process: int = 0, processes: int = 1):
+        # Several processes share the directory (a shared filesystem): each
+        # writes its own chunk files (``cNNNNNN-pPPP.npz``); process 0 alone
+        # writes the manifest and results.nc and deletes files. The caller
+        # puts a barrier after opening and after reading the chunks.
         self.path, self.plan = path, plan
+        self.process, self.processes = process, processes
+        self.leader = process == 0
         self.fingerprint = plan.fingerprint()
         check_dir_entries(path)
         have = _read_manifest(path)
@@ -110,17 +116,20 @@ class SweepDir:
         self._ensure_manifest()
         self._remove_temps()
         os.makedirs(os.path.join(path, "chunks"), exist_ok=True)
-        self._next = 1 + max((self._number(p) for p in self._chunk_files()), default=-1)
+        mine = [p for p in self._chunk_files() if self._owner(p) == self.process]
+        self._next = 1 + max((self._number(p) for p in mine), default=-1)
 
     def _ensure_manifest(self) -> None:
         """Write manifest.json if it is missing (a new directory, or one deleted while running)."""
         manifest = os.path.join(self.path, MANIFEST)
-        if not os.path.exists(manifest):
+        if self.leader and not os.path.exists(manifest):
             os.makedirs(self.path, exist_ok=True)
             text = json.dumps(self._manifest, indent=1)
             atomic_write(manifest, lambda tmp: _write_text(tmp, text), ".json")
 
     def _remove_temps(self) -> None:
+        if not self.leader:
+            return
         for folder in (self.path, os.path.join(self.path, "chunks")):
             remove_stale_temps(folder, _TMP_SUFFIXES)
 
@@ -128,14 +137,23 @@ class SweepDir:
         import re
 
         files = glob.glob(os.path.join(glob.escape(self.path), "chunks", "c*.npz"))
-        return sorted(p for p in files if re.fullmatch(r"c\d+\.npz", os.path.basename(p)) and os.path.isfile(p))
+        ok = (p for p in files if re.fullmatch(r"c\d+(-p\d+)?\.npz", os.path.basename(p)) and os.path.isfile(p))
+        return sorted(ok)
 
     @staticmethod
     def _number(p: str) -> int:
-        return int(os.path.basename(p)[1:-4])
+        return int(os.path.basename(p)[1:-4].split("-")[0])
+
+    @staticmethod
+    def _owner(p: str) -> int:
+        """The process that wrote a chunk file (0 for the single-process name ``cNNNNNN.npz``)."""
+        stem = os.path.basename(p)[:-4]
+        return int(stem.split("-p")[1]) if "-p" in stem else 0
 
     def _clean(self) -> None:
         """Delete the chunk files and stale temporary files once results.nc holds everything."""
+        if not self.leader:
+            return
         for p in self._chunk_files():
             os.unlink(p)
         self._remove_temps()
@@ -188,13 +206,15 @@ class SweepDir:
                     RuntimeWarning,
                     stacklevel=3,
                 )
-                os.unlink(p)
+                if self.leader:  # every process skips it; one deletes it
+                    os.unlink(p)
                 continue
             yield got
 
     def write_chunk(self, idx: np.ndarray, out: dict) -> None:
         self._ensure_manifest()
-        path = os.path.join(self.path, "chunks", f"c{self._next:06d}.npz")
+        tag = f"-p{self.process:03d}" if self.processes > 1 else ""
+        path = os.path.join(self.path, "chunks", f"c{self._next:06d}{tag}.npz")
         self._next += 1
 
         def write(tmp):
@@ -206,6 +226,8 @@ class SweepDir:
     def finish(self, ds) -> None:
         from rals_jax.engine.results import save_results
 
+        if not self.leader:
+            return
         self._ensure_manifest()
         save_results(ds, os.path.join(self.path, self.RESULTS))
         self._clean()

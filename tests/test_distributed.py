@@ -1,0 +1,191 @@
+"""A grid over two processes (jax.distributed on localhost, gloo, one CPU device each) equals one process.
+
+Two interpreters join a run and evaluate the same grid into one results
+directory that a single-process run has already half filled (so the
+resume path runs with several processes too); both must return the full
+result, equal to this process's own single-process run. Then the bad
+inputs: wrong arguments are refused before anything starts, and a missing
+process or a wrong address fails within the timeout instead of hanging.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+import rals_jax
+from rals_jax.distributed import check_coordinator, init_processes
+from rals_jax.engine.axes import Grid
+from rals_jax.engine.grid import evaluate_grid
+from rals_jax.engine.results import load_results
+
+DISCRETE = ("caught", "cause", "catch_step", "has_target")
+CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
+GRID = Grid(axes={"method": ["classical", "oracle"], "vmax_deg_s": [90.0, 180.0]}, n_launches=60)
+CFG_KW = {"chunk": 16}
+
+WORKER = """
+import json, sys, numpy as np
+import jax, rals_jax
+pid, port, out_dir, dump = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+rals_jax.init_processes(f"127.0.0.1:{port}", 2, pid, timeout_s=120)
+assert jax.process_count() == 2 and jax.local_device_count() == 1, (jax.process_count(), jax.local_devices())
+from rals_jax.engine.axes import Grid
+from rals_jax.engine.grid import evaluate_grid
+grid = Grid(axes={"method": ["classical", "oracle"], "vmax_deg_s": [90.0, 180.0]}, n_launches=60)
+ran = []
+ds = evaluate_grid(grid, rals_jax.paper(chunk=16), 5, out_dir=out_dir, on_chunk=lambda d, n: ran.append(d))
+np.savez(dump, ran=np.asarray(ran), **{v: ds[v].values for v in ds.data_vars if ds[v].dims[-1] == "launch"})
+jax.distributed.shutdown()
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=1"
+    env["JAX_PLATFORMS"] = "cpu"
+    return env
+
+
+def test_two_processes_equal_one(tmp_path):
+    out_dir = tmp_path / "sweep"
+    # One process starts the sweep and is interrupted after two chunks.
+    calls = []
+
+    def stop(done, total):
+        calls.append(done)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_grid(GRID, rals_jax.paper(**CFG_KW), 5, out_dir=out_dir, on_chunk=stop)
+    half = len(os.listdir(out_dir / "chunks"))
+    assert half == 2
+    script = tmp_path / "worker.py"
+    script.write_text(WORKER)
+    port = _free_port()
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(i), str(port), str(out_dir), str(tmp_path / f"p{i}.npz")],
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    logs = [p.communicate(timeout=600)[0] for p in procs]
+    for p, log in zip(procs, logs, strict=True):
+        assert p.returncode == 0, log[-3000:]
+    ref = evaluate_grid(GRID, rals_jax.paper(**CFG_KW), 5)  # one process, from scratch
+    for i in range(2):
+        got = np.load(tmp_path / f"p{i}.npz")
+        for v in DISCRETE:
+            np.testing.assert_array_equal(got[v], ref[v].values, err_msg=f"process {i}: {v}")
+        for v in CONTINUOUS:
+            np.testing.assert_allclose(got[v], ref[v].values, rtol=1e-6, atol=1e-7, err_msg=f"process {i}: {v}")
+        # Each ran only part of what was left (blocks of 16 episodes, round robin).
+        left = GRID.n_episodes - 2 * 16
+        assert 0 < got["ran"][-1] - (GRID.n_episodes - left) < left, got["ran"]
+    res = load_results(out_dir / "results.nc")
+    for v in DISCRETE:
+        np.testing.assert_array_equal(res[v].values, ref[v].values)
+    assert not os.listdir(out_dir / "chunks")  # process 0 cleaned up after writing results.nc
+    manifest = json.loads((out_dir / "manifest.json").read_text())
+    assert manifest["n_episodes"] == GRID.n_episodes
+
+
+@pytest.mark.parametrize(
+    "kw, err, match",
+    [
+        ({"coordinator": "localhost"}, ValueError, "host:port"),
+        ({"coordinator": "localhost:70000"}, ValueError, "port in \\[1, 65535\\]"),
+        ({"coordinator": 1234}, TypeError, "host:port"),
+        ({"num_processes": 0}, ValueError, "num_processes"),
+        ({"num_processes": 2.0}, TypeError, "num_processes"),
+        ({"process_id": 2}, ValueError, "process_id must be an integer in \\[0, 1\\]"),
+        ({"process_id": -1}, ValueError, "process_id"),
+        ({"timeout_s": 0}, ValueError, "timeout_s"),
+    ],
+)
+def test_bad_arguments_are_refused_before_anything_starts(kw, err, match):
+    args = {"coordinator": "127.0.0.1:1234", "num_processes": 2, "process_id": 0} | kw
+    with pytest.raises(err, match=match):
+        init_processes(args.pop("coordinator"), args.pop("num_processes"), args.pop("process_id"), **args)
+    assert check_coordinator("[::1]:80") == "[::1]:80"
+
+
+JOIN = """
+import sys, rals_jax
+coordinator, n, pid = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+try:
+    rals_jax.init_processes(coordinator, n, pid, timeout_s=4)
+except RuntimeError as e:
+    print("REFUSED", e)
+    sys.exit(3)
+"""
+
+
+@pytest.mark.parametrize("who", ["missing process (process 0 alone of 2)", "wrong address (process 1, nobody listens)"])
+def test_a_missing_process_or_wrong_address_fails_within_the_timeout(tmp_path, who):
+    script = tmp_path / "join.py"
+    script.write_text(JOIN)
+    port = _free_port()
+    pid = "0" if who.startswith("missing") else "1"
+    t = time.monotonic()
+    res = subprocess.run(
+        [sys.executable, str(script), f"127.0.0.1:{port}", "2", pid],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    took = time.monotonic() - t
+    assert res.returncode == 3, (res.returncode, res.stdout[-2000:], res.stderr[-2000:])
+    assert "could not join the run" in res.stdout and "--num-processes" in res.stdout
+    assert took < 120, took  # the 4 s timeout, plus starting Python and JAX; never a hang
+
+
+def test_one_process_run_keeps_its_chunk_names(tmp_path):
+    """Without a distributed run nothing changes: the single-process chunk names and results."""
+    g = Grid(axes={"method": ["oracle"]}, n_launches=20)
+    la = rals_jax.sample_launches(jax.random.key(0), 20, rals_jax.paper(**CFG_KW))
+    seen = []
+
+    def stop(done, total):
+        seen.append(sorted(os.listdir(tmp_path / "d" / "chunks")))
+
+    evaluate_grid(g, rals_jax.paper(**CFG_KW), 0, launches=la, out_dir=tmp_path / "d", on_chunk=stop)
+    assert seen and all(all(n.startswith("c") and "-p" not in n for n in s) for s in seen)
+
+
+def test_processes_started_with_different_counts_both_fail_clearly(tmp_path):
+    script = tmp_path / "join.py"
+    script.write_text(JOIN)
+    port = _free_port()
+    runs = [
+        subprocess.Popen(
+            [sys.executable, str(script), f"127.0.0.1:{port}", n, pid],
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for n, pid in (("2", "0"), ("3", "1"))
+    ]
+    outs = [r.communicate(timeout=240)[0] for r in runs]
+    for r, out in zip(runs, outs, strict=True):
+        assert r.returncode == 3, out[-2000:]
+        assert "--num-processes 3, process 0 with 2" in out, out[-2000:]
