@@ -189,3 +189,41 @@ def test_processes_started_with_different_counts_both_fail_clearly(tmp_path):
     for r, out in zip(runs, outs, strict=True):
         assert r.returncode == 3, out[-2000:]
         assert "--num-processes 3, process 0 with 2" in out, out[-2000:]
+
+
+def test_cli_sweep_over_two_processes(tmp_path):
+    """``rals-jax sweep --coordinator ... --num-processes 2 --process-id I``: the README's commands, run."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(
+        'name = "two"\nseed = 2\n[grid]\nn_launches = 40\n[grid.axes]\nmethod = ["oracle"]\n'
+        "catch_radius = [0.01, 0.03]\n[config]\nchunk = 16\n"
+    )
+    port = _free_port()
+    cmd = [sys.executable, "-m", "rals_jax.cli.main", "sweep", str(sweep), "--out", str(tmp_path / "out"), "--quiet"]
+    runs = [
+        subprocess.Popen(
+            [*cmd, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outs = [r.communicate(timeout=600)[0] for r in runs]
+    for r, out in zip(runs, outs, strict=True):
+        assert r.returncode == 0, out[-3000:]
+    assert "process 0 of 2" in outs[0] and "wrote" in outs[0] and "wrote" not in outs[1]
+    single = subprocess.run(
+        [sys.executable, "-m", "rals_jax.cli.main", "sweep", str(sweep), "--out", str(tmp_path / "one"), "--quiet"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert single.returncode == 0, single.stderr[-3000:]
+    a, b = load_results(tmp_path / "out" / "results.nc"), load_results(tmp_path / "one" / "results.nc")
+    for v in DISCRETE:
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+    bad = subprocess.run([*cmd, "--num-processes", "2"], env=_env(), capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "need --coordinator" in bad.stderr

@@ -180,13 +180,38 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _join_run(args: argparse.Namespace) -> bool:
+    """Join a multi-process run if --coordinator (or JAX_COORDINATOR_ADDRESS) says so; False if there is none."""
+    from rals_jax.distributed import env_defaults, init_processes
+
+    env = env_defaults()
+    coordinator = args.coordinator or env.get("coordinator")
+    if coordinator is None:
+        if args.num_processes is not None or args.process_id is not None:
+            raise ValueError("--num-processes and --process-id need --coordinator HOST:PORT")
+        return False
+    n = args.num_processes if args.num_processes is not None else env.get("num_processes")
+    pid = args.process_id if args.process_id is not None else env.get("process_id")
+    if n is None or pid is None:
+        raise ValueError(
+            "a multi-process sweep needs --num-processes and --process-id (or JAX_NUM_PROCESSES, JAX_PROCESS_ID)"
+        )
+    init_processes(coordinator, n, pid, timeout_s=args.join_timeout)
+    return True
+
+
 def _sweep(args: argparse.Namespace) -> int:
     import jax
 
     from rals_jax.engine.results import format_summary
     from rals_jax.experiments.sweep import load_sweep, model_snrs, run_sweep
 
-    sweep = load_sweep(args.sweep_file)
+    sweep = load_sweep(args.sweep_file)  # checked before joining: a bad file fails alone, at once
+    try:
+        _join_run(args)
+    except RuntimeError as e:
+        print(f"rals-jax: error: {e}", file=sys.stderr)
+        return 2
     if args.launches is not None:
         sweep = sweep.with_launches(args.launches)
     if args.models is not None:
@@ -197,15 +222,17 @@ def _sweep(args: argparse.Namespace) -> int:
             )
         sweep = dataclasses.replace(sweep, model=sweep.model | {"file": args.models})
     g = sweep.grid
+    procs = "" if jax.process_count() == 1 else f" of process {jax.process_index()} of {jax.process_count()}"
     print(
         f"sweep {sweep.name!r}: {' x '.join(map(str, g.shape))} cells ({' x '.join(g.names)}) x {g.n_launches} "
-        f"launches = {g.n_episodes:,} episodes on {jax.local_device_count()} device(s) -> {args.out}",
+        f"launches = {g.n_episodes:,} episodes on {jax.local_device_count()} device(s){procs} -> {args.out}",
         flush=True,
     )
     t = time.perf_counter()
     ds = run_sweep(sweep, args.out, progress=not args.quiet)
-    print(format_summary(ds))
-    print(f"wrote {args.out}/results.nc and {args.out}/summary.csv ({time.perf_counter() - t:.1f} s)")
+    if jax.process_index() == 0:  # every process has the whole result; one prints it
+        print(format_summary(ds))
+        print(f"wrote {args.out}/results.nc and {args.out}/summary.csv ({time.perf_counter() - t:.1f} s)")
     return 0
 
 
@@ -259,6 +286,16 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--launches", type=int_arg(1, 10**9), default=None, help="override the launches per cell")
     w.add_argument("--models", default=None, help="model file to load instead of training")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.add_argument(
+        "--coordinator",
+        default=None,
+        help="HOST:PORT of process 0, to split the sweep over several processes (default $JAX_COORDINATOR_ADDRESS)",
+    )
+    w.add_argument("--num-processes", type=int_arg(1, 65_536), default=None, help="processes in the run")
+    w.add_argument("--process-id", type=int_arg(0, 65_535), default=None, help="this process, 0 .. N - 1")
+    w.add_argument(
+        "--join-timeout", type=int_arg(1, 3600), default=60, help="seconds to wait for every process (default 60)"
+    )
     w.set_defaults(func=_sweep)
     from rals_jax.cli.train import add_train_parser
     from rals_jax.experiments.reproduce import add_reproduce_parser

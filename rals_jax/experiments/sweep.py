@@ -607,7 +607,10 @@ def run_sweep(sweep: Sweep, out_dir: str, progress: bool = True, log=print, **kw
     s = summarize(ds)
     cols = ["successes", "success_rate", "success_low", "success_high", "bad_prediction_rate", "no_time_rate"]
     table = s[cols].to_dataframe()[cols]
-    atomic_write(os.path.join(out_dir, "summary.csv"), lambda tmp: table.to_csv(tmp), ".csv")
+    import jax
+
+    if jax.process_index() == 0:  # in a multi-process run every process has the result; process 0 writes
+        atomic_write(os.path.join(out_dir, "summary.csv"), lambda tmp: table.to_csv(tmp), ".csv")
     return ds
 
 
