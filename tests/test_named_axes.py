@@ -173,14 +173,13 @@ def test_one_compile_serves_grids_over_any_scalar_axes():
     ):
         evaluate_grid(Grid(axes=axes, n_launches=8), CFG, 0, launches=la)
     assert TRACES["grid"] == before, "a scalar axis recompiled the rollout"
-    evaluate_grid(
-        Grid(axes={"method": ["oracle"], "robot.links": [(0.1, 0.3, 0.3)]}, n_launches=8), CFG, 0, launches=la
-    )
+    # robot.base: a vector field no other test of this file sweeps (its program is new here).
+    base = [(0.0, 0.0, 1.7)]
+    evaluate_grid(Grid(axes={"method": ["oracle"], "robot.base": base}, n_launches=8), CFG, 0, launches=la)
     once = TRACES["grid"]
     assert once == before + 1, "a vector axis compiles its set of fields once"
-    evaluate_grid(
-        Grid(axes={"method": ["oracle"], "robot.links": [(0.1, 0.32, 0.3)]}, n_launches=8), CFG, 0, launches=la
-    )
+    base = [(0.0, 0.0, 1.72)]
+    evaluate_grid(Grid(axes={"method": ["oracle"], "robot.base": base}, n_launches=8), CFG, 0, launches=la)
     assert TRACES["grid"] == once
 
 
@@ -196,3 +195,24 @@ def test_every_shipped_sweep_file_loads():
         assert s.grid.n_episodes > 0
     radius = load_sweep(files[0].parent / "catch_radius.toml")
     assert radius.grid.names == ("method", "catch_radius", "vmax_deg_s") and radius.grid.n_cells == 24
+
+
+def test_chunk_override_changes_nothing_and_bad_chunks_are_refused():
+    from rals_jax.engine.runner import chunk_size
+
+    la = rals_jax.sample_launches(jax.random.key(8), 40, CFG)
+    a = rals_jax.simulate(jax.random.key(9), la, CFG, "oracle")
+    b = rals_jax.simulate(jax.random.key(9), la, CFG, "oracle", chunk=8)
+    for v in DISCRETE:
+        np.testing.assert_array_equal(np.asarray(getattr(a, v)), np.asarray(getattr(b, v)), err_msg=v)
+    g = Grid(axes={"method": ["classical"], "vmax_deg_s": [90.0, 180.0]}, n_launches=40)
+    x = evaluate_grid(g, CFG, 2, launches=la)
+    y = evaluate_grid(g, CFG, 2, launches=la, chunk=24)
+    for v in DISCRETE:
+        np.testing.assert_array_equal(x[v].values, y[v].values, err_msg=v)
+    assert chunk_size(CFG.static) == CFG.static.chunk  # CPU: the configuration's chunk
+    for bad in (0, -1, 2**21, 1.5, True):
+        with pytest.raises(ValueError, match="chunk must be an integer"):
+            rals_jax.simulate(jax.random.key(9), la, CFG, "oracle", chunk=bad)
+        with pytest.raises(ValueError, match="chunk must be an integer"):
+            evaluate_grid(g, CFG, 2, launches=la, chunk=bad)

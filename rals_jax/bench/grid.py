@@ -34,12 +34,12 @@ def _models(path: str | None, snrs: list[float], log=print):
 def compile_time(config, n_devices: int | None = None) -> float:
     """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
     from rals_jax.engine.grid import Grid, plan_grid
-    from rals_jax.engine.runner import sharded_core
+    from rals_jax.engine.runner import chunk_size, sharded_core
 
     devices = tuple(jax.local_devices()[: n_devices or None])
     plan = plan_grid(Grid(method=("classical",), n_launches=8), config, 0)
     kernel, sharding = sharded_core(devices, config.static, plan.programs[0])
-    size = config.static.chunk * len(devices)
+    size = chunk_size(config.static, devices) * len(devices)
     idx = np.resize(plan.order, size)
     args = jax.device_put(plan.inputs(idx), sharding)
     t = time.perf_counter()

@@ -38,7 +38,7 @@ import numpy as np
 from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.distributed import sync
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of
-from rals_jax.engine.runner import check_launches, exit_times, release_states, run_chunks
+from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
 from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
@@ -166,6 +166,8 @@ class Plan:
       release: (rows, n_launch, 6): row 0 the truth, then one per predictor setting.
       order: (n_episodes,) flat episode ids (cell * n_launch + launch) in run order,
         grouped by program (``group_starts`` where each program's run begins).
+      devices, chunk: where and in chunks of how many episodes per device it
+        runs (None: the local devices, :func:`rals_jax.engine.runner.chunk_size`'s choice).
     """
 
     grid: Grid
@@ -184,6 +186,8 @@ class Plan:
     order: np.ndarray
     group_starts: tuple
     dtype: Any
+    devices: tuple | None = None
+    chunk: int | None = None
 
     def fingerprint(self) -> str:
         """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states)."""
@@ -212,14 +216,15 @@ class Plan:
     def anticipate(self) -> np.ndarray:
         return np.asarray([m.anticipates for m in self.methods], bool)
 
-    def run(self, todo: np.ndarray, devices: Sequence | None = None):
+    def run(self, todo: np.ndarray):
         """Yields (episode ids, {var: numpy (m,)}) chunk by chunk, program by program (``todo`` in run order)."""
         prog_of = self.cell_program[todo // self.grid.n_launches]
+        cfg = self.config
         for p, prog in enumerate(self.programs):
             ids = todo[prog_of == p]
             if ids.size:
                 yield from run_chunks(
-                    self.inputs, ids, self.noise_key_data, self.config.params, self.config.static, devices, prog
+                    self.inputs, ids, self.noise_key_data, cfg.params, cfg.static, self.devices, prog, self.chunk
                 )
 
 
@@ -235,7 +240,8 @@ def make_plan(
     model_snr_db: float | None = None,
     world: World = PAPER_WORLD,
     release_error: np.ndarray | None = None,
-    predictor_checked: bool = False,
+    devices: Sequence | None = None,
+    chunk: int | None = None,
 ) -> Plan:
     """Plan a run: per-cell values, release states (the predictor runs here), run order.
 
@@ -277,7 +283,16 @@ def make_plan(
             if key not in setting_row:
                 params = config.params.replace(**dict(zip(RELEASE_FIELDS, setting, strict=True)))
                 est = release_states(
-                    noise_key_data, host.p0, host.v0, host.index, params, config.static, models.predictor, model_row
+                    noise_key_data,
+                    host.p0,
+                    host.v0,
+                    host.index,
+                    params,
+                    config.static,
+                    models.predictor,
+                    model_row,
+                    devices=devices,
+                    chunk=chunk,
                 )
                 setting_row[key] = len(release)
                 release.append(est.astype(dtype, copy=False))
@@ -286,7 +301,9 @@ def make_plan(
 
         check_release_states(np.stack(release[1:]), host.index)
     release = np.stack(release)
-    t_exit = exit_times(host.p0, host.v0, host.t_ground, config.params, config.static, ball=world.ball)
+    t_exit = exit_times(
+        host.p0, host.v0, host.t_ground, config.params, config.static, devices, ball=world.ball, chunk=chunk
+    )
     # Launch by launch in order of exit time (each chunk's loop stops early);
     # within a launch, the cells that search earliest first; program by program.
     antic = np.asarray([m.anticipates for m in methods])
@@ -319,10 +336,22 @@ def make_plan(
         order=order,
         group_starts=tuple(starts),
         dtype=dtype,
+        devices=None if devices is None else tuple(devices),
+        chunk=chunk,
     )
 
 
-def plan_grid(grid, config, key, models=None, launches=None, model_snr_db=None, world: World = PAPER_WORLD) -> Plan:
+def plan_grid(
+    grid,
+    config,
+    key,
+    models=None,
+    launches=None,
+    model_snr_db=None,
+    world: World = PAPER_WORLD,
+    devices: Sequence | None = None,
+    chunk: int | None = None,
+) -> Plan:
     """Validate a grid's arguments (before anything compiles), then :func:`make_plan` it."""
     if isinstance(grid, dict):
         grid = Grid.from_dict(grid)
@@ -333,6 +362,8 @@ def plan_grid(grid, config, key, models=None, launches=None, model_snr_db=None, 
     check_params(config.params, config.static)
     grid.check(config)
     world = check_world(world)
+    if chunk is not None:
+        chunk_size(config.static, devices, chunk)  # refuses a bad value
     key_data = key_data_of(key)
     seed = int(key) if _is_number(key) else None
     snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
@@ -363,6 +394,8 @@ def plan_grid(grid, config, key, models=None, launches=None, model_snr_db=None, 
         models=predictors,
         model_snr_db=model_snr_db,
         world=world,
+        devices=devices,
+        chunk=chunk,
     )
 
 
@@ -449,6 +482,7 @@ def evaluate_grid(
     on_chunk: Callable[[int, int], None] | None = None,
     devices: Sequence | None = None,
     world: World = PAPER_WORLD,
+    chunk: int | None = None,
 ):
     """Evaluate every cell of a grid on the same launches and noise draws.
 
@@ -471,6 +505,20 @@ def evaluate_grid(
       on_chunk: called ``on_chunk(done, total)`` (episodes) after each chunk.
       devices: devices to shard over (default ``jax.local_devices()``).
       world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
+      chunk: episodes per device and chunk (default: chosen from the backend,
+        :func:`rals_jax.engine.runner.chunk_size`: ``static.chunk`` on CPU,
+        from the device memory on an accelerator). Outcomes do not depend on it.
+
+    In a multi-process run (:func:`rals_jax.init_processes`) every process
+    calls this with the same arguments: the episodes still to run are split
+    among the processes in blocks of ``static.chunk`` (round robin over the
+    run order), each runs its share on its own local devices, and every
+    process returns the whole result (gathered with
+    ``multihost_utils.process_allgather``). With ``out_dir`` on a shared
+    filesystem each process writes its own chunk files and process 0 the
+    manifest and results.nc; if a process dies the others stop at the next
+    collective, and a rerun (with any number of processes) resumes from the
+    chunk files, which are only ever whole.
 
     Returns:
       ``xarray.Dataset`` with one dim per grid axis (named by it, units in
@@ -486,7 +534,7 @@ def evaluate_grid(
     if out_dir is not None:
         # Before planning, which compiles the release-state table.
         check_dir_entries(os.fspath(out_dir))
-    plan = plan_grid(grid, config, key, models, launches, model_snr_db, world)
+    plan = plan_grid(grid, config, key, models, launches, model_snr_db, world, devices, chunk)
     grid = plan.grid
     note = _models_note(models, model_snr_db)
     n = grid.n_episodes
@@ -510,7 +558,7 @@ def evaluate_grid(
     n_done = n - todo.size
     bar = tqdm(total=n, initial=n_done, unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
     try:
-        for idx, out in plan.run(mine, devices):
+        for idx, out in plan.run(mine):
             if store is not None:
                 store.write_chunk(idx, out)
             _store(flat, idx, out)

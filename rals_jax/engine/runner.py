@@ -39,6 +39,56 @@ def devices_or_local(devices=None) -> tuple:
     return tuple(jax.local_devices() if devices is None else devices)
 
 
+#: Largest chunk per device the automatic choice picks on an accelerator.
+MAX_AUTO_CHUNK = 2**18
+
+
+def episode_bytes(static: StaticConfig) -> int:
+    """Device memory one episode of a chunk needs, bytes: a generous upper estimate.
+
+    Its flight noise (H, 3), inputs and carry (about 80 values) and the
+    catch-point candidates of one step, times 16 for XLA's temporaries.
+    """
+    width = 8 if jax.config.jax_enable_x64 else 4
+    candidates = static.lookahead_steps if static.search == "full" else static.coarse + static.fine
+    return 16 * width * (3 * static.horizon_steps + 80 + 8 * candidates)
+
+
+def chunk_size(static: StaticConfig, devices=None, chunk: int | None = None) -> int:
+    """Episodes per device and chunk: ``chunk`` if given, else chosen from the backend.
+
+    On CPU it is ``static.chunk`` (4096 by default: a chunk's buffers stay
+    in cache-friendly sizes and each chunk stops early). On an accelerator
+    (GPU, TPU) it is the largest power of two whose episodes fill at most a
+    quarter of the smallest device's memory (:func:`episode_bytes`), at
+    least ``static.chunk`` and at most :data:`MAX_AUTO_CHUNK`. Outcomes never
+    depend on it.
+
+    Raises:
+      ValueError: ``chunk`` is not an integer in [1, 2**20].
+    """
+    from rals_jax.config import MAX_CHUNK
+
+    if chunk is not None:
+        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or not 1 <= int(chunk) <= MAX_CHUNK:
+            raise ValueError(
+                f"chunk must be an integer number of episodes per device in [1, {MAX_CHUNK}], got {chunk!r}"
+            )
+        return int(chunk)
+    devices = devices_or_local(devices)
+    if all(d.platform == "cpu" for d in devices):
+        return static.chunk
+    limits = []
+    for d in devices:
+        stats = d.memory_stats() if hasattr(d, "memory_stats") else None
+        if stats and stats.get("bytes_limit"):
+            limits.append(int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0)))
+    if not limits:
+        return static.chunk
+    fit = max(min(limits) // 4 // episode_bytes(static), 1)
+    return int(min(max(2 ** int(np.log2(fit)), static.chunk), MAX_AUTO_CHUNK))
+
+
 def rollout_core(prog: Program, key, p0, v0, t_ground, index, release_est, cells: Cells, params: Params, static):
     """The batched rollout on per-episode arrays, the noise drawn per launch index (jit it).
 
@@ -90,6 +140,7 @@ def run_chunks(
     static: StaticConfig,
     devices=None,
     prog: Program | None = None,
+    chunk: int | None = None,
 ):
     """Run episodes chunk by chunk through :func:`sharded_core`, two chunks in flight.
 
@@ -100,13 +151,14 @@ def run_chunks(
         ``static.chunk`` ids per device (the last one padded).
       key_data: the noise key's raw data.
       devices: devices to shard over (default ``jax.local_devices()``).
+      chunk: episodes per device and chunk (default :func:`chunk_size`'s choice).
 
     Yields:
       (ids (m,), {field: numpy (m,)} of :data:`OUTCOME_VARS`) per chunk.
     """
     devices = devices_or_local(devices)
     kernel, sharding = sharded_core(devices, static, prog)
-    size = static.chunk * len(devices)
+    size = chunk_size(static, devices, chunk) * len(devices)
     key_data = jnp.asarray(key_data)
     inflight: collections.deque = collections.deque()
 
@@ -177,7 +229,9 @@ def sharded_exit_times(devices: tuple, static: StaticConfig, ball=None) -> tuple
     return jax.jit(sharded), NamedSharding(mesh, ep)
 
 
-def exit_times(p0, v0, t_ground, params: Params, static: StaticConfig, devices=None, ball=None) -> np.ndarray:
+def exit_times(
+    p0, v0, t_ground, params: Params, static: StaticConfig, devices=None, ball=None, chunk: int | None = None
+) -> np.ndarray:
     """(n,) (n,) exit times of n launches (host arrays, m, m/s, s), in fixed-shape chunks: one compile for any n.
 
     ``ball``: the ball model whose exit time it is (default the parabola).
@@ -185,7 +239,7 @@ def exit_times(p0, v0, t_ground, params: Params, static: StaticConfig, devices=N
     devices = devices_or_local(devices)
     kernel, sharding = sharded_exit_times(devices, static, ball)
     call = lambda p, v, tg: kernel(p, v, tg, params)  # noqa: E731
-    return map_chunks(call, (p0, v0, t_ground), static.chunk * len(devices), sharding)[0]
+    return map_chunks(call, (p0, v0, t_ground), chunk_size(static, devices, chunk) * len(devices), sharding)[0]
 
 
 def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Callable):
@@ -241,6 +295,7 @@ def release_states(
     predictor: Predictor | Callable,
     snr_index: int | None = None,
     devices=None,
+    chunk: int | None = None,
 ) -> np.ndarray:
     """The predictor's release states for n launches, in fixed-shape chunks (one compile for any n).
 
@@ -260,7 +315,7 @@ def release_states(
     predictor = as_predictor(predictor)
     key_data, row = jax.device_put(np.asarray(key_data)), np.int32(0 if snr_index is None else snr_index)
     call = lambda p, v, i: kernel(key_data, p, v, i, params, predictor, row)  # noqa: E731
-    return map_chunks(call, (p0, v0, index), static.chunk * len(devices), sharding)[0]
+    return map_chunks(call, (p0, v0, index), chunk_size(static, devices, chunk) * len(devices), sharding)[0]
 
 
 def check_predictor(predictor, static: StaticConfig, dtype=None) -> None:

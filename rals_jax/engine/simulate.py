@@ -20,7 +20,7 @@ import numpy as np
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import make_plan, resolve_models
-from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, release_states
+from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
 from rals_jax.estimate.anticipation import Predictor
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
 from rals_jax.sim.methods import CLASSICAL, METHODS, PAPER_WORLD, Method, World, as_method, check_world
@@ -81,6 +81,7 @@ def simulate(
     release_error=None,
     *,
     world: World = PAPER_WORLD,
+    chunk: int | None = None,
 ) -> Outcome:
     """Simulate a batch of catching episodes, in fixed-shape chunks: one compile serves every batch size.
 
@@ -104,6 +105,8 @@ def simulate(
       release_error: for a method whose release is the truth (oracle), an
         error added to the true release state, broadcastable to (n, 6) (m, m/s).
       world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
+      chunk: episodes per device and chunk (default chosen from the backend,
+        :func:`rals_jax.engine.runner.chunk_size`); outcomes do not depend on it.
 
     Returns:
       :class:`Outcome` with leading axis n.
@@ -119,6 +122,8 @@ def simulate(
         state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
     """
     method = _check_call(key, launches, config, method, predictor, world)
+    if chunk is not None:
+        chunk_size(config.static, None, chunk)  # refuses a bad value
     host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast), numpy leaves
     n = host.index.shape[0]
     error = _release_error(release_error, method, n)
@@ -133,6 +138,7 @@ def simulate(
         models=models,
         world=world,
         release_error=error,
+        chunk=chunk,
     )
     flat = empty_outcomes(n, host.p0.dtype)
     for idx, out in plan.run(plan.order):
