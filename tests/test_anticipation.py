@@ -28,9 +28,21 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def tiny(cfg):
-    """A small 2-SNR x 2-H x 2-seed grid, few iterations."""
+    """A small 2-SNR x 2-H x 2-seed grid, few iterations.
+
+    Adam, which compiles in about half the time of L-BFGS: these tests check the
+    predictor, persistence and masking plumbing, not the optimiser (tests/test_training.py).
+    """
     return train_models(
-        jax.random.key(3), cfg, snr_db=[40.0, 30.0], hidden=[2, 4], seeds=2, max_iter=20, patience=5, sizes=SMALL
+        jax.random.key(3),
+        cfg,
+        snr_db=[40.0, 30.0],
+        hidden=[2, 4],
+        seeds=2,
+        optimizer="adam",
+        max_iter=20,
+        patience=5,
+        sizes=SMALL,
     )
 
 

@@ -23,10 +23,11 @@ def _poses_targets(n, seed=0):
 
 def test_speed_limit_direction_and_no_overshoot():
     q, target, p = _poses_targets(5000)
+    # One program for every vmax (the parameters are traced, as in the rollout).
+    velocities = jax.jit(jax.vmap(lambda a, b, pr: rals_jax.joint_velocity(a, b, True, pr, DT), in_axes=(0, 0, None)))
     for vmax_deg in (45.0, 135.0, 2000.0):
         params = P.replace(vmax=np.radians(vmax_deg))
-        qd = jax.vmap(lambda a, b, pr=params: rals_jax.joint_velocity(a, b, True, pr, DT))(q, target)
-        qd = np.asarray(qd)
+        qd = np.asarray(velocities(q, target, params))
         assert np.all(np.isfinite(qd))
         assert np.all(np.abs(qd) <= np.radians(vmax_deg) * (1 + 1e-5)), "joint speed above vmax"
         e = np.asarray(target) - p
@@ -74,8 +75,9 @@ def test_converges_and_stays_at_target():
     q = jnp.asarray(ROBOT.q0, jnp.float32)
     target = jnp.array([0.3, 0.2, 1.4], jnp.float32)
     assert bool(rals_jax.is_reachable(target))
+    step = jax.jit(lambda a, b: rals_jax.control_step(a, b, True, P, DT))  # one program, not 200 x its ops
     for _ in range(200):
-        q, qd = rals_jax.control_step(q, target, True, P, DT)
+        q, qd = step(q, target)
     p = rals_jax.forward_kinematics(q)
     assert float(jnp.linalg.norm(p - target)) < P.hold_tol
     assert bool(jnp.all(qd == 0)), "at the target the arm holds still"

@@ -13,6 +13,11 @@ Each ``notebooks/*.ipynb`` is picked up automatically (one test per file).
   error fails the test; every PNG / JSON the notebook declares in its metadata
   (``{"rals": {"figures": [...png], "data": [...json]}}``) must be written,
   and the committed notebook must be left byte for byte as it was.
+* The first notebook runs through ``run.py``'s ``run_notebook`` in a kernel of
+  its own; the others share one kernel (starting a kernel, importing jax and
+  tracing the same programs again is most of a tiny run's cost), and each
+  starts in a namespace emptied with ``%reset -f``, in its own directory, with
+  its own ``RALS_NB_OUT``, so a notebook cannot use a name another defined.
 """
 
 import hashlib
@@ -92,6 +97,51 @@ def _images(cell) -> int:
     return sum("image/png" in out.get("data", {}) for out in cell.get("outputs", []))
 
 
+def _tiny_env() -> dict[str, str]:
+    """What a tiny run's kernel gets: the tiny size, and XLA's fastest compile (the code runs briefly)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {"RALS_NB_SMALL": "1", "XLA_FLAGS": f"{flags} --xla_backend_optimization_level=0".strip()}
+
+
+@pytest.fixture(scope="module")
+def shared_kernel(tmp_path_factory):
+    """Runs notebooks in one python3 kernel: (notebook, out dir) -> the executed notebook (raises on a cell error).
+
+    Before each notebook the kernel's namespace is emptied (``%reset -f``), its
+    working directory becomes the notebook's and RALS_NB_OUT the given folder.
+    """
+    from jupyter_client.manager import AsyncKernelManager
+    from nbclient.util import run_sync
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RALS_NB_")} | _tiny_env()
+    km = AsyncKernelManager(kernel_name="python3")
+    run_sync(km.start_kernel)(env=env, cwd=str(tmp_path_factory.mktemp("kernel")))
+
+    def run(path: Path, out: Path):
+        prelude = (
+            'get_ipython().run_line_magic("reset", "-f")\n'
+            f"import os\n\nos.chdir({str(path.parent)!r})\nos.environ['RALS_NB_OUT'] = {str(out)!r}\ndel os\n"
+        )
+        for nb in (nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(prelude)]), _read(path)):
+            client = nbclient.NotebookClient(
+                nb,
+                km=km,
+                timeout=600,
+                kernel_name="python3",
+                record_timing=False,
+                resources={"metadata": {"path": str(path.parent)}},
+            )
+            try:
+                client.execute()
+            finally:
+                if client.kc is not None:
+                    client.kc.stop_channels()
+        return nb
+
+    yield run
+    run_sync(km.shutdown_kernel)(now=False)
+
+
 def test_there_are_notebooks():
     assert NOTEBOOKS, f"no notebooks in {NOTEBOOK_DIR}"
 
@@ -132,20 +182,26 @@ def test_notebook_is_committed_with_its_figures(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes_at_tiny_size_on_a_copy(path, tmp_path, monkeypatch):
+def test_notebook_executes_at_tiny_size_on_a_copy(path, tmp_path, monkeypatch, request):
     """Run a copy at the tiny size; the committed notebook is never rewritten."""
     committed = _sha256(path)
     copy = tmp_path / "nb" / path.name
     copy.parent.mkdir()
     shutil.copyfile(path, copy)
     out = tmp_path / "out"
-    monkeypatch.setenv("RALS_NB_SMALL", "1")
-    monkeypatch.setenv("RALS_NB_OUT", str(out))
-    # Only the tiny run's compile time matters here, not the speed of the compiled code.
-    flags = os.environ.get("XLA_FLAGS", "")
-    monkeypatch.setenv("XLA_FLAGS", f"{flags} --xla_backend_optimization_level=0".strip())
     started = time.time()
-    _, written = _runner().run_notebook(copy, timeout=600, executed=tmp_path / "executed")  # raises on a cell error
+    run = _runner()
+    if path == NOTEBOOKS[0]:  # run.py end to end, in a kernel of its own
+        monkeypatch.setenv("RALS_NB_OUT", str(out))
+        for name, value in _tiny_env().items():
+            monkeypatch.setenv(name, value)
+        _, written = run.run_notebook(copy, timeout=600, executed=tmp_path / "executed")  # raises on a cell error
+    else:
+        nb = request.getfixturevalue("shared_kernel")(copy, out)  # raises on a cell error
+        run.clean_executed(nb)  # as run_notebook writes its executed copy
+        written = tmp_path / "executed" / path.name
+        written.parent.mkdir()
+        nbformat.write(nb, written)
 
     assert _sha256(path) == committed, f"executing {path.name} rewrote the committed notebook"
     executed = _read(written)
