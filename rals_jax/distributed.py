@@ -57,6 +57,7 @@ def init_processes(
     *,
     timeout_s: int = DEFAULT_TIMEOUT_S,
     local_device_ids=None,
+    job: str = "",
 ) -> None:
     """Join a run of ``num_processes`` processes (call once, before any JAX computation).
 
@@ -66,6 +67,9 @@ def init_processes(
       process_id: this process, in [0, num_processes).
       timeout_s: seconds to wait for every process to join, in [1, 3600].
       local_device_ids: accelerator devices this process uses (default all).
+      job: a name of the work (the CLI passes a hash of the sweep file and
+        its options); processes given different ones are refused at the
+        rendezvous instead of running different grids against each other.
 
     Raises:
       TypeError, ValueError: a bad argument, before anything starts.
@@ -87,7 +91,9 @@ def init_processes(
             "(and rals_jax.use_all_cores()), before any JAX computation"
         )
     host, port = coordinator.rsplit(":", 1)
-    _rendezvous(host.strip("[]"), int(port), n, pid, timeout_s)
+    if not isinstance(job, str) or any(c.isspace() for c in job):
+        raise ValueError(f"job must be text without spaces, got {job!r}")
+    _rendezvous(host.strip("[]"), int(port), n, pid, timeout_s, job or "-")
     # CPU collectives (the result gather, barriers) go through gloo; it only affects the CPU platform.
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     try:
@@ -129,7 +135,7 @@ def _read_line(conn: socket.socket, deadline: float) -> str:
     return buf.decode(errors="replace").strip()
 
 
-def _rendezvous(host: str, port: int, n: int, pid: int, timeout_s: int) -> None:
+def _rendezvous(host: str, port: int, n: int, pid: int, timeout_s: int, job: str = "-") -> None:
     """Every process says (id, count) to process 0 on the coordinator port; all or none go on."""
     if n == 1:
         return
@@ -156,11 +162,13 @@ def _rendezvous(host: str, port: int, n: int, pid: int, timeout_s: int) -> None:
                 except OSError:
                     conn.close()
                     continue
-                if len(hello) != 3 or hello[0] != "rals_jax":
+                if len(hello) != 4 or hello[0] != "rals_jax":
                     conn.close()  # not one of ours
                     continue
-                their_n, their_id = int(hello[1]), int(hello[2])
-                if their_n != n:
+                their_n, their_id, their_job = int(hello[1]), int(hello[2]), hello[3]
+                if their_job != job:
+                    error = f"process {their_id} was started for other work (job {their_job}, process 0: {job})"
+                elif their_n != n:
                     error = f"process {their_id} was started with --num-processes {their_n}, process 0 with {n}"
                 elif their_id in peers or not 0 < their_id < n:
                     error = f"process id {their_id} repeated or out of range [1, {n})"
@@ -189,7 +197,7 @@ def _rendezvous(host: str, port: int, n: int, pid: int, timeout_s: int) -> None:
             time.sleep(0.2)
     with conn:
         try:
-            conn.sendall(f"rals_jax {n} {pid}\n".encode())
+            conn.sendall(f"rals_jax {n} {pid} {job}\n".encode())
             reply = _read_line(conn, deadline)
         except OSError as e:
             raise _fail(pid, n, where, f"the coordinator stopped answering ({e})") from None

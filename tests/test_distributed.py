@@ -130,8 +130,9 @@ def test_bad_arguments_are_refused_before_anything_starts(kw, err, match):
 JOIN = """
 import sys, rals_jax
 coordinator, n, pid = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+job = sys.argv[4] if len(sys.argv) > 4 else ""
 try:
-    rals_jax.init_processes(coordinator, n, pid, timeout_s=4)
+    rals_jax.init_processes(coordinator, n, pid, timeout_s=4, job=job)
 except RuntimeError as e:
     print("REFUSED", e)
     sys.exit(3)
@@ -171,24 +172,32 @@ def test_one_process_run_keeps_its_chunk_names(tmp_path):
     assert seen and all(all(n.startswith("c") and "-p" not in n for n in s) for s in seen)
 
 
-def test_processes_started_with_different_counts_both_fail_clearly(tmp_path):
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        ((("2", "0"), ("3", "1")), "--num-processes 3, process 0 with 2"),
+        ((("2", "0", "sweepA"), ("2", "1", "sweepB")), "other work (job sweepB, process 0: sweepA)"),
+    ],
+    ids=["different counts", "different jobs"],
+)
+def test_processes_started_for_different_runs_both_fail_clearly(tmp_path, args, says):
     script = tmp_path / "join.py"
     script.write_text(JOIN)
     port = _free_port()
     runs = [
         subprocess.Popen(
-            [sys.executable, str(script), f"127.0.0.1:{port}", n, pid],
+            [sys.executable, str(script), f"127.0.0.1:{port}", *a],
             env=_env(),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
-        for n, pid in (("2", "0"), ("3", "1"))
+        for a in args
     ]
     outs = [r.communicate(timeout=240)[0] for r in runs]
     for r, out in zip(runs, outs, strict=True):
         assert r.returncode == 3, out[-2000:]
-        assert "--num-processes 3, process 0 with 2" in out, out[-2000:]
+        assert says in out, out[-2000:]
 
 
 def test_cli_sweep_over_two_processes(tmp_path):

@@ -196,7 +196,12 @@ def _join_run(args: argparse.Namespace) -> bool:
         raise ValueError(
             "a multi-process sweep needs --num-processes and --process-id (or JAX_NUM_PROCESSES, JAX_PROCESS_ID)"
         )
-    init_processes(coordinator, n, pid, timeout_s=args.join_timeout)
+    import hashlib
+
+    # Every process must run the same sweep: the file and the options that change the work.
+    with open(args.sweep_file, "rb") as f:
+        job = hashlib.sha256(f.read() + repr((args.launches, args.models, os.path.abspath(args.out))).encode())
+    init_processes(coordinator, n, pid, timeout_s=args.join_timeout, job=job.hexdigest()[:16])
     return True
 
 

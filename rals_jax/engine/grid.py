@@ -541,6 +541,8 @@ def evaluate_grid(
     flat = empty_outcomes(n, plan.dtype)
     done = np.zeros(n, bool)
     me, procs = jax.process_index(), jax.process_count()
+    if procs > 1:
+        _same_plan_everywhere(plan)
     store = None if out_dir is None else SweepDir(os.fspath(out_dir), plan, me, procs)
     if store is not None:
         sync("rals_jax.grid.open")  # process 0 has written the manifest and cleared stale temporaries
@@ -575,6 +577,20 @@ def evaluate_grid(
         store.finish(ds)
         sync("rals_jax.grid.finish")  # results.nc exists before any process returns
     return ds
+
+
+def _same_plan_everywhere(plan: Plan) -> None:
+    """Refuse a multi-process run whose processes planned different grids (arguments, launches, models)."""
+    from jax.experimental import multihost_utils
+
+    mine = np.frombuffer(bytes.fromhex(plan.fingerprint())[:8], np.int64)
+    every = np.asarray(multihost_utils.process_allgather(mine)).ravel()
+    if not (every == every[0]).all():
+        other = [i for i, f in enumerate(every) if f != every[0]]
+        raise ValueError(
+            f"the processes planned different grids (process(es) {other} differ from process 0: grid, "
+            "configuration, key, launches or models); give every process the same arguments"
+        )
 
 
 def _owners(n_todo: int, block: int, processes: int) -> np.ndarray:
