@@ -59,6 +59,13 @@ def _env() -> dict:
     return env
 
 
+def _run_together(argvs: list[list[str]], timeout: float = 600) -> list[tuple[int, str]]:
+    """Start every command at once (one CPU device each); (return code, output) of each."""
+    runs = [subprocess.Popen(a, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for a in argvs]
+    outs = [r.communicate(timeout=timeout)[0] for r in runs]
+    return [(r.returncode, out) for r, out in zip(runs, outs, strict=True)]
+
+
 def test_two_processes_equal_one(tmp_path):
     out_dir = tmp_path / "sweep"
     # One process starts the sweep and is interrupted after two chunks.
@@ -76,19 +83,11 @@ def test_two_processes_equal_one(tmp_path):
     script = tmp_path / "worker.py"
     script.write_text(WORKER)
     port = _free_port()
-    procs = [
-        subprocess.Popen(
-            [sys.executable, str(script), str(i), str(port), str(out_dir), str(tmp_path / f"p{i}.npz")],
-            env=_env(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        for i in range(2)
+    argvs = [
+        [sys.executable, str(script), str(i), str(port), str(out_dir), str(tmp_path / f"p{i}.npz")] for i in range(2)
     ]
-    logs = [p.communicate(timeout=600)[0] for p in procs]
-    for p, log in zip(procs, logs, strict=True):
-        assert p.returncode == 0, log[-3000:]
+    for rc, log in _run_together(argvs):
+        assert rc == 0, log[-3000:]
     ref = evaluate_grid(GRID, rals_jax.paper(**CFG_KW), 5)  # one process, from scratch
     for i in range(2):
         got = np.load(tmp_path / f"p{i}.npz")
@@ -184,19 +183,8 @@ def test_processes_started_for_different_runs_both_fail_clearly(tmp_path, args, 
     script = tmp_path / "join.py"
     script.write_text(JOIN)
     port = _free_port()
-    runs = [
-        subprocess.Popen(
-            [sys.executable, str(script), f"127.0.0.1:{port}", *a],
-            env=_env(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        for a in args
-    ]
-    outs = [r.communicate(timeout=240)[0] for r in runs]
-    for r, out in zip(runs, outs, strict=True):
-        assert r.returncode == 3, out[-2000:]
+    for rc, out in _run_together([[sys.executable, str(script), f"127.0.0.1:{port}", *a] for a in args], 240):
+        assert rc == 3, out[-2000:]
         assert says in out, out[-2000:]
 
 
@@ -209,19 +197,12 @@ def test_cli_sweep_over_two_processes(tmp_path):
     )
     port = _free_port()
     cmd = [sys.executable, "-m", "rals_jax.cli.main", "sweep", str(sweep), "--out", str(tmp_path / "out"), "--quiet"]
-    runs = [
-        subprocess.Popen(
-            [*cmd, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
-            env=_env(),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        for i in range(2)
-    ]
-    outs = [r.communicate(timeout=600)[0] for r in runs]
-    for r, out in zip(runs, outs, strict=True):
-        assert r.returncode == 0, out[-3000:]
+    got = _run_together(
+        [[*cmd, "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)] for i in range(2)]
+    )
+    outs = [out for _, out in got]
+    for rc, out in got:
+        assert rc == 0, out[-3000:]
     assert "process 0 of 2" in outs[0] and "wrote" in outs[0] and "wrote" not in outs[1]
     single = subprocess.run(
         [sys.executable, "-m", "rals_jax.cli.main", "sweep", str(sweep), "--out", str(tmp_path / "one"), "--quiet"],
