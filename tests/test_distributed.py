@@ -217,3 +217,44 @@ def test_cli_sweep_over_two_processes(tmp_path):
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
     bad = subprocess.run([*cmd, "--num-processes", "2"], env=_env(), capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "need --coordinator" in bad.stderr
+
+
+DYING = """
+import os, sys
+import jax, rals_jax
+pid, port, out_dir = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+rals_jax.init_processes(f"127.0.0.1:{port}", 2, pid, timeout_s=10)
+from rals_jax.engine.axes import Grid
+from rals_jax.engine.grid import evaluate_grid
+grid = Grid(axes={"method": ["classical", "oracle"], "vmax_deg_s": [90.0, 180.0]}, n_launches=60)
+
+def die(done, total):
+    if pid == 1:
+        os._exit(17)  # killed after writing its first chunk
+
+evaluate_grid(grid, rals_jax.paper(chunk=16), 5, out_dir=out_dir, on_chunk=die)
+"""
+
+
+def test_a_process_that_dies_stops_the_run_and_a_rerun_resumes(tmp_path):
+    """Process 1 dies after its first chunk: process 0 stops (JAX's heartbeat) instead of waiting for ever,
+    nothing half-written is left, and one process resumes from the chunk files to the uninterrupted result."""
+    script = tmp_path / "dying.py"
+    script.write_text(DYING)
+    out_dir = tmp_path / "sweep"
+    port = _free_port()
+    t = time.monotonic()
+    got = _run_together([[sys.executable, str(script), str(i), str(port), str(out_dir)] for i in range(2)], 300)
+    assert got[1][0] == 17, got[1][1][-2000:]
+    assert got[0][0] != 0, "process 0 finished although process 1 died"
+    assert time.monotonic() - t < 240
+    files = os.listdir(out_dir / "chunks")
+    assert files and not (out_dir / "results.nc").exists()
+    assert all(not f.startswith(".tmp") for f in files)
+    assert any(f.endswith("-p001.npz") for f in files) and any(f.endswith("-p000.npz") for f in files)
+    runs = []
+    ds = evaluate_grid(GRID, rals_jax.paper(**CFG_KW), 5, out_dir=out_dir, on_chunk=lambda d, n: runs.append(d))
+    ref = evaluate_grid(GRID, rals_jax.paper(**CFG_KW), 5)
+    for v in DISCRETE:
+        np.testing.assert_array_equal(ds[v].values, ref[v].values, err_msg=v)
+    assert not runs or runs[0] > 16  # it started from the episodes the dead run had saved
