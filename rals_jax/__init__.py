@@ -57,6 +57,7 @@ from rals_jax.experiments.studies import (
 )
 from rals_jax.experiments.sweep import load_sweep, paper_grids
 from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule, select_catch_point
+from rals_jax.robot.ceiling import any_policy_ceiling, latest_start_time
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller, control_step, joint_velocity
 from rals_jax.robot.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
 from rals_jax.sim.episode import Trace
@@ -87,7 +88,9 @@ __all__ = [
     "Observer",
     "SwitchRule",
     "World",
+    "any_policy_ceiling",
     "axis_names",
+    "latest_start_time",
     "CAUSES",
     "GRID_AXES",
     "LAUNCH_CLASSES",

@@ -207,7 +207,8 @@ def test_explanation_records():
     )
     assert e["classical_first_switch"]["switch_samples"] == 1
     assert e["switch_after_s"] == pytest.approx(0.2) and e["lead_s"] == pytest.approx(0.16)
-    assert e["ceiling_estimate"] == C.CEILING_ESTIMATE and classical.verdict is Verdict.NO
+    assert classical.verdict is Verdict.NO
+    assert (e["ceiling_late"]["start_s"], e["ceiling_early"]["start_s"]) == (pytest.approx(0.2), pytest.approx(-0.16))
 
     reach = C.rals_limited_by_reach(classical)
     assert reach.ours == pytest.approx(100 * abs(ko - kr) / N) and reach.verdict is Verdict.YES  # 1 point, 87 %
@@ -230,20 +231,48 @@ def test_explanation_records():
     assert "in line with the paper's about 80 %" in par and "80.0 % [{1:.1f}, {2:.1f}]".format(*pct_interval(80)) in par
 
 
-def test_the_ceiling_is_a_marked_estimate():
+def _with_real_launches(ds, n=N):
+    """``ds`` with the launch variables of n paper launches (the ceiling needs real geometry)."""
+    import jax
+
+    import rals_jax
+
+    la = rals_jax.sample_launches(jax.random.key(3), n, paper())
+    return ds.assign(
+        p0=(("launch", "xyz"), np.asarray(la.p0)),
+        v0=(("launch", "xyz"), np.asarray(la.v0)),
+        t_ground=(("launch",), np.asarray(la.t_ground)),
+    )
+
+
+def test_the_ceiling_is_computed_on_the_slices_own_launches():
+    from rals_jax.robot.ceiling import any_policy_ceiling
+
     res = results()
-    classical = C.classical_at_switch(res["fig15"], res["fig11_12"], res["fig15_oracle"], paper())
+    ds15 = _with_real_launches(res["fig15"])
+    classical = C.classical_at_switch(ds15, res["fig11_12"], res["fig15_oracle"], paper())
     (par,) = C.render_paragraphs([classical])
-    lo, hi = C.CEILING_ESTIMATE["late_start_pct"]
-    assert f"only {lo:g}-{hi:g} % of the valid launches" in par
-    assert "an estimate quoted from docs/model.md §10, not computed from these results" in par
-    assert "lifts that estimated ceiling to {:g}-{:g} %".format(*C.CEILING_ESTIMATE["early_start_pct"]) in par
-    # The estimate is for S = 20 at 135 deg/s: with another switch it is left out, not misquoted.
+    e = classical.evidence
+
+    class L:
+        p0, v0, t_ground = ds15["p0"].values, ds15["v0"].values, ds15["t_ground"].values
+
+    for key, start in (("ceiling_late", 0.2), ("ceiling_early", -0.16)):
+        k = int(np.asarray(any_policy_ceiling(L, paper(), start, 135.0)).sum())
+        assert (e[key]["k"], e[key]["n"], e[key]["vmax_deg_s"]) == (k, N, 135.0)
+        assert e[key]["rate"] == pytest.approx(100 * k / N)
+    assert e["ceiling_late"]["k"] <= e["ceiling_early"]["k"]  # an earlier start can only help
+    assert f"only {e['ceiling_late']['rate']:.1f} %" in par and "rals_jax.any_policy_ceiling" in par
+    assert f"lifts the ceiling to {e['ceiling_early']['rate']:.1f} %" in par
+    assert "estimate" not in par
+    # Another switch: the ceiling for an arm starting then (0.25 s), quoted with S = 25.
     ax = AXES | {"fig15": ((40.0,), (45.0, 135.0, 225.0), (25,))}
     res25 = results(axes=ax)
-    other = C.classical_at_switch(res25["fig15"], res25["fig11_12"], res25["fig15_oracle"], paper())
+    other = C.classical_at_switch(
+        _with_real_launches(res25["fig15"]), res25["fig11_12"], res25["fig15_oracle"], paper()
+    )
     (par,) = C.render_paragraphs([other])
-    assert other.evidence["ceiling_estimate"] is None and "docs/model.md" not in par and "S = 25" in par
+    assert other.evidence["ceiling_late"]["start_s"] == pytest.approx(0.25) and "S = 25" in par
 
 
 # --------------------------------------------------------------------------- Fig. 11, Fig. 4

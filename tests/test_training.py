@@ -81,7 +81,7 @@ def test_vmapped_grid_equals_runs_alone(splits40, cfg):
             alone = train_models(
                 key, cfg, float(grid.snr_db[i]), int(grid.hidden[j]), [int(grid.seeds[k])], splits=sp[i : i + 1], **kw
             )
-            for a, b in zip(jax.tree.leaves(grid.params), jax.tree.leaves(alone.params), strict=True):
+            for a, b in zip(jax.tree.leaves(grid.weights), jax.tree.leaves(alone.weights), strict=True):
                 assert a.dtype == np.float64
                 np.testing.assert_allclose(
                     a[i, j, k], b[0, 0, 0], rtol=1e-7, atol=1e-9, err_msg=f"grid cell {(i, j, k)} != alone"
@@ -90,7 +90,7 @@ def test_vmapped_grid_equals_runs_alone(splits40, cfg):
         # float64 works when the user enables it, and every output is finite.
         assert all(np.all(np.isfinite(v)) for v in grid.metrics.values())
     # Masked (padded) units stay exactly zero.
-    w1 = grid.params["params"]["hidden"]["kernel"]
+    w1 = grid.weights["params"]["hidden"]["kernel"]
     assert np.all(w1[:, 0, :, :, :, 3:] == 0.0), "masked hidden units must stay exactly 0"
 
 

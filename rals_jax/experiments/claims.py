@@ -94,20 +94,25 @@ KNEE_FACTOR = 2.0
 #: Fig. 6: the hidden widths the paper tries, H in [2, 20].
 PAPER_HIDDEN_RANGE = (2, 20)
 
-#: The ceiling for *any* policy at 135 deg/s: the share of valid launches (%) for which some reachable point
-#: of the true path can be reached from q0 before the ball gets there, for an arm starting at S = 20 (0.20 s
-#: after release) and for one starting 0.16 s before release, as RALS does. NOT computed by the package: the
-#: range spans the two one-off measurements quoted in docs/model.md §10 (fastest joint-limited motion, 1000
-#: launches: 68 % late / 98 % early; the paper's controller to the best single point, 400 launches: 54 % /
-#: 86 %), rounded to 55-70 % and 86-98 %. Replace it with a computed value once the package has a ceiling
-#: function.
-CEILING_ESTIMATE = {
-    "late_start_pct": [55.0, 70.0],
-    "early_start_pct": [86.0, 98.0],
-    "vmax_deg_s": 135.0,
-    "switch_samples": 20,
-    "source": "docs/model.md §10 (one-off measurements, not computed by the package)",
-}
+
+def ceiling_rates(ds: xr.Dataset, config: Config, start_times_s, vmax_deg_s: float) -> list[dict]:
+    """The any-policy ceiling on a result's own launches: :func:`rate` per start time (s), at ``vmax_deg_s``.
+
+    :func:`rals_jax.robot.ceiling.any_policy_ceiling`: the share of the
+    launches for which some joint-velocity-bounded motion from q0, starting
+    at that time, reaches a point of the true path in time.
+    """
+    from rals_jax.robot.ceiling import any_policy_ceiling
+
+    class _Launches:  # the result's launch variables, as the ceiling reads them
+        p0 = np.asarray(ds["p0"].values)
+        v0 = np.asarray(ds["v0"].values)
+        t_ground = np.asarray(ds["t_ground"].values)
+
+    starts = [float(t) for t in start_times_s]
+    ok = np.asarray(any_policy_ceiling(_Launches, config, np.asarray(starts), float(vmax_deg_s)))
+    v = float(vmax_deg_s)
+    return [rate(int(row.sum()), int(row.size), start_s=t, vmax_deg_s=v) for t, row in zip(starts, ok, strict=True)]
 
 
 # --------------------------------------------------------------------------- the record
@@ -489,8 +494,10 @@ def classical_at_switch(ds15: xr.Dataset, ds11: xr.Dataset | None, oracle: xr.Da
 
     Its evidence holds what the explanation quotes: RALS in the same cell,
     the classical method switching at the first S of Fig. 11, the oracle,
-    the switch and lead times (s, from ``config``) and, where the cell is
-    the one it was made for, :data:`CEILING_ESTIMATE`.
+    the switch and lead times (s, from ``config``) and the any-policy
+    ceiling on the slice's own launches for an arm that starts at the switch
+    and for one that starts at the lead time before release
+    (:func:`ceiling_rates`).
     """
     v = CLAIM_VMAX_DEG_S
     S = int(np.asarray(ds15["switch_samples"].values).reshape(-1)[0])
@@ -500,7 +507,8 @@ def classical_at_switch(ds15: xr.Dataset, ds11: xr.Dataset | None, oracle: xr.Da
         return _claim("classical_at_switch", Verdict.NOT_RUN, ev)
     dt = float(config.static.dt)
     classical = _cell_rate(ds15, "classical", vmax_deg_s=v)
-    fits = CEILING_ESTIMATE["vmax_deg_s"] == v and CEILING_ESTIMATE["switch_samples"] == S
+    lead = (config.static.throw_samples - config.static.memory) * dt
+    late, early = ceiling_rates(ds15, config, (S * dt, -lead), v)
     ev = {
         "paper_pct": CLASSICAL_PAPER_PCT,
         "tolerance_pts": CLASSICAL_TOLERANCE_PTS,
@@ -516,8 +524,9 @@ def classical_at_switch(ds15: xr.Dataset, ds11: xr.Dataset | None, oracle: xr.Da
         ),
         "oracle": _cell_rate(oracle, "oracle", vmax_deg_s=v) if _has(oracle, "vmax_deg_s", v) else None,
         "switch_after_s": S * dt,
-        "lead_s": (config.static.throw_samples - config.static.memory) * dt,
-        "ceiling_estimate": dict(CEILING_ESTIMATE) if fits else None,
+        "lead_s": lead,
+        "ceiling_late": late,
+        "ceiling_early": early,
     }
     ok = abs(classical["k"] / classical["n"] - CLASSICAL_PAPER_PCT / 100) <= CLASSICAL_TOLERANCE_PTS / 100
     verdict = Verdict.YES if ok else Verdict.NO
@@ -1057,13 +1066,12 @@ PROSE = {
             "{classical_first_switch:pct}.",
             " In this geometry an arm that starts moving only after S = {switch_samples} flight samples "
             "({switch_after_s:.2f} s after release) at {vmax_deg_s:g} deg/s can reach a point of the true ball path "
-            "in time for only {ceiling_estimate[late_start_pct][0]:g}-{ceiling_estimate[late_start_pct][1]:g} % of "
-            "the valid launches, by a one-off estimate of the ceiling for *any* policy that starts then (an "
-            "estimate quoted from docs/model.md §10, not computed from these results: the package does not "
-            "compute it yet), so the paper's ≈ {paper_pct:g} % cannot be reproduced under its own stated setup; "
-            "its numbers fit an arm that starts near the release instant. Starting {lead_s:.2f} s *before* "
-            "release, as RALS does, lifts that estimated ceiling to {ceiling_estimate[early_start_pct][0]:g}-"
-            "{ceiling_estimate[early_start_pct][1]:g} %, in line with the paper's RALS figures.",
+            "in time for only {ceiling_late:pct} of these launches: the ceiling for *any* policy that starts then "
+            "(rals_jax.any_policy_ceiling: every joint at up to {vmax_deg_s:g} deg/s from q0, within the joint "
+            "limits, to a point of the true path), so the paper's ≈ {paper_pct:g} % cannot be reproduced under its "
+            "own stated setup; its numbers fit an arm that starts near the release instant. Starting "
+            "{lead_s:.2f} s *before* release, as RALS does, lifts the ceiling to {ceiling_early:pct}, in line with "
+            "the paper's RALS figures.",
             " The oracle (RALS's early start with the true release state) catches {oracle:pct} at "
             "{oracle[vmax_deg_s]:g} deg/s.",
             " We did not bend the physics toward the paper.",
@@ -1243,7 +1251,7 @@ def in_section(claims: Iterable[Claim], section: str) -> list[Claim]:
 
 
 __all__ = [
-    "CEILING_ESTIMATE",
+    "ceiling_rates",
     "CLAIMS_JSON",
     "Claim",
     "Verdict",
