@@ -450,7 +450,7 @@ def fast(monkeypatch):
             )
 
     monkeypatch.setattr(grid_mod.Plan, "run", run)
-    monkeypatch.setattr(grid_mod, "exit_times", lambda p0, v0, t_ground, params, static, **kw: np.zeros(len(t_ground)))
+    monkeypatch.setattr(grid_mod, "exit_times", lambda p0, v0, t_ground, *a, **kw: np.zeros(len(t_ground)))
     n = GRID.n_launches
     f32 = np.float32
     launches = rals_jax.Launches(

@@ -188,6 +188,7 @@ def test_processes_started_for_different_runs_both_fail_clearly(tmp_path, args, 
         assert says in out, out[-2000:]
 
 
+@pytest.mark.slow  # the same property through the CLI; test_two_processes_equal_one checks it by default
 def test_cli_sweep_over_two_processes(tmp_path):
     """``rals-jax sweep --coordinator ... --num-processes 2 --process-id I``: the README's commands, run."""
     sweep = tmp_path / "s.toml"
@@ -236,6 +237,7 @@ evaluate_grid(grid, rals_jax.paper(chunk=16), 5, out_dir=out_dir, on_chunk=die)
 """
 
 
+@pytest.mark.slow  # about 30 s of two interpreters; resuming from chunk files is also tested by default above
 def test_a_process_that_dies_stops_the_run_and_a_rerun_resumes(tmp_path):
     """Process 1 dies after its first chunk: process 0 stops (JAX's heartbeat) instead of waiting for ever,
     nothing half-written is left, and one process resumes from the chunk files to the uninterrupted result."""

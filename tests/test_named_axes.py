@@ -202,12 +202,12 @@ def test_chunk_override_changes_nothing_and_bad_chunks_are_refused():
 
     la = rals_jax.sample_launches(jax.random.key(8), 40, CFG)
     a = rals_jax.simulate(jax.random.key(9), la, CFG, "oracle")
-    b = rals_jax.simulate(jax.random.key(9), la, CFG, "oracle", chunk=8)
+    b = rals_jax.simulate(jax.random.key(9), la, CFG, "oracle", chunk=16)
     for v in DISCRETE:
         np.testing.assert_array_equal(np.asarray(getattr(a, v)), np.asarray(getattr(b, v)), err_msg=v)
     g = Grid(axes={"method": ["classical"], "vmax_deg_s": [90.0, 180.0]}, n_launches=40)
     x = evaluate_grid(g, CFG, 2, launches=la)
-    y = evaluate_grid(g, CFG, 2, launches=la, chunk=24)
+    y = evaluate_grid(g, CFG, 2, launches=la, chunk=16)
     for v in DISCRETE:
         np.testing.assert_array_equal(x[v].values, y[v].values, err_msg=v)
     assert chunk_size(CFG.static) == CFG.static.chunk  # CPU: the configuration's chunk

@@ -54,8 +54,12 @@ EXPECTED_AXES = {
 # --------------------------------------------------------------------------- sweep files
 
 
+#: Sweep files that go beyond the paper (any-axes grids), checked in tests/test_named_axes.py.
+BEYOND_THE_PAPER = {"catch_radius"}
+
+
 def test_every_sweep_file_is_a_paper_slice():
-    files = sorted(glob.glob(str(ROOT / "sweeps" / "*.toml")))
+    files = sorted(f for f in glob.glob(str(ROOT / "sweeps" / "*.toml")) if Path(f).stem not in BEYOND_THE_PAPER)
     names = {Path(f).stem for f in files}
     assert names == set(EXPECTED_AXES), f"sweeps/ holds {sorted(names)}, expected {sorted(EXPECTED_AXES)}"
     grids = paper_grids(1000)

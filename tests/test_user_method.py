@@ -63,7 +63,7 @@ def test_users_catch_rule_picks_the_earliest_reachable_candidate(launches):
     st, dt = CFG.static, CFG.static.dt
     ks = np.arange(st.first_step, st.horizon_steps)
     checked = agree = 0
-    for e in range(N):
+    for e in range(0, N, 4):  # every 4th episode: the numpy search is the slow part
         last = int(out.catch_step[e]) if bool(out.caught[e]) else st.horizon_steps
         for j, k in enumerate(ks):
             if k > last or k * dt >= t_exit[e] or not bool(tr.has_estimate[e, j]):
