@@ -121,23 +121,34 @@ def _assert_same_training(a, b, what):
     np.testing.assert_allclose(a.curves["val_loss"], b.curves["val_loss"], rtol=1e-7, atol=1e-12, err_msg=what)
 
 
-def test_flat_loop_equals_optax_lbfgs(splits40, cfg):
+#: One float64 training serves the flat-loop and the segmented-run checks (one compile, one run): 8 members
+#: (2 widths x 2 seeds x 2 heads) whose stop iterations differ.
+SHARED = dict(hidden=[2, 4], seeds=[0, 1], max_iter=60, patience=4)
+
+
+@pytest.fixture(scope="module")
+def flat64(splits40, cfg):
+    """The shared float64 training, one call, the default (flat) loop."""
+    with jax.enable_x64(True):
+        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
+        return sp, train_models(jax.random.key(5), cfg, 40.0, splits=sp, loop="flat", **SHARED)
+
+
+def test_flat_loop_equals_optax_lbfgs(flat64, cfg):
     """The "flat" loop (one loss evaluation per tick) is optax.lbfgs + zoom linesearch.
 
     The reference is ``loop="nested"``: optax's own ``lbfgs().update`` with
     its linesearch while loop. In float64 both follow the same iterates.
     """
-    kw = dict(hidden=[3, 5], seeds=[0, 1], max_iter=40, patience=8, h_max=5)
+    sp, flat = flat64
     with jax.enable_x64(True):
-        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
-        flat = train_models(jax.random.key(3), cfg, 40.0, splits=sp, loop="flat", **kw)
-        ref = train_models(jax.random.key(3), cfg, 40.0, splits=sp, loop="nested", **kw)
+        ref = train_models(jax.random.key(5), cfg, 40.0, splits=sp, loop="nested", **SHARED)
     assert flat.options["loop"] == "flat" and ref.options["loop"] == "nested"
     _assert_same_training(flat, ref, "flat loop != optax lbfgs")
     assert np.all(flat.curves["stop_iter"] > 5), "the comparison must cover several linesearches"
 
 
-def test_segmented_run_with_compaction_equals_one_call(splits40, cfg, monkeypatch):
+def test_segmented_run_with_compaction_equals_one_call(flat64, cfg, monkeypatch):
     """Segments of 6 iterations, stopped trainings dropped in between == one call."""
     from rals_jax.estimate import training
 
@@ -148,12 +159,11 @@ def test_segmented_run_with_compaction_equals_one_call(splits40, cfg, monkeypatc
         widths.append(int(c.it.shape[1]))
         return run(c, *a, **k)
 
-    kw = dict(hidden=[2, 4], seeds=[0, 1], max_iter=60, patience=4)
+    sp, one = flat64
+    assert one.options["loop"] == "flat"  # the one-call run is the default loop
     with jax.enable_x64(True):
-        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
-        one = train_models(jax.random.key(5), cfg, 40.0, splits=sp, **kw)
         monkeypatch.setattr(training, "_grid_run_jit", spy)
-        seg = train_models(jax.random.key(5), cfg, 40.0, splits=sp, segment=6, **kw)
+        seg = train_models(jax.random.key(5), cfg, 40.0, splits=sp, segment=6, **SHARED)
     stops = one.curves["stop_iter"]
     assert stops.min() < stops.max(), f"stop iterations must differ for compaction to matter: {stops.ravel()}"
     assert min(widths) < max(widths) == 8, f"stopped trainings must be dropped from the batch; widths {widths}"
