@@ -22,11 +22,11 @@ def _noise_key(seed):
     return jax.random.fold_in(jax.random.key(seed), 1)
 
 
-def _same(cell, out):
+def _same(cell, out, atol=1e-6):
     for v in DISCRETE:
         np.testing.assert_array_equal(cell[v].values, np.asarray(getattr(out, v)), err_msg=v)
     for v in CONTINUOUS:
-        np.testing.assert_allclose(cell[v].values, np.asarray(getattr(out, v)), rtol=1e-5, atol=1e-6, err_msg=v)
+        np.testing.assert_allclose(cell[v].values, np.asarray(getattr(out, v)), rtol=1e-5, atol=atol, err_msg=v)
 
 
 @pytest.fixture(scope="module")
@@ -99,17 +99,15 @@ def test_unknown_and_unsweepable_axes_are_refused_with_the_valid_names():
     with pytest.raises(ValueError, match="unknown grid axis 'catch_radius_m'.*catch_radius") as e:
         Grid(axes={"method": ["classical"], "catch_radius_m": [0.02]})
     assert "robot.links" in str(e.value) and "vmax_deg_s" in str(e.value)
-    for name in ("g", "launch.tf_lo"):
-        with pytest.raises(ValueError, match="cannot be a grid axis.*launches"):
-            Grid(axes={"method": ["classical"], name: [1.0]})
     with pytest.raises(ValueError, match="needs a 'method' axis"):
         Grid(axes={"catch_radius": [0.02]})
     with pytest.raises(ValueError, match="same field"):
         Grid(axes={"method": ["classical"], "vmax": [2.0], "vmax_deg_s": [90.0]})
     with pytest.raises(ValueError, match="values of 3"):
         Grid(axes={"method": ["classical"], "robot.links": [0.3]})
-    assert set(axis_names()) >= {"method", "snr_db", "vmax_deg_s", "switch_samples", "catch_radius", "robot.links"}
-    assert not any(n == "g" or n.startswith("launch.") for n in axis_names())
+    names = set(axis_names())
+    assert names >= {"method", "snr_db", "vmax_deg_s", "switch_samples", "catch_radius", "robot.links", "g"}
+    assert names >= {"launch.tf_hi", "launch.release_lo", "launch.landing_hi"}
 
 
 @pytest.mark.parametrize(
@@ -123,12 +121,19 @@ def test_unknown_and_unsweepable_axes_are_refused_with_the_valid_names():
         ("switch_samples", 151, {"switch_samples": 151}, "switch_samples"),
         ("robot.links", (0.1, -0.3, 0.3), {"robot": "links"}, "link lengths must be > 0"),
         ("robot.q0", (0.0, 3.0, 1.0), {"robot": "q0"}, "q0 .* must lie strictly inside the joint limits"),
+        ("g", 0.0, {"g": 0.0}, "g must be"),
+        ("launch.tf_hi", 0.3, {"launch": "tf_hi"}, "flight time range must satisfy"),
+        ("launch.release_lo", (3.8, -0.1, 0.8), {"launch": "release_lo"}, "release box inverted"),
     ],
 )
 def test_a_value_paper_refuses_is_refused_the_same_way_before_compiling(axis, value, paper_kw, match):
     # paper() (or make_robot) refuses it with this message ...
     with pytest.raises(ValueError, match=match):
-        if "robot" in paper_kw:
+        if "launch" in paper_kw:
+            from rals_jax.config import make_launch_box
+
+            make_launch_box(**{paper_kw["launch"]: value})
+        elif "robot" in paper_kw:
             field = paper_kw["robot"]
             deg = np.degrees(value) if field == "q0" else value
             make_robot(**{("q0_deg" if field == "q0" else field): deg})
@@ -216,3 +221,29 @@ def test_chunk_override_changes_nothing_and_bad_chunks_are_refused():
             rals_jax.simulate(jax.random.key(9), la, CFG, "oracle", chunk=bad)
         with pytest.raises(ValueError, match="chunk must be an integer"):
             evaluate_grid(g, CFG, 2, launches=la, chunk=bad)
+
+
+def test_launch_box_and_gravity_axes_draw_one_launch_set_per_value():
+    """A grid over launch.tf_hi x g equals, cell by cell, launches drawn with that box and g, then simulate."""
+    from rals_jax.config import make_launch_box
+
+    grid = Grid(axes={"method": ["classical", "oracle"], "launch.tf_hi": [1.0, 1.5], "g": [9.0, 9.81]}, n_launches=48)
+    ds = evaluate_grid(grid, CFG, 4)
+    assert ds["p0"].dims == ("launch.tf_hi", "g", "launch", "xyz")
+    assert ds["launch.tf_hi"].attrs["units"] == "s" and ds["g"].attrs["units"] == "m/s^2"
+    for tf_hi in (1.0, 1.5):
+        for g in (9.0, 9.81):
+            cfg = rals_jax.paper(chunk=128, g=g, launch=make_launch_box(tf_hi=tf_hi))
+            la = rals_jax.sample_launches(jax.random.fold_in(jax.random.key(4), 0), 48, cfg)
+            at = {"launch.tf_hi": tf_hi, "g": g}
+            np.testing.assert_array_equal(ds["p0"].sel(at).values, np.asarray(la.p0))
+            assert float(np.asarray(la.t_ground).max()) <= tf_hi + 1e-6
+            for m in ("classical", "oracle"):
+                # g traced per episode instead of a constant: the target error's Newton search on the
+                # path rounds differently in float32 (measured: 1.3e-6 m once, on a 2 mm distance).
+                _same(ds.sel(at | {"method": m}), rals_jax.simulate(_noise_key(4), la, cfg, m), atol=1e-5)
+    # The sets differ (another box, another gravity).
+    a, b = ({"launch.tf_hi": t, "g": 9.81} for t in (1.0, 1.5))
+    assert not np.array_equal(ds["p0"].sel(a).values, ds["p0"].sel(b).values)
+    with pytest.raises(ValueError, match="cannot be given"):
+        evaluate_grid(grid, CFG, 4, launches=rals_jax.sample_launches(jax.random.key(0), 48, CFG))

@@ -11,9 +11,12 @@ joint-velocity limit in deg/s, the paper's unit) and any field of the traced
 ``"robot.lower"`` / ``"robot.upper"`` / ``"robot.q0"`` (rad),
 ``"robot.dls_lambda"``, ``"robot.dls_w0"``. :func:`axis_names` lists them.
 
-Two kinds of field cannot be axes, and say so: gravity ``g`` and the launch
-box ``launch.*`` set how the launches are drawn (validity, landing time),
-and a grid's cells share their launches (the paired design).
+Gravity ``g`` (m/s^2) and the launch box ``launch.*`` (``launch.tf_hi`` s,
+``launch.release_lo`` three numbers, m, ...) set how the launches are drawn:
+a grid over them draws one set of launches per value (:func:`launch_axes`),
+from the same key, so the sets share their random draws as far as the
+sampler's acceptance allows; every other axis's cells share their launches
+(the paired design).
 
 Every value is checked as :func:`rals_jax.paper` (or
 :func:`rals_jax.config.make_robot`) would check it, before anything compiles.
@@ -60,6 +63,16 @@ UNITS = {
     "robot.q0": "rad",
     "robot.dls_lambda": "m",
     "robot.dls_w0": "m^3",
+    "g": "m/s^2",
+    "launch.release_lo": "m",
+    "launch.release_hi": "m",
+    "launch.landing_lo": "m",
+    "launch.landing_hi": "m",
+    "launch.tf_lo": "s",
+    "launch.tf_hi": "s",
+    "launch.apex_max": "m",
+    "launch.tof_min": "s",
+    "launch.tof_max": "s",
 }
 #: The paper() range name of each scalar field (config.TRACED_RANGES).
 _RANGE_NAME = {
@@ -69,11 +82,8 @@ _RANGE_NAME = {
     "noise_vel_m_s": "noise_vel_m_s",
     "catch_radius": "catch_radius_m",
     "hold_tol": "hold_tol_m",
+    "g": "g",
 }
-_NOT_AN_AXIS = (
-    "sets how the launches are drawn (validity, landing time), and a grid's cells share their launches "
-    "(the paired design); run one grid per value instead"
-)
 
 
 def _paths() -> dict[str, tuple[int, ...]]:
@@ -81,9 +91,18 @@ def _paths() -> dict[str, tuple[int, ...]]:
 
 
 def axis_names() -> tuple[str, ...]:
-    """Every valid axis name: ``method``, ``vmax_deg_s`` and the sweepable Params paths."""
-    paths = [p for p in _paths() if p != "g" and not p.startswith("launch.")]
-    return ("method", *ALIASES, *paths)
+    """Every valid axis name: ``method``, ``vmax_deg_s`` and every traced Params path."""
+    return ("method", *ALIASES, *_paths())
+
+
+def sets_launches(name: str) -> bool:
+    """Whether axis ``name`` changes how launches are drawn (gravity, the launch box)."""
+    return name == "g" or name.startswith("launch.")
+
+
+def launch_axes(grid: Grid) -> tuple[str, ...]:
+    """The grid's axes that draw their own launches, in dim order."""
+    return tuple(n for n in grid.names if sets_launches(n))
 
 
 def field_of(name: str) -> str:
@@ -111,8 +130,6 @@ def check_axis_name(name: Any) -> str:
     """``name`` if it is a valid axis, else a ValueError listing the valid ones."""
     if not isinstance(name, str):
         raise TypeError(f"grid axis names are strings, got {type(name).__name__} {name!r}")
-    if name == "g" or name.startswith("launch."):
-        raise ValueError(f"{name!r} cannot be a grid axis: it {_NOT_AN_AXIS}")
     valid = axis_names()
     if name not in valid:
         raise ValueError(f"unknown grid axis {name!r}; valid axes: {', '.join(valid)}")
@@ -370,6 +387,8 @@ def check_axis_value(name: str, value, config: Config) -> None:
     check_params(params, config.static)
     if field.startswith("robot."):
         _check_robot(params.robot)
+    if field.startswith("launch."):
+        _check_box(params.launch)
 
 
 def _check_robot(robot: RobotParams) -> None:
@@ -383,6 +402,13 @@ def _check_robot(robot: RobotParams) -> None:
         dls_lambda=float(np.asarray(robot.dls_lambda)),
         dls_w0=float(np.asarray(robot.dls_w0)),
     )
+
+
+def _check_box(box) -> None:
+    """Run the launch box through :func:`rals_jax.config.make_launch_box`'s checks."""
+    from rals_jax.config import make_launch_box
+
+    make_launch_box(**{f: np.asarray(getattr(box, f)) for f in box.__dataclass_fields__})
 
 
 def cell_value(name: str, value, dtype):

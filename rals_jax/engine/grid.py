@@ -35,9 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Config, check_params, check_seed, get_path
+from rals_jax.config import Config, check_params, check_seed, get_path, replace_path
 from rals_jax.distributed import sync
-from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of
+from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
@@ -188,6 +188,8 @@ class Plan:
     dtype: Any
     devices: tuple | None = None
     chunk: int | None = None
+    launch_sets: tuple = ()
+    cell_set: np.ndarray | None = None
 
     def fingerprint(self) -> str:
         """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states)."""
@@ -199,7 +201,8 @@ class Plan:
         if custom or self.world != PAPER_WORLD:
             h.update(json.dumps([custom, self.world.ball.name, self.world.observer.name]).encode())
         h.update(config_hash(config_to_dict(self.config)).encode())
-        for a in (self.key_data, self.launches.p0, self.launches.v0, self.launches.index, self.release):
+        sets = self.launch_sets or (self.launches,)
+        for a in (self.key_data, *(x for L in sets for x in (L.p0, L.v0, L.index)), self.release):
             h.update(np.ascontiguousarray(a).tobytes())
         return h.hexdigest()
 
@@ -207,10 +210,18 @@ class Plan:
         """Host inputs of the episodes ``idx`` (flat ids): (p0, v0, t_ground, index, release_est, Cells)."""
         n_l = self.grid.n_launches
         cell, li = np.divmod(idx, n_l)
-        L = self.launches
         cells = Cells(values={p: v[cell] for p, v in self.cell_values.items()}, anticipate=self.anticipate[cell])
         rel = self.release[self.cell_row[cell], li]
-        return L.p0[li], L.v0[li], L.t_ground[li], L.index[li], rel, cells
+        if len(self.launch_sets) <= 1:
+            L = self.launches
+            return L.p0[li], L.v0[li], L.t_ground[li], L.index[li], rel, cells
+        s, st = self.cell_set[cell], self.stacked_launches
+        return st["p0"][s, li], st["v0"][s, li], st["t_ground"][s, li], self.launches.index[li], rel, cells
+
+    @functools.cached_property
+    def stacked_launches(self) -> dict:
+        """p0 (n_sets, n, 3), v0, t_ground (n_sets, n) of the launch sets."""
+        return {f: np.stack([getattr(L, f) for L in self.launch_sets]) for f in ("p0", "v0", "t_ground")}
 
     @functools.cached_property
     def anticipate(self) -> np.ndarray:
@@ -235,7 +246,8 @@ def make_plan(
     *,
     seed: int | None = None,
     noise_key_data: np.ndarray,
-    launches: Launches,
+    launches: Launches | Sequence[Launches],
+    cell_set: np.ndarray | None = None,
     models=None,
     model_snr_db: float | None = None,
     world: World = PAPER_WORLD,
@@ -245,15 +257,18 @@ def make_plan(
 ) -> Plan:
     """Plan a run: per-cell values, release states (the predictor runs here), run order.
 
-    Everything is validated before this is called; this is where the first
-    compiled program (the release states) runs.
+    ``launches``: one set shared by every cell, or one set per value of the
+    grid's launch axes with ``cell_set`` (n_cells,) saying which each cell
+    uses. Everything is validated before this is called; this is where the
+    first compiled program (the release states) runs.
     """
-    host = launches.to_host()
-    dtype = host.p0.dtype
+    sets = tuple(L.to_host() for L in (launches if isinstance(launches, (list, tuple)) else (launches,)))
+    dtype = sets[0].p0.dtype
     cells = grid.cells()
     methods = tuple(grid.methods[i] for i in cells["method_index"])
     n_cells = grid.n_cells
-    swept = {field_of(n): n for n in grid.names if n != "method"}
+    cell_set = np.zeros(n_cells, np.int32) if cell_set is None else np.asarray(cell_set, np.int32)
+    swept = {field_of(n): n for n in grid.names if n != "method" and not field_of(n).startswith("launch.")}
     values: dict[str, np.ndarray] = {}
     for path in dict.fromkeys((*BASE_PATHS, *swept)):
         if path in swept:
@@ -265,13 +280,15 @@ def make_plan(
             values[path] = np.broadcast_to(base.astype(kind), (n_cells, *base.shape)).copy()
     programs = tuple(dict.fromkeys(m.program(world) for m in grid.methods))
     cell_program = np.asarray([programs.index(m.program(world)) for m in methods], np.int32)
-    truth = np.concatenate([host.p0, host.v0], axis=-1)
-    if release_error is not None:
-        truth = truth + release_error.astype(dtype)
-    release, cell_row = [truth], np.zeros(n_cells, np.int32)
+    # Rows 0 .. n_sets - 1: each launch set's true release states; then the predictor's.
+    release = []
+    for L in sets:
+        truth = np.concatenate([L.p0, L.v0], axis=-1)
+        release.append(truth if release_error is None else truth + release_error.astype(dtype))
+    cell_row = cell_set.copy()
     needs = [i for i, m in enumerate(methods) if m.needs_predictor]
     if needs:
-        # One release-state table per distinct (model, throw-noise setting) of the predictor cells.
+        # One release-state table per distinct (launch set, model, throw-noise setting) of the predictor cells.
         rel_values = {
             f: values[f] if f in values else np.full(n_cells, get_path(config.params, f)) for f in RELEASE_FIELDS
         }
@@ -279,14 +296,15 @@ def make_plan(
         for i in needs:
             setting = tuple(float(rel_values[f][i]) for f in RELEASE_FIELDS)
             model_row = models.row(setting[0])
-            key = (model_row, *setting)
+            key = (int(cell_set[i]), model_row, *setting)
             if key not in setting_row:
                 params = config.params.replace(**dict(zip(RELEASE_FIELDS, setting, strict=True)))
+                L = sets[cell_set[i]]
                 est = release_states(
                     noise_key_data,
-                    host.p0,
-                    host.v0,
-                    host.index,
+                    L.p0,
+                    L.v0,
+                    L.index,
                     params,
                     config.static,
                     models.predictor,
@@ -299,23 +317,29 @@ def make_plan(
             cell_row[i] = setting_row[key]
         from rals_jax.engine.runner import check_release_states
 
-        check_release_states(np.stack(release[1:]), host.index)
+        check_release_states(np.stack(release[len(sets) :]), sets[0].index)
     release = np.stack(release)
-    t_exit = exit_times(
-        host.p0, host.v0, host.t_ground, config.params, config.static, devices, ball=world.ball, chunk=chunk
-    )
     # Launch by launch in order of exit time (each chunk's loop stops early);
     # within a launch, the cells that search earliest first; program by program.
+    launch_order = np.stack(
+        [
+            np.argsort(
+                exit_times(L.p0, L.v0, L.t_ground, config.params, config.static, devices, ball=world.ball, chunk=chunk),
+                kind="stable",
+            )
+            for L in sets
+        ]
+    )
     antic = np.asarray([m.anticipates for m in methods])
     search_start = np.where(antic, config.static.first_step - 1, values["switch_samples"])
-    launch_order = np.argsort(t_exit, kind="stable")
     n_l = grid.n_launches
     parts, starts = [], []
     done = 0
     for p in range(len(programs)):
         mine = np.flatnonzero(cell_program == p)
         cell_order = mine[np.argsort(search_start[mine], kind="stable")]
-        parts.append((cell_order[None, :].astype(np.int64) * n_l + launch_order[:, None]).ravel())
+        # (launch rank, cell): each cell takes its own set's launch of that rank.
+        parts.append((cell_order[None, :].astype(np.int64) * n_l + launch_order[cell_set[cell_order]].T).ravel())
         starts.append(done)
         done += parts[-1].size
     order = np.concatenate(parts)
@@ -326,7 +350,7 @@ def make_plan(
         key_data=key_data,
         seed=seed,
         noise_key_data=noise_key_data,
-        launches=host,
+        launches=sets[0],
         methods=methods,
         programs=programs,
         cell_program=cell_program,
@@ -338,6 +362,8 @@ def make_plan(
         dtype=dtype,
         devices=None if devices is None else tuple(devices),
         chunk=chunk,
+        launch_sets=sets,
+        cell_set=cell_set,
     )
 
 
@@ -368,6 +394,12 @@ def plan_grid(
     seed = int(key) if _is_number(key) else None
     snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
     predictors = resolve_models(grid.methods, snrs, config, models, model_snr_db)
+    drawn = launch_axes(grid)
+    if launches is not None and drawn:
+        raise ValueError(
+            f"the grid sweeps {list(drawn)}, which set how the launches are drawn: it draws one set per value "
+            "itself, so launches= cannot be given"
+        )
     if launches is not None:
         check_launches(launches)
         # The grid runs in JAX's working dtype, as simulate does (float32
@@ -381,8 +413,24 @@ def plan_grid(
         check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
     # Everything above is validation: nothing has been compiled yet.
     key = jax.random.wrap_key_data(jnp.asarray(key_data))
-    if launches is None:
-        launches = sample_launches(jax.random.fold_in(key, GRID_LAUNCHES), grid.n_launches, config, stream=EVAL_STREAM)
+    cell_set = None
+    k_launch = jax.random.fold_in(key, GRID_LAUNCHES)
+    if drawn:
+        # One set per combination of the launch axes' values, in C order, all from the same key.
+        cells = grid.cells()
+        shape = tuple(len(grid[a]) for a in drawn)
+        cell_set = np.ravel_multi_index([cells[f"{a}_index"] for a in drawn], shape).astype(np.int32)
+        launches = []
+        for combo in np.ndindex(*shape):
+            params = config.params
+            for a, i in zip(drawn, combo, strict=True):
+                v = grid[a][i]
+                params = replace_path(params, a, np.asarray(v, float) if isinstance(v, tuple) else float(v))
+            launches.append(
+                sample_launches(k_launch, grid.n_launches, config.replace(params=params), stream=EVAL_STREAM)
+            )
+    elif launches is None:
+        launches = sample_launches(k_launch, grid.n_launches, config, stream=EVAL_STREAM)
     noise_key_data = np.asarray(jax.random.key_data(jax.random.fold_in(key, GRID_NOISE)))
     return make_plan(
         grid,
@@ -391,6 +439,7 @@ def plan_grid(
         seed=seed,
         noise_key_data=noise_key_data,
         launches=launches,
+        cell_set=cell_set,
         models=predictors,
         model_snr_db=model_snr_db,
         world=world,
@@ -432,10 +481,17 @@ def _dataset(plan: Plan, flat: dict, models_note: str):
     dims = (*g.names, "launch")
     data = {v: (dims, flat[v].reshape(shape), netcdf_attrs(v)) for v in OUTCOME_VARS}
     L = plan.launches
+    drawn = launch_axes(g)
+    if drawn:  # one set of launches per value of the launch axes
+        lead = tuple(len(g[a]) for a in drawn)
+        st = plan.stacked_launches
+        p0, v0, tg = (st[f].reshape(*lead, *st[f].shape[1:]) for f in ("p0", "v0", "t_ground"))
+    else:
+        p0, v0, tg = L.p0, L.v0, L.t_ground
     data |= {
-        "p0": (("launch", "xyz"), L.p0, {"long_name": "true release position", "units": "m"}),
-        "v0": (("launch", "xyz"), L.v0, {"long_name": "true release velocity", "units": "m/s"}),
-        "t_ground": (("launch",), L.t_ground, {"long_name": "landing time", "units": "s"}),
+        "p0": ((*drawn, "launch", "xyz"), p0, {"long_name": "true release position", "units": "m"}),
+        "v0": ((*drawn, "launch", "xyz"), v0, {"long_name": "true release velocity", "units": "m/s"}),
+        "t_ground": ((*drawn, "launch"), tg, {"long_name": "landing time", "units": "s"}),
     }
     coords, extra = _coords(g)
     data |= extra
