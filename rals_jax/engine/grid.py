@@ -165,7 +165,7 @@ class Plan:
       cell_row: (n_cells,) row of ``release`` each cell uses.
       release: (rows, n_launch, 6): row 0 the truth, then one per predictor setting.
       order: (n_episodes,) flat episode ids (cell * n_launch + launch) in run order,
-        grouped by program (``group_starts`` where each program's run begins).
+        grouped by program.
       devices, chunk: where and in chunks of how many episodes per device it
         runs (None: the local devices, :func:`rals_jax.engine.runner.chunk_size`'s choice).
     """
@@ -184,7 +184,6 @@ class Plan:
     cell_row: np.ndarray
     release: np.ndarray
     order: np.ndarray
-    group_starts: tuple
     dtype: Any
     devices: tuple | None = None
     chunk: int | None = None
@@ -249,7 +248,6 @@ def make_plan(
     launches: Launches | Sequence[Launches],
     cell_set: np.ndarray | None = None,
     models=None,
-    model_snr_db: float | None = None,
     world: World = PAPER_WORLD,
     release_error: np.ndarray | None = None,
     devices: Sequence | None = None,
@@ -333,15 +331,12 @@ def make_plan(
     antic = np.asarray([m.anticipates for m in methods])
     search_start = np.where(antic, config.static.first_step - 1, values["switch_samples"])
     n_l = grid.n_launches
-    parts, starts = [], []
-    done = 0
+    parts = []
     for p in range(len(programs)):
         mine = np.flatnonzero(cell_program == p)
         cell_order = mine[np.argsort(search_start[mine], kind="stable")]
         # (launch rank, cell): each cell takes its own set's launch of that rank.
         parts.append((cell_order[None, :].astype(np.int64) * n_l + launch_order[cell_set[cell_order]].T).ravel())
-        starts.append(done)
-        done += parts[-1].size
     order = np.concatenate(parts)
     return Plan(
         grid=grid,
@@ -358,7 +353,6 @@ def make_plan(
         cell_row=cell_row,
         release=release,
         order=order,
-        group_starts=tuple(starts),
         dtype=dtype,
         devices=None if devices is None else tuple(devices),
         chunk=chunk,
@@ -441,7 +435,6 @@ def plan_grid(
         launches=launches,
         cell_set=cell_set,
         models=predictors,
-        model_snr_db=model_snr_db,
         world=world,
         devices=devices,
         chunk=chunk,
