@@ -23,7 +23,7 @@ from rals_jax.estimate.anticipation import MLPApply, Predictor
 from rals_jax.world.sensing import noisy_throws
 
 LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
-CFG = rals_jax.paper(chunk=256)  # small chunks: the batch sizes below straddle them cheaply
+CFG = rals_jax.paper(chunk=128)  # small chunks (the size most test files use): the batch sizes below straddle them
 TINY = dict(snr_db=40.0, hidden=5, max_iter=20, patience=5, sizes=(60, 40, 20))  # plumbing, not accuracy
 
 
