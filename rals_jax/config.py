@@ -119,6 +119,11 @@ def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "") -> int:
     return int(i)
 
 
+def check_int(name: str, value: Any, lo: int, hi: int, unit: str = "") -> int:
+    """``value`` as an int in [lo, hi]: a bool, 20.0 or text is a :class:`ConfigTypeError`, out of range ValueError."""
+    return _integer(name, value, lo, hi, unit)
+
+
 def _choice(name: str, v: Any, choices: tuple[str, ...]) -> str:
     if not isinstance(v, str):
         raise ConfigTypeError(f"{name} must be one of {choices} (text), got {type(v).__name__} {v!r}")

@@ -30,14 +30,6 @@ __all__ = ["init_processes", "process_count", "process_index", "sync"]
 DEFAULT_TIMEOUT_S = 60
 
 
-def _check_int(name: str, v, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise TypeError(f"{name} must be an integer in [{lo}, {hi}], got {type(v).__name__} {v!r}")
-    if not lo <= v <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v}")
-    return v
-
-
 def check_coordinator(coordinator) -> str:
     """``coordinator`` if it is ``host:port`` with a port in [1, 65535], else a ValueError."""
     if not isinstance(coordinator, str):
@@ -79,10 +71,12 @@ def init_processes(
     """
     import jax
 
+    from rals_jax.config import check_int
+
     coordinator = check_coordinator(coordinator)
-    n = _check_int("num_processes", num_processes, 1, 65_536)
-    pid = _check_int("process_id", process_id, 0, n - 1)
-    timeout_s = _check_int("timeout_s", timeout_s, 1, 3600)
+    n = check_int("num_processes", num_processes, 1, 65_536)
+    pid = check_int("process_id", process_id, 0, n - 1)
+    timeout_s = check_int("timeout_s", timeout_s, 1, 3600)
     from rals_jax.devices import backend_started
 
     if backend_started():

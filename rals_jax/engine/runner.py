@@ -65,16 +65,12 @@ def chunk_size(static: StaticConfig, devices=None, chunk: int | None = None) -> 
     depend on it.
 
     Raises:
-      ValueError: ``chunk`` is not an integer in [1, 2**20].
+      TypeError, ValueError: ``chunk`` is not an integer in [1, 2**20].
     """
-    from rals_jax.config import MAX_CHUNK
+    from rals_jax.config import MAX_CHUNK, check_int
 
     if chunk is not None:
-        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or not 1 <= int(chunk) <= MAX_CHUNK:
-            raise ValueError(
-                f"chunk must be an integer number of episodes per device in [1, {MAX_CHUNK}], got {chunk!r}"
-            )
-        return int(chunk)
+        return check_int("chunk", chunk, 1, MAX_CHUNK, "episodes per device")
     devices = devices_or_local(devices)
     if all(d.platform == "cpu" for d in devices):
         return static.chunk

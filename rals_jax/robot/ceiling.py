@@ -95,14 +95,13 @@ start times is on the host.
 from __future__ import annotations
 
 import functools
-import numbers
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.ballistics import position_xyz
-from rals_jax.config import TRACED_RANGES, Config, Params, check_params
+from rals_jax.config import TRACED_RANGES, Config, Params, check_int, check_params
 from rals_jax.robot.kinematics import reach_window_xyz
 
 #: Time points per launch (static): spread over the reach window, at most
@@ -232,14 +231,6 @@ def _real_array(name: str, v, unit: str) -> np.ndarray:
     return a.astype(np.float64)
 
 
-def _integer(name: str, v, lo: int, hi: int) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
-        raise TypeError(f"{name} must be an integer in [{lo}, {hi}], got {type(v).__name__} {v!r}")
-    if not lo <= int(v) <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
-    return int(v)
-
-
 def _vmax_rad_s(config: Config, vmax_deg_s) -> np.ndarray:
     if vmax_deg_s is None:
         return np.asarray(float(config.params.vmax))
@@ -256,8 +247,8 @@ def _check_common(launches, config: Config, grid, chunk) -> tuple[int, int, int]
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config (from rals_jax.paper), got {type(config).__name__}")
     check_params(config.params, config.static)
-    grid = _integer("grid", grid, *GRID_RANGE)
-    chunk = _integer("chunk", chunk, *CHUNK_RANGE)
+    grid = check_int("grid", grid, *GRID_RANGE)
+    chunk = check_int("chunk", chunk, *CHUNK_RANGE)
     if grid * chunk > MAX_POINTS:
         raise ValueError(f"grid * chunk must be at most {MAX_POINTS} (points per kernel call), got {grid} * {chunk}")
     return n, grid, chunk
