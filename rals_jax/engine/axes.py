@@ -24,6 +24,7 @@ Every value is checked as :func:`rals_jax.paper` (or
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -86,7 +87,9 @@ _RANGE_NAME = {
 }
 
 
+@functools.cache
 def _paths() -> dict[str, tuple[int, ...]]:
+    # The fields and shapes of Params, from the paper's configuration (built once; do not mutate).
     return param_paths(paper().params)
 
 
@@ -120,6 +123,15 @@ def axis_unit(name: str) -> str:
 def to_si(name: str, value):
     """An axis value in its field's SI units."""
     return value * ALIASES[name][1] if name in ALIASES else value
+
+
+def with_value(params, name: str, value):
+    """``params`` with axis ``name`` set to one of its values, in SI as the field holds it (float, int S or array)."""
+    field = field_of(name)
+    if field == "switch_samples":
+        return replace_path(params, field, value)
+    si = np.asarray(to_si(name, np.asarray(value, float)))
+    return replace_path(params, field, float(si) if si.ndim == 0 else si)
 
 
 def _is_number(v) -> bool:
@@ -378,12 +390,7 @@ def check_axis_value(name: str, value, config: Config) -> None:
     if field in _RANGE_NAME:
         # paper()'s ranges are in its units: vmax in deg/s.
         check_value(_RANGE_NAME[field], math.degrees(value) if name == "vmax" else value)
-    if field == "switch_samples":
-        si: Any = value
-    else:
-        si = np.asarray(to_si(name, np.asarray(value, float)))
-        si = float(si) if si.ndim == 0 else si
-    params = replace_path(config.params, field, si)
+    params = with_value(config.params, name, value)
     check_params(params, config.static)
     if field.startswith("robot."):
         _check_robot(params.robot)
@@ -429,4 +436,5 @@ __all__ = [
     "check_axis_name",
     "check_axis_value",
     "field_of",
+    "with_value",
 ]

@@ -35,9 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Config, check_params, check_seed, get_path, replace_path
+from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.distributed import sync
-from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes
+from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes, with_value
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
@@ -192,6 +192,11 @@ class Plan:
 
     def fingerprint(self) -> str:
         """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states)."""
+        return self._fingerprint
+
+    @functools.cached_property
+    def _fingerprint(self) -> str:
+        # Hashed once: the store, the result's attributes and the multi-process check all ask for it.
         from rals_jax.estimate.model_io import config_hash, config_to_dict
 
         h = hashlib.sha256()
@@ -418,8 +423,7 @@ def plan_grid(
         for combo in np.ndindex(*shape):
             params = config.params
             for a, i in zip(drawn, combo, strict=True):
-                v = grid[a][i]
-                params = replace_path(params, a, np.asarray(v, float) if isinstance(v, tuple) else float(v))
+                params = with_value(params, a, grid[a][i])
             launches.append(
                 sample_launches(k_launch, grid.n_launches, config.replace(params=params), stream=EVAL_STREAM)
             )
@@ -656,11 +660,14 @@ def _gather(flat: dict, todo: np.ndarray, owner: np.ndarray) -> None:
     """Fill ``flat`` with every process's episodes (each process ran ``todo[owner == its index]``)."""
     from jax.experimental import multihost_utils
 
-    for v in OUTCOME_VARS:
-        a = flat[v]
-        wire = a.view(np.uint8) if a.dtype == bool else a  # gloo moves numbers, not bools
-        every = np.asarray(multihost_utils.process_allgather(wire))  # (processes, n)
-        a[todo] = every[owner, todo].view(a.dtype) if a.dtype == bool else every[owner, todo]
+    # One collective: every field of the episodes that ran, as the working float (bools, the int8 cause
+    # and the int16 catch step are exact in it).
+    dtype = flat["catch_time_s"].dtype
+    wire = np.stack([flat[v][todo].astype(dtype) for v in OUTCOME_VARS])  # (fields, n_todo)
+    every = np.asarray(multihost_utils.process_allgather(wire))  # (processes, fields, n_todo)
+    mine = every[owner, :, np.arange(todo.size)]  # (n_todo, fields): each episode from the process that ran it
+    for j, v in enumerate(OUTCOME_VARS):
+        flat[v][todo] = mine[:, j].astype(flat[v].dtype)
 
 
 __all__ = ["GRID_AXES", "OUTCOME_VARS", "Grid", "Plan", "check_sweep_dir", "evaluate_grid", "make_plan", "plan_grid"]

@@ -96,13 +96,13 @@ BASE_PATHS = (
 )
 
 
-def uniform_cells(n: int, params: Params, anticipate, dtype, paths=BASE_PATHS, xp=jnp) -> Cells:
-    """The same cell for all n episodes (what :func:`rals_jax.simulate` runs); ``xp=np`` builds host arrays."""
+def uniform_cells(n: int, params: Params, anticipate, dtype, paths=BASE_PATHS) -> Cells:
+    """The same cell for all n episodes: ``params``' own values of ``paths`` (traced inputs are fine)."""
     values = {}
     for p in paths:
-        v = xp.asarray(get_path(params, p), np.int32 if p == "switch_samples" else dtype)
-        values[p] = xp.broadcast_to(v, (n, *v.shape))
-    return Cells(values=values, anticipate=xp.full((n,), anticipate, bool))
+        v = jnp.asarray(get_path(params, p), np.int32 if p == "switch_samples" else dtype)
+        values[p] = jnp.broadcast_to(v, (n, *v.shape))
+    return Cells(values=values, anticipate=jnp.full((n,), anticipate, bool))
 
 
 @struct.dataclass
