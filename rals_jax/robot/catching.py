@@ -26,6 +26,14 @@ reachable set is thinner than the stride, or split in two (a ball through
 the hole of the reach shell); tests measure how often against the full
 search and the numpy reference.
 
+:func:`select_time_aware_xyz` (:data:`TIME_AWARE`, docs/model.md §11.6)
+ranks the same candidates by the time margin ``T_ball - T_arm`` instead,
+with the same two searches. Its margin is less regular than the distance
+(the best IK pose can switch half a turn in q1 along one pass, often at the
+last reachable instant), so the fast search misses more: on realistic
+throws with random joints, 95 % identical instants to the full search
+(tests/test_time_aware.py); a larger ``coarse`` closes the gap.
+
 All geometry is in (x, y, z) components so that under ``vmap`` the episode
 axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_xyz`).
 """
@@ -39,7 +47,7 @@ import jax.numpy as jnp
 
 from rals_jax.ballistics import position_xyz
 from rals_jax.config import Params, StaticConfig
-from rals_jax.robot.kinematics import components, reach_window_xyz, reach_xyz
+from rals_jax.robot.kinematics import components, ik_xyz, reach_window_xyz, reach_xyz
 
 
 def _candidate(p, v, m, valid, ee, params: Params, dt: float):
@@ -98,10 +106,17 @@ class CatchRule(NamedTuple):
     parabola through it at t = 0), the instant k (int32, t = k dt) and the
     current end effector ee (components, m), the target (components, m) and
     whether one was found (bool). Pure and elementwise in the episode.
+
+    With ``uses_joints=True`` the simulator calls
+    ``select(p, v, k, ee, params, static, q)`` instead, q the current joint
+    angles as a (q1, q2, q3) tuple of scalars, rad (e.g. :data:`TIME_AWARE`,
+    whose arm time is measured in joint space). The default False keeps
+    ``CatchRule(name, select)`` and its six-argument call as they were.
     """
 
     name: str
     select: Callable
+    uses_joints: bool = False
 
 
 def _nearest(p, v, k, ee, params: Params, static: StaticConfig):
@@ -123,3 +138,88 @@ def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConf
         components(p_hat0), components(v_hat0), jnp.asarray(k, jnp.int32), components(ee), params, static
     )
     return jnp.stack(target, axis=-1), found, m
+
+
+def _margin_candidate(p, v, m, valid, k, q, params: Params, dt: float):
+    """Time margins T_ball - T_arm (s) of the candidates at instants m (docs/model.md §11.6).
+
+    Args:
+      p, v: estimated release state, components, m and m/s.
+      m: (n,) int32 absolute instants; valid: (n,) bool, m inside the range.
+      k: () int32 control instant; q: current joints, components, rad.
+
+    Returns:
+      (candidate components m, (n,) margin s: -inf where not a candidate, ok (n,) bool).
+    """
+    x, y, z = position_xyz(p, v, m.astype(p[0].dtype) * dt, params.g)
+    qa, qb, va, vb = ik_xyz(x, y, z, params.robot)
+    # Plain differences, no wrap: joints move inside their limits, a convex box.
+    sa = jnp.maximum(jnp.maximum(jnp.abs(qa[0] - q[0]), jnp.abs(qa[1] - q[1])), jnp.abs(qa[2] - q[2]))
+    sb = jnp.maximum(jnp.maximum(jnp.abs(qb[0] - q[0]), jnp.abs(qb[1] - q[1])), jnp.abs(qb[2] - q[2]))
+    span = jnp.minimum(jnp.where(va, sa, jnp.inf), jnp.where(vb, sb, jnp.inf))
+    # reach_xyz (the §8 candidate set) and the IK validity agree but for
+    # rounding at a limit; requiring both keeps T_arm finite on every candidate.
+    ok = valid & reach_xyz(x, y, z, params.robot) & (va | vb)
+    t_ball = (m - k).astype(x.dtype) * dt
+    margin = jnp.where(ok, t_ball - jnp.where(ok, span, 0.0) / params.vmax, -jnp.inf)
+    return (x, y, z), margin, ok
+
+
+def select_time_aware_xyz(p, v, k, q, params: Params, static: StaticConfig):
+    """Time-aware target of one episode at control instant k (docs/model.md §11.6), in components.
+
+    Among the §8 candidates (reachable estimated positions at instants m in
+    [max(k + 1, 1), k + lookahead]) the one with the largest time margin
+    ``T_ball - T_arm``, the earliest on ties: T_ball = (m - k) dt, and T_arm
+    the least, over the valid IK solutions of the candidate, of
+    max_i |q*_i - q_i| / vmax. ``static.search`` picks the exhaustive or the
+    window + coarse-to-fine search, as in :func:`select_catch_point_xyz`.
+
+    Args:
+      p, v: estimated release state (parabola through it at t = 0), (x, y, z)
+        components, m and m/s.
+      k: () int32 control instant (t = k dt).
+      q: current joint angles, (q1, q2, q3) components, rad.
+
+    Returns:
+      (target components m, found bool, m_target int32 absolute instant);
+      the target is finite (a candidate point) even when nothing is found.
+    """
+    dt = static.dt
+    m_lo = jnp.maximum(k + 1, 1)
+    m_hi = k + static.lookahead_steps
+    if static.search == "full":
+        m = k + 1 + jnp.arange(static.lookahead_steps, dtype=jnp.int32)
+        pts, margin, ok = _margin_candidate(p, v, m, m >= m_lo, k, q, params, dt)
+        j = jnp.argmax(margin)  # the first maximum: the earliest instant on ties
+        return tuple(c[j] for c in pts), jnp.any(ok), m[j]
+
+    t_a, t_b = reach_window_xyz(p, v, params)
+    big = 1.0e6
+    m_a = jnp.maximum(jnp.ceil(jnp.clip(t_a / dt, -big, big) - 1e-4).astype(jnp.int32), m_lo)
+    m_b = jnp.minimum(jnp.floor(jnp.clip(t_b / dt, -big, big) + 1e-4).astype(jnp.int32), m_hi)
+    n = m_b - m_a + 1
+    stride = jnp.maximum((n + static.coarse - 1) // static.coarse, 1)
+    # Candidates on a small array axis reduced with argmax, not an unrolled
+    # chain of scalar selects (XLA duplicates such a chain into every
+    # consumer; see select_catch_point_xyz).
+    mc = m_a + stride * jnp.arange(static.coarse, dtype=jnp.int32)
+    _, mgc, _ = _margin_candidate(p, v, mc, mc <= m_b, k, q, params, dt)
+    jc = jnp.argmax(mgc)
+    h = (static.fine - 1) // 2
+    mf = mc[jc] + jnp.arange(-h, h + 1, dtype=jnp.int32)
+    valid = jnp.isfinite(mgc[jc]) & (mf >= m_a) & (mf <= m_b)
+    pts, mg, _ = _margin_candidate(p, v, mf, valid, k, q, params, dt)
+    j = jnp.argmax(mg)
+    return tuple(c[j] for c in pts), jnp.isfinite(mg[j]), mf[j]
+
+
+def _time_aware(p, v, k, ee, params: Params, static: StaticConfig, q):
+    del ee  # the margin is measured in joint space, from q
+    target, found, _ = select_time_aware_xyz(p, v, k, q, params, static)
+    return target, found
+
+
+#: The time-aware rule (docs/model.md §11.6): the candidate with the largest
+#: time margin T_ball - T_arm (earliest on ties); called with the joints q.
+TIME_AWARE = CatchRule("time_aware", _time_aware, uses_joints=True)

@@ -245,3 +245,76 @@ def reach_window_xyz(p, v, params: Params):
 def reach_window(p0, v0, params: Params):
     """:func:`reach_window_xyz` for (..., 3) arrays."""
     return reach_window_xyz(components(p0), components(v0), params)
+
+
+def _atan2(y, x):
+    """atan2(y, x), rad in [-pi, pi]; a vectorisable polynomial in float32.
+
+    XLA's CPU atan2 is a scalar libm call, ~60 ns an element against ~3 ns
+    for this (Cephes' atanf: reduction to |u| <= tan(pi/8), a degree-9 odd
+    polynomial; max error 2.7e-7 rad against float64, the same as
+    ``jnp.arctan2`` in float32). Other dtypes use ``jnp.arctan2``. Finite
+    for finite inputs, 0 at (0, 0); y = -0 gives +pi, not -pi.
+    """
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    if jnp.result_type(y, x) != jnp.float32:
+        return jnp.arctan2(y, x)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    big, small = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
+    a = small / jnp.where(big > 0, big, 1.0)  # in [0, 1]
+    red = a > 0.41421356237309503  # tan(pi/8): atan(a) = pi/4 + atan((a - 1)/(a + 1))
+    u = jnp.where(red, (a - 1.0) / (a + 1.0), a)
+    z = u * u
+    r = (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * u + u
+    r = jnp.where(red, r + 0.7853981633974483, r)
+    r = jnp.where(ay > ax, 1.5707963267948966 - r, r)
+    r = jnp.where(x < 0, 3.141592653589793 - r, r)
+    return jnp.where(y < 0, -r, r)
+
+
+def ik_xyz(x, y, z, robot: RobotParams):
+    """Both elbow-branch IK solutions of points given by components (elementwise, any shape).
+
+    The solutions of :func:`inverse_kinematics`, in its order: ``a`` faces the
+    point (r = +rho, q1 = atan2(y, x)), ``b`` reaches backwards (r = -rho,
+    q1 = atan2(y, x) -+ pi, in (-pi, pi]); q3 = arccos(c3) > 0 for both.
+    Equal to it up to rounding, with four atan2 calls rather than seven
+    transcendental ones: q3 = atan2(sin, cos) of the law of cosines, each q2
+    one atan2 of the (cos, sin) pair that :func:`reach_xyz` builds (times
+    D^2 > 0) rather than atan2(+-rho, d) - beta then a wrap, and the second
+    q1 a shift by pi; in float32 the atan2 is a vectorisable polynomial
+    (:func:`_atan2`, 20x faster on CPU than XLA's). This is the inner loop
+    of the time-aware catch-point search (one call per candidate instant).
+
+    Args:
+      x, y, z: target components, m, any common shape.
+      robot: the arm.
+
+    Returns:
+      (qa, qb, valid_a, valid_b): qa, qb are (q1, q2, q3) components, rad,
+      finite even where invalid; valid_* is bool, the solution exists
+      (|c3| <= 1) and every angle lies strictly inside the joint limits.
+    """
+    l2, l3 = robot.links[1], robot.links[2]
+    sh = robot.shoulder
+    rx, ry, d = x - sh[0], y - sh[1], sh[2] - z
+    rho2 = rx * rx + ry * ry
+    c3 = (rho2 + d * d - l2 * l2 - l3 * l3) * (0.5 / (l2 * l3))
+    exists = jnp.abs(c3) <= 1.0
+    c3 = jnp.clip(c3, -1.0, 1.0)
+    s3 = jnp.sqrt(jnp.maximum(1.0 - c3 * c3, 0.0))
+    q3 = _atan2(s3, c3)  # arccos(c3), in [0, pi]
+    a = l2 + l3 * c3
+    b = l3 * s3
+    rho = jnp.sqrt(rho2)
+    # q2 = +-theta - beta as atan2(sin, cos), both scaled by D^2 (see reach_xyz).
+    q2a = _atan2(rho * a - d * b, d * a + rho * b)
+    q2b = _atan2(-(rho * a + d * b), d * a - rho * b)
+    q1a = _atan2(ry, rx)
+    # _wrap(q1a + pi) exactly: q1a in (-pi, pi].
+    q1b = jnp.where(q1a > 0, q1a - jnp.pi, q1a + jnp.pi)
+    lo, hi = robot.lower, robot.upper
+    ok3 = exists & (q3 > lo[2]) & (q3 < hi[2])
+    valid_a = ok3 & (q1a > lo[0]) & (q1a < hi[0]) & (q2a > lo[1]) & (q2a < hi[1])
+    valid_b = ok3 & (q1b > lo[0]) & (q1b < hi[0]) & (q2b > lo[1]) & (q2b < hi[1])
+    return (q1a, q2a, q3), (q1b, q2b, q3), valid_a, valid_b
