@@ -73,7 +73,19 @@ TRACED_RANGES = {
     "hold_tol_m": ("m", 0.0, 1.0, True),
     # Up to 10 earth gravities.
     "g": ("m/s^2", 0.0, 100.0, True),
+    # docs/model.md §11. Quadratic drag: a ping-pong ball is about 0.13 1/m, 10 is a feather.
+    "drag_k": ("1/m", 0.0, 10.0, False),
+    # The flight lasts at most 1.5 s.
+    "latency_s": ("s", 0.0, 1.0, False),
+    # A frame-drop probability; 1 would leave no sample at all.
+    "drop_p": ("", 0.0, 1.0, False),
+    # 0 trusts the predictor exactly; 1e6 is as good as no prior.
+    "prior_scale": ("", 0.0, 1e6, False),
 }
+#: Fields of TRACED_RANGES whose high end is excluded.
+HI_OPEN = frozenset({"drop_p"})
+#: Sub-steps of the drag integration per control period (docs/model.md §11.1).
+MAX_DRAG_SUBSTEPS = 64
 
 
 class ConfigTypeError(TypeError, ValueError):
@@ -84,23 +96,25 @@ class ConfigTypeError(TypeError, ValueError):
     """
 
 
-def _interval(lo: float, hi: float, lo_open: bool = False, unit: str = "") -> str:
+def _interval(lo: float, hi: float, lo_open: bool = False, unit: str = "", hi_open: bool = False) -> str:
     def fmt(x: float) -> str:
         return str(x) if isinstance(x, int) else f"{x:g}"
 
-    right = f"{fmt(hi)}]" if math.isfinite(hi) else "inf)"
+    right = f"{fmt(hi)}{')' if hi_open else ']'}" if math.isfinite(hi) else "inf)"
     return f"{'(' if lo_open else '['}{fmt(lo)}, {right}" + (f" {unit}" if unit else "")
 
 
-def _real(name: str, v: Any, lo: float, hi: float, lo_open: bool = False, unit: str = "") -> float:
-    """``v`` as a float, refused unless a real number (not bool) within [lo, hi] (or (lo, hi])."""
-    rng = _interval(lo, hi, lo_open, unit)
+def _real(
+    name: str, v: Any, lo: float, hi: float, lo_open: bool = False, unit: str = "", hi_open: bool = False
+) -> float:
+    """``v`` as a float, refused unless a real number (not bool) within [lo, hi] (ends open as asked)."""
+    rng = _interval(lo, hi, lo_open, unit, hi_open)
     ok_type = not isinstance(v, (bool, np.bool_, str, bytes)) and v is not None
     a = np.asarray(v) if ok_type else None
     if a is None or a.shape != () or a.dtype.kind not in "iuf":
         raise ConfigTypeError(f"{name} must be a number in {rng}, got {type(v).__name__} {v!r}")
     x = float(a)
-    if not (math.isfinite(x) and (lo < x if lo_open else lo <= x) and x <= hi):
+    if not (math.isfinite(x) and (lo < x if lo_open else lo <= x) and (x < hi if hi_open else x <= hi)):
         raise ValueError(f"{name} must be a finite number in {rng}, got {v!r}")
     return x
 
@@ -135,7 +149,7 @@ def _choice(name: str, v: Any, choices: tuple[str, ...]) -> str:
 def check_value(name: str, value: Any) -> float:
     """Check one traced scalar of :data:`TRACED_RANGES` (paper units, e.g. a grid's ``snr_db``); returns it as float."""
     unit, lo, hi, lo_open = TRACED_RANGES[name]
-    return _real(name, value, lo, hi, lo_open, unit)
+    return _real(name, value, lo, hi, lo_open, unit, name in HI_OPEN)
 
 
 #: Seeds are reduced to 32 bits by ``jax.random.key``: 2**32 would equal seed 0.
@@ -173,6 +187,8 @@ class StaticConfig:
       chunk: episodes simulated together; larger batches are sorted by the
         time their ball leaves reach and run chunk by chunk (bounded memory,
         early stop per chunk). Outcomes do not depend on it.
+      drag_substeps: RK4 sub-steps per control period of the dragged flight
+        (docs/model.md §11.1; used only when ``drag_k`` > 0 somewhere).
 
     Accepted types and ranges: the table in :func:`paper`.
     """
@@ -190,6 +206,7 @@ class StaticConfig:
     fine: int = 5
     attempts: int = 8
     chunk: int = 4096
+    drag_substeps: int = 4
 
     def __post_init__(self) -> None:
         # Values are stored as Python int/float/str: the static configuration is
@@ -212,6 +229,7 @@ class StaticConfig:
         _check(self.fine % 2 == 1, f"fine must be odd, in [1, {MAX_FINE}], got {self.fine}")
         set_("attempts", _integer("attempts", self.attempts, 1, MAX_ATTEMPTS, "attempts"))
         set_("chunk", _integer("chunk", self.chunk, 1, MAX_CHUNK, "episodes"))
+        set_("drag_substeps", _integer("drag_substeps", self.drag_substeps, 1, MAX_DRAG_SUBSTEPS, "sub-steps"))
         _check(
             self.attempts * self.reach_grid <= MAX_ATTEMPTS_X_REACH_GRID,
             f"attempts x reach_grid must be <= {MAX_ATTEMPTS_X_REACH_GRID} (the sampler's work per iteration), "
@@ -298,6 +316,11 @@ class Params:
       g: gravity, m/s^2 (along -z).
       robot: the arm.
       launch: the launch box.
+      drag_k: quadratic-drag constant k of ``a = -g z - k |v| v``, 1/m
+        (docs/model.md §11.1; 0: the paper's drag-free ball).
+      latency_s: sensing latency of the flight samples, s (§11.2).
+      drop_p: probability that a flight sample is lost (§11.3).
+      prior_scale: factor on the fused estimator's prior variances (§11.5).
     """
 
     snr_db: Any
@@ -310,6 +333,10 @@ class Params:
     g: Any
     robot: RobotParams
     launch: LaunchBox
+    drag_k: Any = 0.0
+    latency_s: Any = 0.0
+    drop_p: Any = 0.0
+    prior_scale: Any = 1.0
 
 
 @struct.dataclass
@@ -471,6 +498,10 @@ def paper(
     g: float = 9.81,
     robot: RobotParams | None = None,
     launch: LaunchBox | None = None,
+    drag_k: float = 0.0,
+    latency_s: float = 0.0,
+    drop_p: float = 0.0,
+    prior_scale: float = 1.0,
     **static_overrides: Any,
 ) -> Config:
     """The paper's configuration, with optional overrides.
@@ -497,6 +528,10 @@ def paper(
     g                m/s^2     9.81        number in (0, 100]
     robot            -         paper arm   a :class:`RobotParams` (:func:`make_robot`)
     launch           -         paper box   a :class:`LaunchBox` (:func:`make_launch_box`)
+    drag_k           1/m       0           number in [0, 10] (docs/model.md §11.1)
+    latency_s        s         0           number in [0, 1] (§11.2)
+    drop_p           -         0           number in [0, 1) (§11.3)
+    prior_scale      -         1           number in [0, 1e6] (§11.5)
     dt               s         0.01        number in [1e-4, 1]
     throw_samples    samples   36          int T in [2, 1000]
     memory           samples   20          int L in [1, T - 1]
@@ -510,6 +545,7 @@ def paper(
     fine             -         5           odd int in [1, 255]
     attempts         -         8           int in [1, 1024]
     chunk            episodes  4096        int in [1, 2**20]
+    drag_substeps    sub-steps 4           int in [1, 64] (§11.1)
     ===============  ========  ==========  ===========================================
 
     Jointly, ``attempts * reach_grid <= 2**18`` (the launch sampler holds
@@ -538,6 +574,10 @@ def paper(
         g=g,
         robot=robot,
         launch=launch,
+        drag_k=drag_k,
+        latency_s=latency_s,
+        drop_p=drop_p,
+        prior_scale=prior_scale,
     )
     return Config(static=static, params=params)
 
@@ -555,6 +595,10 @@ def make_params(
     g: float = 9.81,
     robot: RobotParams | None = None,
     launch: LaunchBox | None = None,
+    drag_k: float = 0.0,
+    latency_s: float = 0.0,
+    drop_p: float = 0.0,
+    prior_scale: float = 1.0,
 ) -> Params:
     """Validated traced parameters for a given static configuration (ranges: the table in :func:`paper`)."""
     if not isinstance(static, StaticConfig):
@@ -563,6 +607,8 @@ def make_params(
     noise_pos_m, noise_vel_m_s = check_value("noise_pos_m", noise_pos_m), check_value("noise_vel_m_s", noise_vel_m_s)
     catch_radius_m, hold_tol_m = check_value("catch_radius_m", catch_radius_m), check_value("hold_tol_m", hold_tol_m)
     g = check_value("g", g)
+    world = {n: check_value(n, v) for n, v in (("drag_k", drag_k), ("latency_s", latency_s), ("drop_p", drop_p))}
+    prior_scale = check_value("prior_scale", prior_scale)
     switch_samples = _integer("switch_samples", switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
     if robot is not None and not isinstance(robot, RobotParams):
         raise ConfigTypeError(f"robot must be a rals_jax.RobotParams (make_robot), got {type(robot).__name__}")
@@ -579,6 +625,8 @@ def make_params(
         g=float(g),
         robot=paper_robot() if robot is None else robot,
         launch=make_launch_box() if launch is None else launch,
+        **world,
+        prior_scale=prior_scale,
     )
 
 
@@ -591,6 +639,10 @@ _SI_SCALARS = (
     ("catch_radius_m", "catch_radius", 1.0, "m"),
     ("hold_tol_m", "hold_tol", 1.0, "m"),
     ("g", "g", 1.0, "m/s^2"),
+    ("drag_k", "drag_k", 1.0, "1/m"),
+    ("latency_s", "latency_s", 1.0, "s"),
+    ("drop_p", "drop_p", 1.0, ""),
+    ("prior_scale", "prior_scale", 1.0, ""),
 )
 _ROBOT_SHAPES = {"base": (3,), "links": (3,), "lower": (3,), "upper": (3,), "q0": (3,), "dls_lambda": (), "dls_w0": ()}
 _BOX_SHAPES = {"release_lo": (3,), "release_hi": (3,), "landing_lo": (2,), "landing_hi": (2,)} | {
@@ -610,7 +662,7 @@ def check_params(params: Params, static: StaticConfig) -> None:
         raise TypeError(f"config.params must be a rals_jax.Params, got {type(params).__name__}")
     for name, field, factor, unit in _SI_SCALARS:
         _, lo, hi, lo_open = TRACED_RANGES[name]
-        _real(f"params.{field}", getattr(params, field), lo * factor, hi * factor, lo_open, unit)
+        _real(f"params.{field}", getattr(params, field), lo * factor, hi * factor, lo_open, unit, name in HI_OPEN)
     _integer("params.switch_samples", params.switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
     for part, cls, shapes in (("robot", RobotParams, _ROBOT_SHAPES), ("launch", LaunchBox, _BOX_SHAPES)):
         obj = getattr(params, part)

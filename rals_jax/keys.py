@@ -21,6 +21,11 @@ Grid (:func:`rals_jax.evaluate_grid`; a seed s means ``key = jax.random.key(s)``
 
     key -> GRID_LAUNCHES: the launches' key (evaluation stream)
         -> GRID_NOISE: the episodes' noise key (the same in every cell)
+        -> GRID_CALIBRATION: the fused estimator's calibration launches
+           and their throw noise (docs/model.md §11.5)
+
+A launch's frame-drop draws (docs/model.md §11.3) are PHASE_DROPS under its
+noise key, beside PHASE_A and PHASE_B.
 
 Sweep files (``rals-jax sweep``) train their models with ``fold_in(key(seed),
 SWEEP_TRAINING)``. Training (:func:`rals_jax.train_models`)::
@@ -31,7 +36,7 @@ SWEEP_TRAINING)``. Training (:func:`rals_jax.train_models`)::
            (-> hidden unit j inside :func:`rals_jax.estimate.anticipation.init_mlp`)
 
 Two tags only need to differ from their siblings on the same parent key:
-GRID_LAUNCHES / GRID_NOISE / SWEEP_TRAINING share the user's key (0, 1, 2),
+GRID_LAUNCHES / GRID_NOISE / SWEEP_TRAINING / GRID_CALIBRATION share the user's key (0, 1, 2, 3),
 and the training key is folded with the launch streams (0, 1), DATASET_NOISE
 (7) and TRAINING_INIT (11). Changing any value changes every result that
 depends on it: the golden-outcome test (tests/test_golden.py) would fail.
@@ -48,6 +53,8 @@ TRAIN_STREAM = 1
 PHASE_A = 0
 #: Under a launch's noise key: the flight (phase B) draws, (H, 3) position.
 PHASE_B = 1
+#: Phase of the (H,) frame-drop draws of a launch (docs/model.md §11.3).
+PHASE_DROPS = 2
 
 #: Under a grid's key: the key of its launches (drawn from the evaluation stream).
 GRID_LAUNCHES = 0
@@ -55,6 +62,8 @@ GRID_LAUNCHES = 0
 GRID_NOISE = 1
 #: Under a sweep's ``key(seed)``: the key its models are trained with.
 SWEEP_TRAINING = 2
+#: Under a grid's key: the key of the fused estimator's calibration launches and their noise.
+GRID_CALIBRATION = 3
 
 #: Under a training key: the noise key of the dataset's throws.
 DATASET_NOISE = 7
@@ -64,10 +73,12 @@ TRAINING_INIT = 11
 __all__ = [
     "DATASET_NOISE",
     "EVAL_STREAM",
+    "GRID_CALIBRATION",
     "GRID_LAUNCHES",
     "GRID_NOISE",
     "PHASE_A",
     "PHASE_B",
+    "PHASE_DROPS",
     "SWEEP_TRAINING",
     "TRAINING_INIT",
     "TRAIN_STREAM",

@@ -41,9 +41,9 @@ from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_o
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
-from rals_jax.keys import GRID_LAUNCHES, GRID_NOISE
+from rals_jax.keys import GRID_CALIBRATION, GRID_LAUNCHES, GRID_NOISE
 from rals_jax.sim.episode import BASE_PATHS, Cells
-from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_world
+from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_world, resolve_world, world_needs
 from rals_jax.sim.outcome import OUTCOME_VARS, empty_outcomes, netcdf_attrs
 from rals_jax.world.launches import EVAL_STREAM, Launches, sample_launches
 
@@ -164,6 +164,9 @@ class Plan:
       cell_values: {Params path: (n_cells, ...) SI array} per-cell traced values.
       cell_row: (n_cells,) row of ``release`` each cell uses.
       release: (rows, n_launch, 6): row 0 the truth, then one per predictor setting.
+      release_var: (rows, 6) the variance of each row's estimates (truth 0;
+        a predictor row's mean squared residual on the calibration launches),
+        m^2 and (m/s)^2; None when no method starts from a prior.
       order: (n_episodes,) flat episode ids (cell * n_launch + launch) in run order,
         grouped by program.
       devices, chunk: where and in chunks of how many episodes per device it
@@ -189,6 +192,7 @@ class Plan:
     chunk: int | None = None
     launch_sets: tuple = ()
     cell_set: np.ndarray | None = None
+    release_var: np.ndarray | None = None
 
     def fingerprint(self) -> str:
         """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states)."""
@@ -208,6 +212,8 @@ class Plan:
         sets = self.launch_sets or (self.launches,)
         for a in (self.key_data, *(x for L in sets for x in (L.p0, L.v0, L.index)), self.release):
             h.update(np.ascontiguousarray(a).tobytes())
+        if self.release_var is not None:
+            h.update(np.ascontiguousarray(self.release_var).tobytes())
         return h.hexdigest()
 
     def inputs(self, idx: np.ndarray):
@@ -216,6 +222,8 @@ class Plan:
         cell, li = np.divmod(idx, n_l)
         cells = Cells(values={p: v[cell] for p, v in self.cell_values.items()}, anticipate=self.anticipate[cell])
         rel = self.release[self.cell_row[cell], li]
+        if self.release_var is not None:
+            rel = np.concatenate([rel, self.release_var[self.cell_row[cell]]], axis=-1)
         if len(self.launch_sets) <= 1:
             L = self.launches
             return L.p0[li], L.v0[li], L.t_ground[li], L.index[li], rel, cells
@@ -257,13 +265,18 @@ def make_plan(
     release_error: np.ndarray | None = None,
     devices: Sequence | None = None,
     chunk: int | None = None,
+    calibration: Sequence[Launches] | None = None,
 ) -> Plan:
     """Plan a run: per-cell values, release states (the predictor runs here), run order.
 
     ``launches``: one set shared by every cell, or one set per value of the
     grid's launch axes with ``cell_set`` (n_cells,) saying which each cell
-    uses. Everything is validated before this is called; this is where the
-    first compiled program (the release states) runs.
+    uses. ``calibration``: per launch set, the launches on which a fused
+    method's prior variance is measured (default: drawn here from the
+    configuration, for a single launch set). Everything is validated before
+    this is called; this is where the first compiled program (the release
+    states) runs. The world is resolved here (:func:`rals_jax.sim.methods.resolve_world`):
+    drag, latency or frame drops anywhere in the run bring in their models.
     """
     sets = tuple(L.to_host() for L in (launches if isinstance(launches, (list, tuple)) else (launches,)))
     dtype = sets[0].p0.dtype
@@ -281,6 +294,7 @@ def make_plan(
             base = np.asarray(get_path(config.params, path))
             kind = np.int32 if path == "switch_samples" else dtype
             values[path] = np.broadcast_to(base.astype(kind), (n_cells, *base.shape)).copy()
+    world = resolve_world(world, *world_needs(values))
     programs = tuple(dict.fromkeys(m.program(world) for m in grid.methods))
     cell_program = np.asarray([programs.index(m.program(world)) for m in methods], np.int32)
     # Rows 0 .. n_sets - 1: each launch set's true release states; then the predictor's.
@@ -290,6 +304,13 @@ def make_plan(
         release.append(truth if release_error is None else truth + release_error.astype(dtype))
     cell_row = cell_set.copy()
     needs = [i for i, m in enumerate(methods) if m.needs_predictor]
+    with_var = any(m.needs_prior_variance for m in methods)
+    release_var = [np.zeros(6)] * len(release)
+    if with_var and calibration is None:
+        if len(sets) != 1:
+            raise ValueError("a fused method on several launch sets needs calibration= launches per set")
+        calibration = (draw_calibration(key_data, config),)
+    cal_noise = calibration_noise_key(key_data) if with_var else None
     if needs:
         # One release-state table per distinct (launch set, model, throw-noise setting) of the predictor cells.
         rel_values = {
@@ -317,6 +338,24 @@ def make_plan(
                 )
                 setting_row[key] = len(release)
                 release.append(est.astype(dtype, copy=False))
+                var = np.zeros(6)
+                if with_var:
+                    C = calibration[cell_set[i]]
+                    cal = release_states(
+                        cal_noise,
+                        C.p0,
+                        C.v0,
+                        C.index,
+                        params,
+                        config.static,
+                        models.predictor,
+                        model_row,
+                        devices=devices,
+                        chunk=chunk,
+                    )
+                    truth = np.concatenate([C.p0, C.v0], axis=-1)
+                    var = np.mean((np.asarray(cal, np.float64) - truth) ** 2, axis=0)
+                release_var.append(var)
             cell_row[i] = setting_row[key]
         from rals_jax.engine.runner import check_release_states
 
@@ -363,7 +402,24 @@ def make_plan(
         chunk=chunk,
         launch_sets=sets,
         cell_set=cell_set,
+        release_var=np.stack(release_var).astype(dtype) if with_var else None,
     )
+
+
+#: Launches on which a fused method's prior variance is measured (docs/model.md §11.5).
+CALIBRATION_LAUNCHES = 1000
+
+
+def draw_calibration(key_data: np.ndarray, config: Config) -> Launches:
+    """The calibration launches of a run's key: ``CALIBRATION_LAUNCHES`` from its GRID_CALIBRATION key."""
+    k = jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(key_data)), GRID_CALIBRATION)
+    return sample_launches(k, CALIBRATION_LAUNCHES, config, stream=EVAL_STREAM).to_host()
+
+
+def calibration_noise_key(key_data: np.ndarray) -> np.ndarray:
+    """The throw-noise key of the calibration launches (never the evaluation episodes')."""
+    k = jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(key_data)), GRID_CALIBRATION)
+    return np.asarray(jax.random.key_data(jax.random.fold_in(k, GRID_NOISE)))
 
 
 def plan_grid(
@@ -430,6 +486,17 @@ def plan_grid(
     elif launches is None:
         launches = sample_launches(k_launch, grid.n_launches, config, stream=EVAL_STREAM)
     noise_key_data = np.asarray(jax.random.key_data(jax.random.fold_in(key, GRID_NOISE)))
+    calibration = None
+    if drawn and any(m.needs_prior_variance for m in grid.methods):
+        k_cal = jax.random.fold_in(key, GRID_CALIBRATION)
+        calibration = []
+        for combo in np.ndindex(*shape):
+            params = config.params
+            for a, i in zip(drawn, combo, strict=True):
+                params = with_value(params, a, grid[a][i])
+            calibration.append(
+                sample_launches(k_cal, CALIBRATION_LAUNCHES, config.replace(params=params), stream=EVAL_STREAM)
+            )
     return make_plan(
         grid,
         config,
@@ -442,6 +509,7 @@ def plan_grid(
         world=world,
         devices=devices,
         chunk=chunk,
+        calibration=calibration,
     )
 
 

@@ -27,8 +27,9 @@ from rals_jax.estimate.anticipation import Predictor, as_predictor
 from rals_jax.sim.episode import Cells, rollout_batch
 from rals_jax.sim.methods import PAPER_WORLD, Program
 from rals_jax.sim.outcome import OUTCOME_VARS
+from rals_jax.world.flight import exit_time_of
 from rals_jax.world.launches import Launches, working_dtype
-from rals_jax.world.sensing import noisy_throw, unit_noise
+from rals_jax.world.sensing import flight_draws, noisy_throw
 
 #: How often each sharded kernel has been traced (tests count compilations).
 TRACES: collections.Counter = collections.Counter()
@@ -91,13 +92,14 @@ def rollout_core(prog: Program, key, p0, v0, t_ground, index, release_est, cells
     Args:
       prog: the static stages. key: noise key; index: (n,) stable launch indices.
       p0, v0: (n, 3) true release state, m, m/s. t_ground: (n,) s.
-      release_est: (n, 6) release state used before the switch, m, m/s.
+      release_est: (n, 6) release state used before the switch, m, m/s, or
+        (n, 12) with its variance (:func:`rals_jax.sim.episode.rollout_batch`).
       cells: per-episode swept parameters.
 
     Returns:
       :class:`rals_jax.Outcome` (n,).
     """
-    z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
+    z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer, p0.dtype))(index)
     return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
 
 
@@ -218,7 +220,7 @@ def sharded_exit_times(devices: tuple, static: StaticConfig, ball=None) -> tuple
 
     def run(p0, v0, t_ground, params):
         TRACES["exit"] += 1
-        return (jax.vmap(ball.exit_time, in_axes=(0, 0, 0, None))(p0, v0, t_ground, params),)
+        return (jax.vmap(exit_time_of, in_axes=(None, 0, 0, 0, None, None))(ball, p0, v0, t_ground, params, static),)
 
     ep, rep = P("ep"), P()
     sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, rep), out_specs=(ep,), check_vma=False)

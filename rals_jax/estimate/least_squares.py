@@ -17,76 +17,122 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from rals_jax.config import Params, StaticConfig
 
 
 @struct.dataclass
-class LSSums:
-    """Running sums of one episode (each field a tuple of x, y, z components).
+class Prior:
+    """What a flight estimator may start from, one episode (each field an (x, y, z) tuple of scalars).
 
     Attributes:
-      y_ref: first observation, gravity-corrected, m.
+      p, v: the release estimate (the method's, before any flight sample), m
+        and m/s; zeros when the method has none.
+      var_p, var_v: its variance per axis, m^2 and (m/s)^2: ``inf`` where
+        the method has no release estimate, 0 for an exact one (docs/model.md §11.5).
+      sigma: the camera's noise standard deviation per axis of the flight
+        samples, m (docs/model.md §5).
+    """
+
+    p: tuple
+    v: tuple
+    var_p: tuple
+    var_v: tuple
+    sigma: tuple
+
+
+@struct.dataclass
+class LSSums:
+    """Running sums of one episode over the received samples (x, y, z tuples, or scalars).
+
+    Attributes:
+      y_ref: first received observation, gravity-corrected, m.
       sy: sum of (corrected observation - y_ref), m.
-      sty: sum of tau (corrected observation - y_ref), tau = t - dt, m s.
+      sty: sum of tau (corrected observation - y_ref), tau = t - t_first, m s.
+      n: () int32, samples received.
+      j_first, j_last: () int32, the first and the last received sample.
+      st, stt: sums of tau and tau^2 over the received samples, s and s^2.
     """
 
     y_ref: tuple
     sy: tuple
     sty: tuple
+    n: jnp.ndarray
+    j_first: jnp.ndarray
+    j_last: jnp.ndarray
+    st: jnp.ndarray
+    stt: jnp.ndarray
 
 
 def ls_init(dtype) -> LSSums:
     """Empty sums."""
     z = jnp.zeros((), dtype)
-    return LSSums(y_ref=(z, z, z), sy=(z, z, z), sty=(z, z, z))
+    i = jnp.zeros((), jnp.int32)
+    return LSSums(y_ref=(z, z, z), sy=(z, z, z), sty=(z, z, z), n=i, j_first=i, j_last=i, st=z, stt=z)
 
 
 def ls_update(s: LSSums, j, y: tuple, dt: float, g) -> LSSums:
-    """Add flight sample j >= 1 (observed position y, components) at t = j dt."""
+    """Add received flight sample j >= 1 (observed position y, components) at t = j dt."""
+    j = jnp.asarray(j, jnp.int32)
     t = j * dt
-    tau = t - dt
     yc = (y[0], y[1], y[2] + 0.5 * g * t * t)
-    first = j == 1
+    first = s.n == 0
+    j_first = jnp.where(first, j, s.j_first)
+    tau = t - j_first.astype(t.dtype) * dt
     y_ref = tuple(jnp.where(first, yc[i], s.y_ref[i]) for i in range(3))
     dy = tuple(yc[i] - y_ref[i] for i in range(3))
     return LSSums(
         y_ref=y_ref,
         sy=tuple(s.sy[i] + dy[i] for i in range(3)),
         sty=tuple(s.sty[i] + tau * dy[i] for i in range(3)),
+        n=s.n + 1,
+        j_first=j_first,
+        j_last=j,
+        st=s.st + tau,
+        stt=s.stt + tau * tau,
     )
 
 
-def ls_estimate(s: LSSums, n, dt: float):
-    """Release state fitted to samples 1..n.
+def ls_estimate(s: LSSums, dt: float):
+    """Release state fitted to the received samples (docs/model.md §11.4).
 
     Returns:
       (p0, v0, ok): components of position (m) and velocity (m/s) at t = 0,
-      and whether n >= 2 (the fit needs two samples).
+      and whether two samples were received (the fit needs two).
     """
-    n = jnp.asarray(n)
-    ok = n >= 2
-    nf = jnp.maximum(n, 2).astype(s.sy[0].dtype)
-    # With tau_j = (j - 1) dt: sum tau, sum tau^2 and the determinant in closed form.
-    st = dt * nf * (nf - 1) / 2
-    stt = dt * dt * (nf - 1) * nf * (2 * nf - 1) / 6
-    det = dt * dt * nf * nf * (nf * nf - 1) / 12
+    ok = s.n >= 2
+    nf = jnp.maximum(s.n, 2).astype(s.sy[0].dtype)
+    # Consecutive samples j_first .. j_last, tau = 0, dt, ..., (n - 1) dt: the
+    # sums and the determinant in closed form (the paper's case, exactly
+    # today's arithmetic); any other set: the carried sums.
+    run = s.j_last - s.j_first + 1 == s.n
+    st = jnp.where(run, dt * nf * (nf - 1) / 2, s.st)
+    stt = jnp.where(run, dt * dt * (nf - 1) * nf * (2 * nf - 1) / 6, s.stt)
+    det = jnp.where(run, dt * dt * nf * nf * (nf * nf - 1) / 12, nf * s.stt - s.st * s.st)
+    det = jnp.where(ok, det, 1.0)
     v = tuple((nf * s.sty[i] - st * s.sy[i]) / det for i in range(3))
     a = tuple((stt * s.sy[i] - st * s.sty[i]) / det for i in range(3))
-    p0 = tuple(s.y_ref[i] + a[i] - v[i] * dt for i in range(3))
+    t_first = s.j_first.astype(nf.dtype) * dt
+    p0 = tuple(s.y_ref[i] + a[i] - v[i] * t_first for i in range(3))
     return p0, v, ok
 
 
 class FlightEstimator(NamedTuple):
     """A flight estimator as an ``(init, update, estimate)`` triple (optax's pattern), one episode.
 
-    - ``init(dtype) -> state``: the empty state (a pytree of scalars);
-    - ``update(state, k, y, params, static) -> state``: add flight sample
-      k >= 1, observed at t = k dt (y: (x, y, z) components, m);
-    - ``estimate(state, k, params, static) -> (p0, v0, ok)``: the release
-      state at t = 0 of the fitted flight after samples 1..k, components m
-      and m/s, and whether it is defined (``ok`` bool).
+    - ``init(prior, params, static) -> state``: the state before any flight
+      sample (a pytree of scalars), from the episode's :class:`Prior` (an
+      estimator without a prior reads only its dtype, ``prior.p[0].dtype``);
+    - ``update(state, j, y, params, static) -> state``: add received flight
+      sample j >= 1, the ball at t = j dt (y: (x, y, z) components, m). It
+      is called once per received sample, in order of j; a lost sample
+      (docs/model.md §11.3) is never passed, and with latency sample j
+      arrives at instant j + d (§11.2);
+    - ``estimate(state, k, params, static) -> (p0, v0, ok)``: at control
+      instant k, the release state at t = 0 of the fitted flight,
+      components m and m/s, and whether it is defined (``ok`` bool).
 
     Pure and elementwise: under ``vmap`` every leaf is a scalar per episode.
     ``params`` is the traced :class:`rals_jax.config.Params` (``g`` m/s^2),
@@ -99,19 +145,23 @@ class FlightEstimator(NamedTuple):
     estimate: Callable
 
 
-def _ls_update(s: LSSums, k, y: tuple, params: Params, static: StaticConfig) -> LSSums:
-    return ls_update(s, k, y, static.dt, params.g)
+def _ls_init(prior: Prior, params: Params, static: StaticConfig) -> LSSums:
+    return ls_init(prior.p[0].dtype)
+
+
+def _ls_update(s: LSSums, j, y: tuple, params: Params, static: StaticConfig) -> LSSums:
+    return ls_update(s, j, y, static.dt, params.g)
 
 
 def _ls_estimate(s: LSSums, k, params: Params, static: StaticConfig):
-    return ls_estimate(s, k, static.dt)
+    return ls_estimate(s, static.dt)
 
 
-#: Known-g least squares on every sample so far, O(1) per sample (the paper's estimator).
-LEAST_SQUARES = FlightEstimator("least_squares", ls_init, _ls_update, _ls_estimate)
+#: Known-g least squares on every received sample so far, O(1) per sample (the paper's estimator).
+LEAST_SQUARES = FlightEstimator("least_squares", _ls_init, _ls_update, _ls_estimate)
 
 
-def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81):
+def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81, received=None):
     """Known-g least squares of flight samples at t = dt, 2 dt, ..., n dt.
 
     Uses the same O(1) running sums as the rollout.
@@ -120,6 +170,8 @@ def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81):
       positions: (n, 3) observed ball positions, n >= 2, m.
       dt: sample period, s.
       g: gravity, m/s^2.
+      received: optional (n,) bool, the samples that arrived (at least two):
+        the fit uses only those (docs/model.md §11.4).
 
     Returns:
       p0 (3,) m and v0 (3,) m/s at t = 0.
@@ -128,12 +180,21 @@ def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81):
     if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
         raise ValueError(f"positions must have shape (n >= 2, 3), got {positions.shape}")
 
-    def body(s, x):
-        j, y = x
-        return ls_update(s, j, (y[0], y[1], y[2]), dt, g), None
-
     n = positions.shape[0]
-    js = jnp.arange(1, n + 1)
-    s, _ = jax.lax.scan(body, ls_init(positions.dtype), (js, positions))
-    p0, v0, _ = ls_estimate(s, n, dt)
+    if received is None:
+        received = np.ones(n, bool)
+    received = np.asarray(received)
+    if received.shape != (n,) or received.dtype != bool:
+        raise ValueError(f"received must be a ({n},) bool array, got {received.dtype} {received.shape}")
+    if int(received.sum()) < 2:
+        raise ValueError(f"the fit needs at least two received samples, got {int(received.sum())}")
+
+    def body(s, x):
+        j, y, ok = x
+        new = ls_update(s, j, (y[0], y[1], y[2]), dt, g)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, s), None
+
+    js = jnp.arange(1, n + 1, dtype=jnp.int32)
+    s, _ = jax.lax.scan(body, ls_init(positions.dtype), (js, positions, jnp.asarray(received)))
+    p0, v0, _ = ls_estimate(s, dt)
     return jnp.stack(p0), jnp.stack(v0)

@@ -50,13 +50,24 @@ COMPAT_FIELDS = ("dt", "throw_samples", "memory")
 _SCALARS = ("snr_db", "vmax", "switch_samples", "noise_pos_m", "noise_vel_m_s", "catch_radius", "hold_tol", "g")
 
 
+_NO = object()
+#: Static and traced fields newer than the file format, with their defaults.
+_LATER_STATIC = {"drag_substeps": 4}
+_LATER_PARAMS = {"drag_k": 0.0, "latency_s": 0.0, "drop_p": 0.0, "prior_scale": 1.0}
+
+
 def config_to_dict(config: Config) -> dict:
     """Plain-JSON form of a configuration: static fields, scalar params, robot, launch box (SI)."""
     p = config.params
     as_list = lambda a: [float(v) for v in np.asarray(a).reshape(-1)]  # noqa: E731
+    # Fields added after the format was fixed (docs/model.md §11) are written
+    # only away from their defaults: a paper configuration keeps its bytes and
+    # its hash, so every existing model file and sweep directory still matches.
+    static = {k: v for k, v in dataclasses.asdict(config.static).items() if _LATER_STATIC.get(k, _NO) != v}
+    later = {k: float(getattr(p, k)) for k, d in _LATER_PARAMS.items() if float(getattr(p, k)) != d}
     return {
-        "static": dataclasses.asdict(config.static),
-        "params": {k: float(getattr(p, k)) for k in _SCALARS},
+        "static": static,
+        "params": {k: float(getattr(p, k)) for k in _SCALARS} | later,
         "robot": {k: as_list(getattr(p.robot, k)) for k in ("base", "links", "lower", "upper", "q0")}
         | {"dls_lambda": float(p.robot.dls_lambda), "dls_w0": float(p.robot.dls_w0)},
         "launch": {f.name: as_list(getattr(p.launch, f.name)) for f in dataclasses.fields(p.launch)},
@@ -92,6 +103,7 @@ def config_from_dict(d: dict) -> Config:
         g=p["g"],
         robot=robot,
         launch=launch,
+        **{k: p[k] for k in _LATER_PARAMS if k in p},
         **d["static"],
     )
 

@@ -30,6 +30,7 @@ import numpy as np
 from flax import struct
 
 from rals_jax.config import Params, StaticConfig, get_path, replace_path
+from rals_jax.estimate.least_squares import Prior
 from rals_jax.robot.control import integrate
 from rals_jax.robot.kinematics import ArmKin, arm_kin
 from rals_jax.sim.methods import Program
@@ -93,6 +94,10 @@ BASE_PATHS = (
     "hold_tol",
     "robot.dls_lambda",
     "robot.dls_w0",
+    "drag_k",
+    "latency_s",
+    "drop_p",
+    "prior_scale",
 )
 
 
@@ -124,12 +129,18 @@ class _Carry:
 
 @struct.dataclass
 class _Episode:
-    """Per-episode constants of the control loop (components, scalars)."""
+    """Per-episode constants of the control loop (components, scalars).
+
+    ``t_ground`` is the true flight's landing time (the launch's own for the
+    parabola); ``ball`` the ball model's state of the flight.
+    """
 
     p0: tuple
     v0: tuple
     release_p: tuple
     release_v: tuple
+    release_var: tuple
+    ball: object
     observer: object
     t_ground: jnp.ndarray
     t_exit: jnp.ndarray
@@ -152,7 +163,7 @@ def _check_pending(prog: Program, ep: _Episode, c: _Carry, k, params: Params, st
     dt = static.dt
     kp = k - 1
     tp = kp.astype(ep.t_ground.dtype) * dt
-    ball, ball_v = prog.world.ball.state(ep.p0, ep.v0, tp, params)
+    ball, ball_v = prog.world.ball.at(ep.ball, kp, params, static)
     dist, s = prog.world.ball.closest_approach(ball, ball_v, c.ee_prev, c.kin.ee, params, dt)
     caught = c.pending & (dist < params.catch_radius)
     return c.replace(
@@ -168,10 +179,13 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
     """One control instant k of one episode: the chain of stages of the module docstring.
 
     The catch check of this instant's own period is left pending and done
-    at the next instant (:func:`_check_pending`). ``z``: the flight sample's
-    unit noise (components). ``need_search``: () bool, whether any episode of
-    the batch may select a catch point at k (default: this one may);
-    computed outside the vmap it keeps the search skip a real branch.
+    at the next instant (:func:`_check_pending`). ``z``: the unit draws of
+    flight sample k (components: noise x, y, z, then the observer's drop
+    draws), or, for an observer with a delay, the episode's every draw (H,
+    C), of which the sample arriving at k takes its row. ``need_search``:
+    () bool, whether any episode of the batch may select a catch point at k
+    (default: this one may); computed outside the vmap it keeps the search
+    skip a real branch.
 
     Returns:
       (new carry, (p_hat, v_hat, has_est) the estimate in use).
@@ -179,14 +193,23 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
     dt = static.dt
     c = _check_pending(prog, ep, c, k, params, static)
     t = k.astype(ep.t_ground.dtype) * dt
-    ball, _ = prog.world.ball.state(ep.p0, ep.v0, t, params)
-    y, seen = prog.world.observer.observe(ep.observer, ball, z, k, params)
-    fresh = prog.estimator.update(c.est, k, y, params, static)
-    est = jax.tree_util.tree_map(lambda a, b: jnp.where((k >= 1) & seen, a, b), fresh, c.est)
+    observer = prog.world.observer
+    if observer.delay is None:
+        j = k
+    else:
+        # The sample that arrives now left the camera d instants ago (docs/model.md §11.2).
+        j = k - observer.delay(ep.observer, params, static)
+        z = _noise_at(z, j)
+    ball, _ = prog.world.ball.at(ep.ball, j, params, static)
+    y, seen = observer.observe(ep.observer, ball, z, j, params)
+    fresh = prog.estimator.update(c.est, j, y, params, static)
+    est = jax.tree_util.tree_map(lambda a, b: jnp.where((j >= 1) & seen, a, b), fresh, c.est)
     flight = prog.estimator.estimate(est, k, params, static)
     p_hat, v_hat, has_est = prog.switch.select(flight, (ep.release_p, ep.release_v), ep.anticipate, k, params)
 
     def search(args):
+        if getattr(prog.catch_rule, "uses_joints", False):
+            return prog.catch_rule.select(*args, params, static, c.q)
         return prog.catch_rule.select(*args, params, static)
 
     def skip(args):
@@ -227,7 +250,20 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
     return out, (p_hat, v_hat, has_est)
 
 
-def _init_carry(prog: Program, robot, dtype) -> _Carry:
+def _prior(prog: Program, ep: _Episode, params: Params) -> Prior:
+    # No release estimate: an infinite prior variance (docs/model.md §11.5).
+    var = lambda v: tuple(jnp.where(ep.anticipate, v[i] * params.prior_scale, jnp.inf) for i in range(3))  # noqa: E731
+    return Prior(
+        p=ep.release_p,
+        v=ep.release_v,
+        var_p=var(ep.release_var[:3]),
+        var_v=var(ep.release_var[3:]),
+        sigma=prog.world.observer.noise_std(ep.observer),
+    )
+
+
+def _init_carry(prog: Program, ep: _Episode, params: Params, static: StaticConfig, dtype) -> _Carry:
+    robot = params.robot
     q0 = tuple(jnp.asarray(robot.q0[i], dtype) for i in range(3))
     kin0 = arm_kin(q0, robot)
     return _Carry(
@@ -235,7 +271,7 @@ def _init_carry(prog: Program, robot, dtype) -> _Carry:
         kin=kin0,
         target=kin0.ee,
         has_target=jnp.array(False),
-        est=prog.estimator.init(dtype),
+        est=prog.estimator.init(_prior(prog, ep, params), params, static),
         done=jnp.array(False),
         catch_step=jnp.array(-1, jnp.int32),
         catch_time=jnp.array(-1.0, dtype),
@@ -248,29 +284,35 @@ def _init_carry(prog: Program, robot, dtype) -> _Carry:
 
 def _make_episode(prog: Program, p0, v0, t_ground, release_est, anticipate, params: Params, static: StaticConfig):
     ball = prog.world.ball
+    flight = ball.init(p0, v0, t_ground, params, static)
+    t_land = ball.landing_time(flight, params, static)
+    # A release estimate without its variance (n, 6) is taken as exact.
+    var = release_est[6:12] if release_est.shape[-1] == 12 else jnp.zeros((6,), release_est.dtype)
     return _Episode(
         p0=(p0[0], p0[1], p0[2]),
         v0=(v0[0], v0[1], v0[2]),
         release_p=(release_est[0], release_est[1], release_est[2]),
         release_v=(release_est[3], release_est[4], release_est[5]),
-        observer=prog.world.observer.init(p0, v0, t_ground, params, static, ball),
-        t_ground=t_ground,
-        t_exit=ball.exit_time(p0, v0, t_ground, params),
+        release_var=tuple(var[i] for i in range(6)),
+        ball=flight,
+        observer=prog.world.observer.init(ball, flight, t_land, params, static),
+        t_ground=t_land,
+        t_exit=ball.exit_time(flight, t_land, params, static),
         anticipate=jnp.asarray(anticipate),
     )
 
 
 def _noise_at(z_b, k):
-    """Unit noise of flight sample k (z_b[..., k - 1, :]); zeros before the flight."""
+    """Unit draws of flight sample k (z_b[..., k - 1, :]) as components; zeros before the flight."""
     row = jax.lax.dynamic_index_in_dim(z_b, jnp.clip(k - 1, 0, z_b.shape[-2] - 1), axis=-2, keepdims=False)
     row = jnp.where(k >= 1, row, 0.0)
-    return (row[..., 0], row[..., 1], row[..., 2])
+    return tuple(row[..., i] for i in range(z_b.shape[-1]))
 
 
 def _finish(prog: Program, ep: _Episode, c: _Carry, p0, v0, params: Params, static: StaticConfig) -> Outcome:
     dt = static.dt
     target = jnp.stack(c.target)
-    err = prog.world.ball.distance_to_path(target, p0, v0, ep.t_ground, params)
+    err = prog.world.ball.distance_to_path(target, ep.ball, ep.t_ground, params, static)
     bad = ~c.has_target | (err > params.catch_radius)
     cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
     moved = c.start_step != _NEVER
@@ -298,7 +340,7 @@ def init_batch(prog: Program, p0, v0, t_ground, release_est, cells: Cells, param
 
     eps = jax.vmap(make)(p0, v0, t_ground, release_est, cells)
     # The arm starts at q0 of the episode's own robot (a grid may sweep it).
-    carry = jax.vmap(lambda cell: _init_carry(prog, cell.apply(params).robot, p0.dtype))(cells)
+    carry = jax.vmap(lambda ep, cell: _init_carry(prog, ep, cell.apply(params), static, p0.dtype))(eps, cells)
     return eps, carry
 
 
@@ -327,8 +369,12 @@ def rollout_batch(
     Args:
       prog: the static stages (:meth:`rals_jax.Method.program`).
       p0, v0: (n, 3) true release state, m, m/s. t_ground: (n,) landing time, s.
-      z_b: (n, H, 3) unit noise of the flight samples (sample k uses z_b[:, k - 1]).
-      release_est: (n, 6) release state used before the switch, m, m/s.
+      z_b: (n, H, C) unit draws of the flight samples (sample k uses z_b[:, k - 1]):
+        C = 3 noise draws, then the observer's drop draws
+        (:func:`rals_jax.world.sensing.flight_draws`).
+      release_est: (n, 6) release state used before the switch, m, m/s; or
+        (n, 12) with its variance per component after it, m^2 and (m/s)^2
+        (the fused estimator's prior; (n, 6) means exact).
       cells: per-episode swept parameters and whether each anticipates.
       params, static: the configuration (cells override its fields).
       record: also return the per-instant trace (static).
@@ -345,9 +391,15 @@ def rollout_batch(
     )
     may = jax.vmap(lambda ep, cell, k: prog.switch.may_estimate(ep.anticipate, k, cell.apply(params)), (0, 0, None))
 
+    if prog.world.observer.delay is None:
+        draws = lambda k: _noise_at(z_b, k)  # noqa: E731
+    else:
+        # Each episode's sample of instant k depends on its own delay: the step takes its own row.
+        draws = lambda k: z_b  # noqa: E731
+
     def advance(k, c):
         need = jnp.any(may(eps, cells, k))
-        return one_step(eps, c, _noise_at(z_b, k), cells, k, need)
+        return one_step(eps, c, draws(k), cells, k, need)
 
     if record:
 

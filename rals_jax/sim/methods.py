@@ -30,13 +30,14 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from rals_jax.config import Params
 from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator
 from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
-from rals_jax.world.flight import PARABOLA, BallModel
-from rals_jax.world.sensing import CAMERA, Observer
+from rals_jax.world.flight import PARABOLA, BallModel, ball_for
+from rals_jax.world.sensing import CAMERA, Observer, observer_for
 
 #: Where a method's release estimate comes from before the switch.
 RELEASE_SOURCES = ("none", "predictor", "truth")
@@ -83,6 +84,20 @@ def _hard_may(anticipate, k, params: Params):
 HARD_SWITCH = SwitchRule("hard_switch", _hard_select, _hard_may)
 
 
+def _none_select(flight, release, anticipate, k, params: Params):
+    return flight
+
+
+def _none_may(anticipate, k, params: Params):
+    # Least squares needs two samples; a filter with a prior has an estimate before any.
+    return anticipate | (k >= 2)
+
+
+#: No switch: the flight estimator's estimate whenever it has one; it carries the release estimate
+#: itself as its prior (the fused estimator, docs/model.md §11.5).
+NO_SWITCH = SwitchRule("no_switch", _none_select, _none_may)
+
+
 @dataclasses.dataclass(frozen=True)
 class World:
     """The world methods are evaluated in: the true flight and the camera (static stages)."""
@@ -93,6 +108,24 @@ class World:
 
 #: The paper's world: a drag-free ball seen by a noisy camera that never drops a frame.
 PAPER_WORLD = World()
+
+
+def resolve_world(world: World, drag: bool, lossy: bool) -> World:
+    """The world a run uses: the paper's parabola and camera give way to the drag model and the lossy camera.
+
+    ``drag``: some episode of the run has ``drag_k`` > 0; ``lossy``: some has
+    ``latency_s`` > 0 or ``drop_p`` > 0 (docs/model.md §11). The models the
+    user chose otherwise are kept. Every episode of a run then goes through
+    the same models (a drag sweep's k = 0 cells integrate the parabola with
+    RK4, equal to the closed form to rounding), so the cells stay paired.
+    """
+    return World(ball=ball_for(world.ball, drag), observer=observer_for(world.observer, lossy))
+
+
+def world_needs(values: dict) -> tuple[bool, bool]:
+    """(drag, lossy) of a run from its per-episode values {field path: array}."""
+    pos = lambda f: f in values and bool(np.any(np.asarray(values[f]) > 0))  # noqa: E731
+    return pos("drag_k"), pos("latency_s") or pos("drop_p")
 
 
 class Program(NamedTuple):
@@ -153,6 +186,11 @@ class Method:
     def needs_predictor(self) -> bool:
         return self.release == "predictor"
 
+    @property
+    def needs_prior_variance(self) -> bool:
+        """Its estimator starts from the predictor's estimate with a variance (the fused estimator)."""
+        return self.needs_predictor and bool(getattr(self.estimator, "uses_prior", False))
+
     def program(self, world: World = PAPER_WORLD) -> Program:
         """The static stages this method runs in ``world``."""
         return Program(world, self.estimator, self.switch, self.catch_rule, self.controller)
@@ -195,6 +233,7 @@ def check_world(world: World) -> World:
 __all__ = [
     "CLASSICAL",
     "HARD_SWITCH",
+    "NO_SWITCH",
     "METHODS",
     "ORACLE",
     "PAPER_WORLD",
@@ -207,5 +246,7 @@ __all__ = [
     "World",
     "as_method",
     "check_world",
+    "resolve_world",
+    "world_needs",
     "switch_instant",
 ]

@@ -25,8 +25,7 @@ import jax.numpy as jnp
 
 from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig
-from rals_jax.keys import PHASE_A, PHASE_B
-from rals_jax.robot.kinematics import components
+from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS
 from rals_jax.world.launches import Launches
 from rals_jax.world.throws import synthesize_throw
 
@@ -89,30 +88,50 @@ def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig, ball=No
 
     The rms grid is capped at the horizon (k <= H), which covers every launch
     of the paper's box (t_ground <= 1.5 s). ``ball``: the true flight, a
-    :class:`rals_jax.world.flight.BallModel` (default the parabola).
+    :class:`rals_jax.world.flight.BallModel` (default the parabola); its
+    landing time replaces ``t_ground``.
     """
-    if static.noise_mode == "absolute":
-        return jnp.full((3,), params.noise_pos_m, p0.dtype)
-    k = jnp.arange(static.horizon_steps + 1, dtype=p0.dtype)
-    t = k * static.dt
     if ball is None:
-        pts = ball_position(p0, v0, t, params.g)
-    else:
-        pts = jnp.stack(ball.state(components(p0), components(v0), t, params)[0], axis=-1)
+        k = jnp.arange(static.horizon_steps + 1, dtype=p0.dtype)
+        pts = ball_position(p0, v0, k * static.dt, params.g)
+        return _flight_sigma(pts, t_ground, params, static)
+    state = ball.init(p0, v0, t_ground, params, static)
+    return path_sigma(ball, state, ball.landing_time(state, params, static), params, static)
+
+
+def path_sigma(ball, state, t_land, params: Params, static: StaticConfig) -> jnp.ndarray:
+    """:func:`flight_sigma` of one episode's flight ``state`` of the ball model ``ball``, (3,) m."""
+    k = jnp.arange(static.horizon_steps + 1, dtype=jnp.int32)
+    return _flight_sigma(jnp.stack(ball.at(state, k, params, static)[0], axis=-1), t_land, params, static)
+
+
+def _flight_sigma(pts, t_land, params: Params, static: StaticConfig) -> jnp.ndarray:
+    if static.noise_mode == "absolute":
+        return jnp.full((3,), params.noise_pos_m, pts.dtype)
+    t = jnp.arange(static.horizon_steps + 1, dtype=pts.dtype) * static.dt
     # Small slack so t_ground = k dt exactly counts sample k despite rounding.
-    mask = t <= t_ground + 1e-6
+    mask = t <= t_land + 1e-6
     return _rms(pts, mask[:, None]) * snr_scale(params.snr_db)
 
 
 class Observer(NamedTuple):
     """The camera during the flight (phase B), as a stage.
 
-    - ``init(p0 (3,), v0 (3,), t_ground, params, static, ball) -> state``:
-      per-episode constants (a pytree of scalars), from the true release
-      state m, m/s, the landing time s and the ball model;
-    - ``observe(state, ball (x, y, z) m, z (x, y, z) unit draws, k, params)
-      -> (y (x, y, z) m, seen bool)``: flight sample k >= 1 as the estimator
-      receives it, and whether it arrived (a dropped frame is ``seen`` False).
+    - ``init(ball, ball_state, t_land, params, static) -> state``:
+      per-episode constants (a pytree of scalars), from the ball model
+      (:class:`rals_jax.world.flight.BallModel`), the episode's flight and
+      its landing time s;
+    - ``observe(state, ball (x, y, z) m, z unit draws, j, params) -> (y (x,
+      y, z) m, seen bool)``: flight sample j >= 1 (the ball at j dt, the
+      unit draws of row j - 1: (x, y, z) noise, then ``drops`` more) as the
+      estimator receives it, and whether it arrived (a lost frame is
+      ``seen`` False);
+    - ``noise_std(state) -> (x, y, z)``: the noise standard deviation of the
+      position samples, m (what a calibrated filter is told);
+    - ``delay``: None (sample k arrives at instant k), or ``delay(state,
+      params, static) -> d`` int32: sample j arrives at instant j + d;
+    - ``drops``: unit-uniform draws per flight sample the observer needs
+      beyond the three noise draws (0 or 1; docs/model.md §11.3).
 
     Per-episode and elementwise: under ``vmap`` every leaf is a scalar.
     """
@@ -120,19 +139,74 @@ class Observer(NamedTuple):
     name: str
     init: Callable
     observe: Callable
+    noise_std: Callable
+    delay: Callable | None = None
+    drops: int = 0
 
 
-def _camera_init(p0, v0, t_ground, params: Params, static: StaticConfig, ball=None) -> tuple:
-    sigma = flight_sigma(p0, v0, t_ground, params, static, ball)
+def _camera_init(ball, ball_state, t_land, params: Params, static: StaticConfig) -> tuple:
+    sigma = path_sigma(ball, ball_state, t_land, params, static)
     return sigma[0], sigma[1], sigma[2]
 
 
-def _camera_observe(sigma: tuple, ball: tuple, z: tuple, k, params: Params):
+def _camera_observe(sigma: tuple, ball: tuple, z: tuple, j, params: Params):
     return tuple(ball[i] + sigma[i] * z[i] for i in range(3)), jnp.ones((), bool)
 
 
-#: The paper's camera: every sample arrives, with additive noise at the SNR (or absolute) level.
-CAMERA = Observer("camera", _camera_init, _camera_observe)
+def _camera_std(sigma: tuple) -> tuple:
+    return sigma
+
+
+#: The paper's camera: every sample arrives, at once, with additive noise at the SNR (or absolute) level.
+CAMERA = Observer("camera", _camera_init, _camera_observe, _camera_std)
+
+
+def delay_samples(latency_s, dt: float):
+    """Latency in whole samples, round half up: floor(latency / dt + 1/2) (docs/model.md §11.2), int32."""
+    # The 1e-6 keeps 15 ms at dt = 10 ms at 2 samples despite float32 rounding of 0.015 / 0.01.
+    return jnp.floor(jnp.asarray(latency_s) / dt + 0.5 + 1e-6).astype(jnp.int32)
+
+
+def _lossy_init(ball, ball_state, t_land, params: Params, static: StaticConfig) -> tuple:
+    return _camera_init(ball, ball_state, t_land, params, static), delay_samples(params.latency_s, static.dt)
+
+
+def _lossy_observe(state: tuple, ball: tuple, z: tuple, j, params: Params):
+    y, _ = _camera_observe(state[0], ball, z, j, params)
+    # Lost iff u_j < p: the draws do not depend on p (docs/model.md §11.3).
+    return y, z[3] >= params.drop_p
+
+
+def _lossy_std(state: tuple) -> tuple:
+    return state[0]
+
+
+def _lossy_delay(state: tuple, params: Params, static: StaticConfig):
+    return state[1]
+
+
+#: The camera with sensing latency ``params.latency_s`` and frame drops ``params.drop_p`` (docs/model.md §11.2-3).
+LOSSY_CAMERA = Observer("lossy_camera", _lossy_init, _lossy_observe, _lossy_std, _lossy_delay, drops=1)
+
+
+def observer_for(observer: Observer, lossy: bool) -> Observer:
+    """The observer a run uses: the paper's camera becomes :data:`LOSSY_CAMERA` where ``lossy`` (latency or drops)."""
+    return LOSSY_CAMERA if lossy and observer is CAMERA else observer
+
+
+def drop_uniforms(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtype=None):
+    """The (H,) frame-drop draws u_j ~ U[0, 1) of one launch (row j - 1 for sample j), float32 cast to ``dtype``."""
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    k_i = jax.random.fold_in(jax.random.fold_in(key, index), PHASE_DROPS)
+    return jax.random.uniform(k_i, (static.horizon_steps,), jnp.float32).astype(dtype)
+
+
+def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, observer: Observer, dtype=None):
+    """Every unit draw of one launch's flight samples, (H, 3 + observer.drops): the noise, then the drop draws."""
+    z_b = unit_noise(key, index, static, dtype)[1]
+    if observer.drops:
+        z_b = jnp.concatenate([z_b, drop_uniforms(key, index, static, z_b.dtype)[:, None]], axis=-1)
+    return z_b
 
 
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:
