@@ -323,9 +323,10 @@ def test_noise_free_samples_give_the_truth(name, request):
     assert np.abs(rp - c.p0).max() < pull and np.abs(rv - c.v0).max() < pull
     fp, fv, fok, _ = c.fused_exact
     assert fok.all()
-    # Measured f32: KALMAN 5.8e-7 m, 8.1e-7 m/s, FUSED 5.9e-7 m, 9.6e-7 m/s
+    # Measured f32: KALMAN 5.8e-7 m, 8.1e-7 m/s, FUSED 5.9e-7 m, 8.3e-7 m/s
     # (the truth's own float32 rounding, 1e-7 m per sample, included); f64:
-    # KALMAN 1.2e-15 m, 1.8e-15 m/s.
+    # KALMAN 1.2e-15 m, 1.8e-15 m/s, FUSED 1.4e-13 m, 1.3e-13 m/s (the
+    # prior's pull, the reference's too).
     tol = F32_TOL / 2 if c.dtype == np.float32 else 1e-12
     for est_p, est_v, keep in ((p, v, two), (fp, fv, fok)):
         assert np.abs(est_p - c.p0)[keep].max() < tol
@@ -345,8 +346,8 @@ def test_ok_and_finite_on_edge_cases(name, prior, request):
     for run in [c.kalman, c.ls, c.kalman_exact, c.fused_exact, *c.fused.values()]:
         assert _finite_tree(run), "NaN or inf in an estimate or a state"
     # Where defined, the mixes are the posterior (extreme: references from 2
-    # samples on). Measured f32: 2.0e-6 m, 2.5e-6 m/s (mixed), 1.3e-6 m,
-    # 1.4e-6 m/s (extreme); f64: 2.1e-14 m, 2.4e-14 m/s, 4.1e-15, 3.6e-15.
+    # samples on). Measured f32: 5.4e-7 m, 8.8e-7 m/s (mixed), 5.4e-7 m,
+    # 5.8e-7 m/s (extreme); f64: 9.8e-15 m, 6.6e-15 m/s, 1.3e-15, 1.8e-15.
     rp, rv = c.ref_post[prior]
     ok3 = ok[:, None] & np.ones((1, 3), bool)
     tol = F32_TOL if c.dtype == np.float32 else 1e-12
