@@ -74,6 +74,10 @@ UNITS = {
     "launch.apex_max": "m",
     "launch.tof_min": "s",
     "launch.tof_max": "s",
+    "drag_k": "1/m",
+    "latency_s": "s",
+    "drop_p": "1",
+    "prior_scale": "1",
 }
 #: The paper() range name of each scalar field (config.TRACED_RANGES).
 _RANGE_NAME = {
@@ -84,6 +88,10 @@ _RANGE_NAME = {
     "catch_radius": "catch_radius_m",
     "hold_tol": "hold_tol_m",
     "g": "g",
+    "drag_k": "drag_k",
+    "latency_s": "latency_s",
+    "drop_p": "drop_p",
+    "prior_scale": "prior_scale",
 }
 
 

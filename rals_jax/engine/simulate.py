@@ -23,10 +23,20 @@ from rals_jax.engine.grid import make_plan, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
 from rals_jax.estimate.anticipation import Predictor
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
-from rals_jax.sim.methods import CLASSICAL, METHODS, PAPER_WORLD, Method, World, as_method, check_world
+from rals_jax.sim.methods import (
+    CLASSICAL,
+    METHODS,
+    PAPER_WORLD,
+    Method,
+    World,
+    as_method,
+    check_world,
+    resolve_world,
+    world_needs,
+)
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
 from rals_jax.world.launches import Launches, check_key
-from rals_jax.world.sensing import unit_noise
+from rals_jax.world.sensing import flight_draws
 
 
 def _check_call(key, launches: Launches, config: Config, method, predictor, world) -> Method:
@@ -151,7 +161,7 @@ def simulate(
 
 
 def _trace_kernel(prog, key, p0, v0, t_ground, index, est, cells, params, static):
-    z_b = jax.vmap(lambda i: unit_noise(key, i, static, p0.dtype)[1])(index)
+    z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer, p0.dtype))(index)
     return rollout_batch(prog, p0, v0, t_ground, z_b, est, cells, params, static, record=True)
 
 
@@ -174,9 +184,31 @@ def trace_episodes(
         check_release_states(est, host.index)
     else:
         est = np.concatenate([host.p0, host.v0], axis=-1)
+    if method.needs_prior_variance:
+        raise ValueError(
+            f"trace_episodes does not calibrate a prior: method {method.name!r} starts from the predictor with "
+            "a variance; use simulate or evaluate_grid"
+        )
     cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
-    prog = method.program(world)
+    prog = method.program(resolve_world(world, *world_needs(cells.values)))
     return _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
+
+
+def _check_world_fits(world: World, params: Params) -> None:
+    """Refuse drag, latency or drops (concrete values) that ``world``'s paper models would ignore."""
+    concrete = {}
+    for f in ("drag_k", "latency_s", "drop_p"):
+        try:
+            concrete[f] = float(getattr(params, f))
+        except (TypeError, jax.errors.ConcretizationTypeError):
+            return  # traced: the caller chose the world knowingly
+    want = resolve_world(world, *world_needs(concrete))
+    if want != world:
+        raise ValueError(
+            f"drag_k = {concrete['drag_k']}, latency_s = {concrete['latency_s']}, drop_p = {concrete['drop_p']} "
+            f"need world=World({want.ball.name}, {want.observer.name}) here (simulate and evaluate_grid pick it "
+            "themselves)"
+        )
 
 
 def simulate_episode(
@@ -198,17 +230,21 @@ def simulate_episode(
     Args:
       p0, v0: (3,) true release state, m, m/s.
       t_ground: () landing time, s.
-      z_b: (H, 3) unit noise of the flight samples.
-      release_est: (6,) release state used before the switch (rals/oracle), m, m/s.
+      z_b: (H, C) unit draws of the flight samples
+        (:func:`rals_jax.world.sensing.flight_draws` of ``world.observer``).
+      release_est: (6,) release state used before the switch (rals/oracle),
+        m, m/s, or (12,) with its variance per component (fused).
       anticipate: () bool, move from the L-th throw sample on release_est.
       params, static: the configuration.
       record: also return the per-instant :class:`Trace` (static).
       method: the stages (its ``release`` is ignored: ``anticipate`` and
-        ``release_est`` say it); world: the ball and camera.
+        ``release_est`` say it); world: the ball and camera, used as given
+        (for drag, latency or drops pass ``World(DRAG, LOSSY_CAMERA)``).
 
     Returns:
       :class:`Outcome` of this episode (scalars), and the trace if recorded.
     """
+    _check_world_fits(world, params)
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731
     p0 = jnp.asarray(p0)
     cells = uniform_cells(1, params, False, p0.dtype)

@@ -40,13 +40,14 @@ axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_xyz`).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import NamedTuple
 
 import jax.numpy as jnp
 
 from rals_jax.ballistics import position_xyz
-from rals_jax.config import Params, StaticConfig
+from rals_jax.config import MAX_COARSE, Params, StaticConfig
 from rals_jax.robot.kinematics import components, ik_xyz, reach_window_xyz, reach_xyz
 
 
@@ -216,6 +217,12 @@ def select_time_aware_xyz(p, v, k, q, params: Params, static: StaticConfig):
 
 def _time_aware(p, v, k, ee, params: Params, static: StaticConfig, q):
     del ee  # the margin is measured in joint space, from q
+    # The margin is not unimodal along the window (the best IK pose can jump
+    # half a turn in q1): with the nearest rule's 16 coarse instants the fast
+    # search missed the best candidate in 4.8 % of states, with twice as many
+    # it matched the full search (tests/test_time_aware.py).
+    if static.search == "fast":
+        static = dataclasses.replace(static, coarse=min(2 * static.coarse, MAX_COARSE))
     target, found, _ = select_time_aware_xyz(p, v, k, q, params, static)
     return target, found
 

@@ -703,3 +703,8 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_
         "cause": int(cause),
         "last_target": None if target is None else np.array(target),
     }
+
+
+#: Public names of two helpers the §11 reference (reference_world.py) builds on.
+shoulder = _shoulder
+rms = _rms

@@ -281,12 +281,12 @@ def _dragged_world(p0, v0, k_drag, snr_db, robot, substeps):
     n = min(int(math.floor(t_land / dt)), H)
     sigma_B = np.zeros(3)
     for c in range(3):
-        sigma_B[c] = R._rms(positions[0 : n + 1, c]) * factor
+        sigma_B[c] = R.rms(positions[0 : n + 1, c]) * factor
 
     # Episode end: the last instant in the reach box, plus two periods, or the
     # landing, whichever is first.
-    rb = R._robot(robot)
-    sh = R._shoulder(rb)
+    rb = R.PAPER_ROBOT if robot is None else robot
+    sh = R.shoulder(rb)
     big_r = rb["l2"] + rb["l3"] + R.PAPER["catch_radius"]
     k_last = None
     for j in range(H + 1):
@@ -399,7 +399,7 @@ def simulate_episode_world(
     if not (prior_scale >= 0.0):
         raise ValueError(f"prior_scale must be >= 0, got {prior_scale!r}")
 
-    rb = R._robot(robot)
+    rb = R.PAPER_ROBOT if robot is None else robot
     dt = R.PAPER["dt"]
     T = R.PAPER["T"]
     L = R.PAPER["L"]
