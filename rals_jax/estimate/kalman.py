@@ -267,4 +267,4 @@ def _estimate(s: KalmanState, k, params: Params, static: StaticConfig):
 KALMAN = FlightEstimator("kalman", _kalman_init, _update, _estimate)
 
 #: The Bayesian filter started from the release estimate of the episode's :class:`Prior` (§11.5).
-FUSED = FlightEstimator("fused", _fused_init, _update, _estimate)
+FUSED = FlightEstimator("fused", _fused_init, _update, _estimate, uses_prior=True)

@@ -137,12 +137,16 @@ class FlightEstimator(NamedTuple):
     Pure and elementwise: under ``vmap`` every leaf is a scalar per episode.
     ``params`` is the traced :class:`rals_jax.config.Params` (``g`` m/s^2),
     ``static`` the :class:`rals_jax.config.StaticConfig` (``dt`` s).
+    ``uses_prior``: the estimator reads the prior's variances, so a run
+    measures them for a predictor's release estimates (calibration
+    launches, docs/model.md §11.5).
     """
 
     name: str
     init: Callable
     update: Callable
     estimate: Callable
+    uses_prior: bool = False
 
 
 def _ls_init(prior: Prior, params: Params, static: StaticConfig) -> LSSums:

@@ -33,8 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Params
+from rals_jax.estimate.kalman import FUSED, KALMAN
 from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator
-from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule
+from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
 from rals_jax.world.flight import PARABOLA, BallModel, ball_for
 from rals_jax.world.sensing import CAMERA, Observer, observer_for
@@ -199,10 +200,18 @@ class Method:
 CLASSICAL = Method("classical", release="none")
 RALS = Method("rals", release="predictor")
 ORACLE = Method("oracle", release="truth")
-#: The named presets; every call that takes a method accepts these names.
-PRESETS: dict[str, Method] = {m.name: m for m in (CLASSICAL, RALS, ORACLE)}
-#: The preset names, in the paper's order.
+#: The classical method with the flight-only Kalman filter (least squares in recursive form, docs/model.md §11.5).
+KALMAN_CLASSICAL = Method("kalman", release="none", estimator=KALMAN)
+#: The predictor's release state as the prior of a filter updated with every flight sample: no switch.
+FUSED_RALS = Method("fused", release="predictor", estimator=FUSED, switch=NO_SWITCH)
+#: ``fused`` with the time-aware catch point (docs/model.md §11.6).
+FUSED_TIME = Method("fused_time", release="predictor", estimator=FUSED, switch=NO_SWITCH, catch_rule=TIME_AWARE)
+#: The named presets; every call that takes a method accepts these names (docs/model.md §11.7).
+PRESETS: dict[str, Method] = {m.name: m for m in (CLASSICAL, RALS, ORACLE, KALMAN_CLASSICAL, FUSED_RALS, FUSED_TIME)}
+#: The preset names: the paper's three, then those of docs/model.md §11.7.
 METHODS = tuple(PRESETS)
+#: The paper's methods, in its order.
+PAPER_METHODS = ("classical", "rals", "oracle")
 
 
 def as_method(method: Method | str) -> Method:
@@ -232,6 +241,10 @@ def check_world(world: World) -> World:
 
 __all__ = [
     "CLASSICAL",
+    "FUSED_RALS",
+    "FUSED_TIME",
+    "KALMAN_CLASSICAL",
+    "PAPER_METHODS",
     "HARD_SWITCH",
     "NO_SWITCH",
     "METHODS",
