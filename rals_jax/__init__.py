@@ -56,20 +56,44 @@ from rals_jax.experiments.studies import (
     ridge_baseline,
 )
 from rals_jax.experiments.sweep import load_sweep, paper_grids
-from rals_jax.robot.catching import NEAREST_REACHABLE, CatchRule, select_catch_point
+from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule, select_catch_point
 from rals_jax.robot.ceiling import any_policy_ceiling, latest_start_time
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller, control_step, joint_velocity
 from rals_jax.robot.kinematics import forward_kinematics, inverse_kinematics, is_reachable, jacobian
 from rals_jax.sim.episode import Trace
-from rals_jax.sim.methods import CLASSICAL, HARD_SWITCH, METHODS, ORACLE, PAPER_WORLD, RALS, Method, SwitchRule, World
+from rals_jax.sim.methods import (
+    CLASSICAL,
+    FUSED_RALS,
+    FUSED_TIME,
+    HARD_SWITCH,
+    KALMAN_CLASSICAL,
+    METHODS,
+    NO_SWITCH,
+    ORACLE,
+    PAPER_WORLD,
+    RALS,
+    Method,
+    SwitchRule,
+    World,
+)
 from rals_jax.sim.outcome import CAUSES, Outcome
 from rals_jax.version import __version__ as __version__
-from rals_jax.world.flight import PARABOLA, BallModel
+from rals_jax.world.flight import DRAG, LIGHT_BALL_K, PARABOLA, TENNIS_BALL_K, BallModel, drag_k
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
-from rals_jax.world.sensing import CAMERA, Observer, noisy_throws, unit_noise
+from rals_jax.world.sensing import CAMERA, LOSSY_CAMERA, Observer, noisy_throws, unit_noise
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
 
 __all__ = [
+    "TIME_AWARE",
+    "FUSED_RALS",
+    "FUSED_TIME",
+    "KALMAN_CLASSICAL",
+    "NO_SWITCH",
+    "DRAG",
+    "LIGHT_BALL_K",
+    "TENNIS_BALL_K",
+    "drag_k",
+    "LOSSY_CAMERA",
     "CAMERA",
     "CLASSICAL",
     "HARD_SWITCH",

@@ -31,13 +31,17 @@ def _models(path: str | None, snrs: list[float], log=print):
     return tr, 0.0 if path else time.perf_counter() - t
 
 
-def compile_time(config, n_devices: int | None = None) -> float:
-    """Seconds to lower and compile the grid kernel for ``config``'s chunk on the local devices."""
+def compile_time(config, n_devices: int | None = None, method="classical", models=None) -> float:
+    """Seconds to lower and compile the grid kernel of ``method`` for ``config``'s chunk on the local devices.
+
+    ``models``: the predictor a method that needs one runs (its weights do
+    not change the kernel).
+    """
     from rals_jax.engine.grid import Grid, plan_grid
     from rals_jax.engine.runner import chunk_size, sharded_core
 
     devices = tuple(jax.local_devices()[: n_devices or None])
-    plan = plan_grid(Grid(method=("classical",), n_launches=8), config, 0)
+    plan = plan_grid(Grid(method=(method,), n_launches=8), config, 0, models=models)
     kernel, sharding = sharded_core(devices, config.static, plan.programs[0])
     size = chunk_size(config.static, devices) * len(devices)
     idx = np.resize(plan.order, size)

@@ -68,24 +68,33 @@ def machine_ceiling(n: int = 1 << 22, repeats: int = 5) -> dict:
     return {"gflops": 128 * n / med(fma_chain, x) / 1e9, "gbytes_s": 12 * n / med(axpy, x, y) / 1e9}
 
 
-def cost_per_episode_step(config, n: int = 4096) -> dict:
+def cost_per_episode_step(config, n: int = 4096, method="oracle") -> dict:
     """XLA's flops and bytes accessed per episode-step, from one compiled batched step.
 
     (A while loop's body is counted once by XLA's cost analysis, so the
     whole rollout's count says little; one step of the batch is exact.)
+    ``method``'s stages in the world ``config`` asks for (drag, latency, drops).
     """
     from rals_jax.sim.episode import init_batch, step, uniform_cells
-    from rals_jax.sim.methods import ORACLE
+    from rals_jax.sim.methods import PAPER_WORLD, as_method, resolve_world, world_needs
     from rals_jax.world.launches import sample_launches
 
     la = _tile(sample_launches(jax.random.key(0), 256, config), n)
     p0, v0, tg = la.p0, la.v0, la.t_ground
-    est = jnp.concatenate([p0, v0], axis=-1)
     params, static = config.params, config.static
-    prog = ORACLE.program()
     cells = uniform_cells(n, params, True, p0.dtype)
+    world = resolve_world(PAPER_WORLD, *world_needs({k: np.asarray(v) for k, v in cells.values.items()}))
+    prog = as_method(method).program(world)
+    # A release estimate with a variance: the fused prior is exercised too.
+    est = jnp.concatenate([p0, v0, jnp.full((n, 6), 1e-3, p0.dtype)], axis=-1)
     eps, carry = init_batch(prog, p0, v0, tg, est, cells, params, static)
-    z = (jnp.zeros(n), jnp.zeros(n), jnp.zeros(n))
+    channels = 3 + world.observer.drops
+    zeros = jnp.zeros(n)
+    z = (
+        tuple(zeros for _ in range(channels))
+        if world.observer.delay is None
+        else jnp.zeros((n, static.horizon_steps, channels))
+    )
 
     def one(eps, carry, z):
         return jax.vmap(lambda e, c, zz: step(prog, e, c, jnp.int32(30), zz, params, static)[0])(eps, carry, z)
@@ -106,32 +115,58 @@ def _useful_steps(out, launches, config) -> float:
     return float(np.mean(last - static.first_step + 1))
 
 
+def _last_hand_sample(obs):
+    """The benchmark's predictor for the methods that need one: the last observed hand state.
+
+    The rollout's cost does not depend on how good the release estimate is,
+    only on the stages; the benchmark needs no trained model.
+    """
+    return obs[-1]
+
+
 def run_bench(
     sizes=(1000, 10_000, 100_000),
     method: str = "classical",
     repeats: int = 3,
     ref_episodes: int = 10,
     json_out: str | None = None,
+    world: dict | None = None,
 ) -> dict:
-    """Run the benchmark and print a table; returns the numbers."""
+    """Run the benchmark and print a table; returns the numbers.
+
+    ``world``: the knobs of docs/model.md §11 (``drag_k`` 1/m, ``latency_s``
+    s, ``drop_p``), default the paper's world. Methods that need a
+    predictor use the last observed hand state (:func:`_last_hand_sample`).
+    """
     from rals_jax.bench.grid import compile_time
     from rals_jax.config import paper
     from rals_jax.engine.simulate import simulate
-    from rals_jax.testing import reference
+    from rals_jax.sim.methods import as_method
+    from rals_jax.testing import reference_world
     from rals_jax.world.launches import sample_launches
-    from rals_jax.world.sensing import unit_noise
+    from rals_jax.world.sensing import drop_uniforms, unit_noise
 
-    cfg = paper()
+    world = dict(world or {})
+    cfg = paper(**world)
+    m = as_method(method)
+    pred = _last_hand_sample if m.needs_predictor else None
     steps = cfg.static.n_steps  # the most an episode can take
     base = sample_launches(jax.random.key(0), 1000, cfg)
     key = jax.random.key(1)
-    results = {"method": method, "device": str(jax.devices()[0]), "steps_per_episode": steps, "sizes": []}
+    results = {
+        "method": method,
+        "world": world,
+        "device": str(jax.devices()[0]),
+        "steps_per_episode": steps,
+        "sizes": [],
+    }
+    knobs = ", ".join(f"{k} {v:g}" for k, v in world.items()) or "paper world"
     print(
-        f"rals-jax bench: method {method}, paper defaults, {steps} control instants per episode, "
+        f"rals-jax bench: method {method}, paper defaults ({knobs}), {steps} control instants per episode, "
         f"device {jax.devices()[0]}, {jax.device_count()} device(s)"
     )
     # Every batch size runs the same fixed-shape chunk kernel: one compile, timed once.
-    t_compile = compile_time(cfg)
+    t_compile = compile_time(cfg, method=method, models=pred)
     results["compile_s"] = t_compile
     print(f"chunk kernel compile (lower + compile, serves every batch size): {t_compile:.2f} s")
     print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
@@ -139,13 +174,13 @@ def run_bench(
     for n in sizes:
         la = _tile(base, n)
         t = time.perf_counter()
-        out = jax.block_until_ready(simulate(key, la, cfg, method))  # the first batch size also compiles
+        out = jax.block_until_ready(simulate(key, la, cfg, method, pred))  # the first batch size also compiles
         t_first = time.perf_counter() - t
         mean_steps = _useful_steps(out, la, cfg)
         ts = []
         for _ in range(repeats):
             t = time.perf_counter()
-            jax.block_until_ready(simulate(key, la, cfg, method))
+            jax.block_until_ready(simulate(key, la, cfg, method, pred))
             ts.append(time.perf_counter() - t)
         run = float(np.median(ts))
         row = {
@@ -164,13 +199,29 @@ def run_bench(
             f"{n:>8} {t_first:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * mean_steps / run:>11.3g} "
             f"{row['peak_rss_mib']:>12.0f}"
         )
-    # The numpy reference on the same launches and noise draws.
-    z_b = np.asarray(jax.vmap(lambda i: unit_noise(key, i, cfg.static)[1])(base.index[:ref_episodes]))
+    # The numpy reference on the same launches and noise draws (its release
+    # estimate is the truth for every anticipating method: its speed does not
+    # depend on it; the fused prior gets a nominal variance).
+    idx = base.index[:ref_episodes]
+    z_b = np.asarray(jax.vmap(lambda i: unit_noise(key, i, cfg.static)[1])(idx))
+    u = np.asarray(jax.vmap(lambda i: drop_uniforms(key, i, cfg.static))(idx))
     p0, v0 = np.asarray(base.p0, np.float64), np.asarray(base.v0, np.float64)
     t = time.perf_counter()
     for i in range(ref_episodes):
-        est = None if method == "classical" else np.concatenate([p0[i], v0[i]])
-        reference.simulate_episode(p0[i], v0[i], method, z_b[i], 40.0, np.radians(135.0), 20, release_estimate=est)
+        est = None if not m.anticipates else np.concatenate([p0[i], v0[i]])
+        reference_world.simulate_episode_world(
+            p0[i],
+            v0[i],
+            method,
+            z_b[i],
+            u[i],
+            40.0,
+            np.radians(135.0),
+            20,
+            release_estimate=est,
+            release_var=np.full(6, 1e-3),
+            **world,
+        )
     ref_rate = ref_episodes / (time.perf_counter() - t)
     results["reference_episodes_per_s"] = ref_rate
     best = max(r["episodes_per_s"] for r in results["sizes"])
@@ -178,7 +229,7 @@ def run_bench(
     print(
         f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); JAX/reference = {best / ref_rate:,.0f}x"
     )
-    cost = cost_per_episode_step(cfg)
+    cost = cost_per_episode_step(cfg, method=method)
     ceil = machine_ceiling()
     results.update(cost)
     results["machine"] = ceil

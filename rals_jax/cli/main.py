@@ -174,8 +174,18 @@ def _bench(args: argparse.Namespace) -> int:
         return 0
     from rals_jax.bench.rollout import run_bench
 
+    world = {k: getattr(args, k) for k in ("drag_k", "latency_s", "drop_p") if getattr(args, k) is not None}
+    if world:
+        from rals_jax.config import paper
+
+        paper(**world)  # refuses a bad value before anything runs
     run_bench(
-        sizes=args.sizes, method=args.method, repeats=args.repeats, ref_episodes=args.ref_episodes, json_out=args.json
+        sizes=args.sizes,
+        method=args.method,
+        repeats=args.repeats,
+        ref_episodes=args.ref_episodes,
+        json_out=args.json,
+        world=world,
     )
     return 0
 
@@ -273,7 +283,13 @@ def main(argv: list[str] | None = None) -> int:
     d.set_defaults(func=_demo)
     b = sub.add_parser("bench", help="episodes/s of the JAX rollout vs the numpy reference")
     b.add_argument("--sizes", type=int_arg(1, MAX_LAUNCHES), nargs="+", default=[1000, 10_000, 100_000])
-    b.add_argument("--method", default="classical", choices=["classical", "oracle"])
+    # The presets of rals_jax.sim.methods (not imported here: the CLI parses before it loads JAX).
+    b.add_argument(
+        "--method", default="classical", choices=["classical", "rals", "oracle", "kalman", "fused", "fused_time"]
+    )
+    b.add_argument("--drag-k", type=float, default=None, help="quadratic drag k, 1/m (tennis ball 0.0198)")
+    b.add_argument("--latency-s", type=float, default=None, help="sensing latency, s")
+    b.add_argument("--drop-p", type=float, default=None, help="frame-drop probability in [0, 1)")
     b.add_argument("--repeats", type=int_arg(1, MAX_REPEATS), default=3)
     # The reference runs on the benchmark's 1000 sampled launches.
     b.add_argument("--ref-episodes", type=int_arg(1, 1000), default=10)
