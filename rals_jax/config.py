@@ -81,6 +81,8 @@ TRACED_RANGES = {
     "drop_p": ("", 0.0, 1.0, False),
     # 0 trusts the predictor exactly; 1e6 is as good as no prior.
     "prior_scale": ("", 0.0, 1e6, False),
+    # Spreads are per unit of throw_var (docs/model.md §11.9); 5 makes the swing's radius vary 1.6x.
+    "throw_var": ("", 0.0, 5.0, False),
 }
 #: Fields of TRACED_RANGES whose high end is excluded.
 HI_OPEN = frozenset({"drop_p"})
@@ -321,6 +323,7 @@ class Params:
       latency_s: sensing latency of the flight samples, s (§11.2).
       drop_p: probability that a flight sample is lost (§11.3).
       prior_scale: factor on the fused estimator's prior variances (§11.5).
+      throw_var: throw variability level (§11.9; 0: every throw is the template).
     """
 
     snr_db: Any
@@ -337,6 +340,7 @@ class Params:
     latency_s: Any = 0.0
     drop_p: Any = 0.0
     prior_scale: Any = 1.0
+    throw_var: Any = 0.0
 
 
 @struct.dataclass
@@ -502,6 +506,7 @@ def paper(
     latency_s: float = 0.0,
     drop_p: float = 0.0,
     prior_scale: float = 1.0,
+    throw_var: float = 0.0,
     **static_overrides: Any,
 ) -> Config:
     """The paper's configuration, with optional overrides.
@@ -532,6 +537,7 @@ def paper(
     latency_s        s         0           number in [0, 1] (§11.2)
     drop_p           -         0           number in [0, 1) (§11.3)
     prior_scale      -         1           number in [0, 1e6] (§11.5)
+    throw_var        -         0           number in [0, 5] (§11.9)
     dt               s         0.01        number in [1e-4, 1]
     throw_samples    samples   36          int T in [2, 1000]
     memory           samples   20          int L in [1, T - 1]
@@ -578,6 +584,7 @@ def paper(
         latency_s=latency_s,
         drop_p=drop_p,
         prior_scale=prior_scale,
+        throw_var=throw_var,
     )
     return Config(static=static, params=params)
 
@@ -599,6 +606,7 @@ def make_params(
     latency_s: float = 0.0,
     drop_p: float = 0.0,
     prior_scale: float = 1.0,
+    throw_var: float = 0.0,
 ) -> Params:
     """Validated traced parameters for a given static configuration (ranges: the table in :func:`paper`)."""
     if not isinstance(static, StaticConfig):
@@ -609,6 +617,7 @@ def make_params(
     g = check_value("g", g)
     world = {n: check_value(n, v) for n, v in (("drag_k", drag_k), ("latency_s", latency_s), ("drop_p", drop_p))}
     prior_scale = check_value("prior_scale", prior_scale)
+    throw_var = check_value("throw_var", throw_var)
     switch_samples = _integer("switch_samples", switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
     if robot is not None and not isinstance(robot, RobotParams):
         raise ConfigTypeError(f"robot must be a rals_jax.RobotParams (make_robot), got {type(robot).__name__}")
@@ -627,6 +636,7 @@ def make_params(
         launch=make_launch_box() if launch is None else launch,
         **world,
         prior_scale=prior_scale,
+        throw_var=throw_var,
     )
 
 
@@ -643,6 +653,7 @@ _SI_SCALARS = (
     ("latency_s", "latency_s", 1.0, "s"),
     ("drop_p", "drop_p", 1.0, ""),
     ("prior_scale", "prior_scale", 1.0, ""),
+    ("throw_var", "throw_var", 1.0, ""),
 )
 _ROBOT_SHAPES = {"base": (3,), "links": (3,), "lower": (3,), "upper": (3,), "q0": (3,), "dls_lambda": (), "dls_w0": ()}
 _BOX_SHAPES = {"release_lo": (3,), "release_hi": (3,), "landing_lo": (2,), "landing_hi": (2,)} | {

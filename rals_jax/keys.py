@@ -24,8 +24,9 @@ Grid (:func:`rals_jax.evaluate_grid`; a seed s means ``key = jax.random.key(s)``
         -> GRID_CALIBRATION: the fused estimator's calibration launches
            and their throw noise (docs/model.md §11.5)
 
-A launch's frame-drop draws (docs/model.md §11.3) are PHASE_DROPS under its
-noise key, beside PHASE_A and PHASE_B.
+A launch's frame-drop draws (docs/model.md §11.3) are PHASE_DROPS and its
+throw's swing draws (§11.9) PHASE_THROW under its noise key, beside PHASE_A
+and PHASE_B.
 
 Sweep files (``rals-jax sweep``) train their models with ``fold_in(key(seed),
 SWEEP_TRAINING)``. Training (:func:`rals_jax.train_models`)::
@@ -55,6 +56,8 @@ PHASE_A = 0
 PHASE_B = 1
 #: Phase of the (H,) frame-drop draws of a launch (docs/model.md §11.3).
 PHASE_DROPS = 2
+#: Phase of the (5,) swing draws of a launch's throw (docs/model.md §11.9).
+PHASE_THROW = 3
 
 #: Under a grid's key: the key of its launches (drawn from the evaluation stream).
 GRID_LAUNCHES = 0
@@ -79,6 +82,7 @@ __all__ = [
     "PHASE_A",
     "PHASE_B",
     "PHASE_DROPS",
+    "PHASE_THROW",
     "SWEEP_TRAINING",
     "TRAINING_INIT",
     "TRAIN_STREAM",

@@ -78,6 +78,7 @@ UNITS = {
     "latency_s": "s",
     "drop_p": "1",
     "prior_scale": "1",
+    "throw_var": "1",
 }
 #: The paper() range name of each scalar field (config.TRACED_RANGES).
 _RANGE_NAME = {
@@ -92,6 +93,7 @@ _RANGE_NAME = {
     "latency_s": "latency_s",
     "drop_p": "drop_p",
     "prior_scale": "prior_scale",
+    "throw_var": "throw_var",
 }
 
 

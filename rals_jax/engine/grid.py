@@ -48,7 +48,8 @@ from rals_jax.sim.outcome import OUTCOME_VARS, empty_outcomes, netcdf_attrs
 from rals_jax.world.launches import EVAL_STREAM, Launches, sample_launches
 
 #: Fields a predictor's input depends on (the throw noise): cells that agree on them share release states.
-RELEASE_FIELDS = ("snr_db", "noise_pos_m", "noise_vel_m_s")
+#: The fields the predictor's release estimates depend on (the throw's noise and shape).
+RELEASE_FIELDS = ("snr_db", "noise_pos_m", "noise_vel_m_s", "throw_var")
 
 
 def _is_number(v) -> bool:

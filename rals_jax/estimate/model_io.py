@@ -53,7 +53,7 @@ _SCALARS = ("snr_db", "vmax", "switch_samples", "noise_pos_m", "noise_vel_m_s", 
 _NO = object()
 #: Static and traced fields newer than the file format, with their defaults.
 _LATER_STATIC = {"drag_substeps": 4}
-_LATER_PARAMS = {"drag_k": 0.0, "latency_s": 0.0, "drop_p": 0.0, "prior_scale": 1.0}
+_LATER_PARAMS = {"drag_k": 0.0, "latency_s": 0.0, "drop_p": 0.0, "prior_scale": 1.0, "throw_var": 0.0}
 
 
 def config_to_dict(config: Config) -> dict:

@@ -98,6 +98,7 @@ BASE_PATHS = (
     "latency_s",
     "drop_p",
     "prior_scale",
+    "throw_var",
 )
 
 

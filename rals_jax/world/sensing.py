@@ -25,9 +25,9 @@ import jax.numpy as jnp
 
 from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig
-from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS
+from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
 from rals_jax.world.launches import Launches
-from rals_jax.world.throws import synthesize_throw
+from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -229,9 +229,18 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
     return _noisy_throws(key, launches.p0, launches.v0, launches.index, params, config.static)
 
 
+def throw_draws(key: jax.Array, index: jnp.ndarray) -> jnp.ndarray:
+    """The (5,) unit normal draws of one launch's swing (docs/model.md §11.9), float32."""
+    return jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_THROW), (SHAPE_DRAWS,))
+
+
 def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig) -> jnp.ndarray:
-    """One synthesized throw as the camera sees it, (T, 6); p0, v0 (3,), index () int."""
-    throw = synthesize_throw(p0, v0, static)
+    """One synthesized throw as the camera sees it, (T, 6); p0, v0 (3,), index () int.
+
+    With ``params.throw_var`` > 0 the throw has its own swing, drawn from the
+    noise key and the launch index (:func:`throw_draws`).
+    """
+    throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
     z_a, _ = unit_noise(key, index, static, p0.dtype)
     return observe_throw(throw, z_a, params, static)
 

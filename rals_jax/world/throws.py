@@ -18,6 +18,14 @@ dv = v0 minus the scaled template's release velocity) with
 c = c' = c'' = 0 at the first sample and c(1) = 0, c'(1) = dv at release. The
 hand path therefore ends exactly in the release state; velocities are the
 analytic derivative, not finite differences.
+
+Throw variability (docs/model.md §11.9): with ``params.throw_var`` = s > 0
+every throw draws its own swing from five unit normals ``eps`` (per launch,
+common across cells): radius ``R exp(0.10 s e0)``, start angle ``phi_s + 8
+deg s e1``, release angle ``phi_r + 8 deg s e2``, speed profile ``alpha
+exp(0.5 s e3)`` and swing duration ``D exp(0.15 s e4)`` (a longer swing
+started before the first sample, a shorter one from rest). s = 0 is the
+template itself, bit for bit.
 """
 
 from __future__ import annotations
@@ -35,6 +43,49 @@ TEMPLATE = {
     "phi_release_deg": 40.0,
     "alpha": 0.1,
 }
+
+
+#: Spreads of the per-throw swing at ``throw_var`` = 1 (docs/model.md §11.9).
+VARIABILITY = {
+    "radius_log_sd": 0.10,
+    "phi_start_sd_deg": 8.0,
+    "phi_release_sd_deg": 8.0,
+    "alpha_log_sd": 0.5,
+    "duration_log_sd": 0.15,
+}
+#: Unit normal draws per throw that set its swing.
+SHAPE_DRAWS = 5
+
+
+def varied_template(static: StaticConfig, eps: jnp.ndarray, level, dtype=None):
+    """The template with one throw's own swing (docs/model.md §11.9), at the T throw instants.
+
+    Args:
+      eps: (5,) unit normal draws of the throw; level: the variability s >= 0.
+
+    Returns:
+      (pos (T, 2), vel (T, 2)) as :func:`template`, m and m/s.
+    """
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    n = static.throw_samples
+    dur = (n - 1) * static.dt
+    tau = jnp.linspace(0.0, 1.0, n, dtype=dtype)
+    v, s = VARIABILITY, jnp.asarray(level, dtype)
+    eps = jnp.asarray(eps, dtype)
+    rad = TEMPLATE["radius_m"] * jnp.exp(s * v["radius_log_sd"] * eps[0])
+    ps = math.radians(TEMPLATE["phi_start_deg"]) + s * math.radians(v["phi_start_sd_deg"]) * eps[1]
+    pr = math.radians(TEMPLATE["phi_release_deg"]) + s * math.radians(v["phi_release_sd_deg"]) * eps[2]
+    a = TEMPLATE["alpha"] * jnp.exp(s * v["alpha_log_sd"] * eps[3])
+    swing = dur * jnp.exp(s * v["duration_log_sd"] * eps[4])
+    # The samples cover the last `dur` seconds before release; the swing lasts `swing`.
+    u = 1.0 + (tau - 1.0) * (dur / swing)
+    moving = u >= 0.0
+    u = jnp.clip(u, 0.0, 1.0)
+    phi = ps + (pr - ps) * (a * u + (1 - a) * u**3)
+    dphi = jnp.where(moving, (pr - ps) * (a + 3 * (1 - a) * u**2) / swing, 0.0)
+    pos = rad * jnp.stack([jnp.sin(phi) - jnp.sin(pr), -jnp.cos(phi) + jnp.cos(pr)], -1)
+    vel = rad * dphi[:, None] * jnp.stack([jnp.cos(phi), jnp.sin(phi)], -1)
+    return pos, vel
 
 
 def template(static: StaticConfig, dtype=None):
@@ -58,19 +109,28 @@ def template(static: StaticConfig, dtype=None):
     return pos, vel
 
 
-def synthesize_throw(p0: jnp.ndarray, v0: jnp.ndarray, static: StaticConfig) -> jnp.ndarray:
+def synthesize_throw(
+    p0: jnp.ndarray, v0: jnp.ndarray, static: StaticConfig, eps: jnp.ndarray | None = None, level=0.0
+) -> jnp.ndarray:
     """One hand path ending exactly in the release state.
 
     Args:
       p0: (3,) release position, m.
       v0: (3,) release velocity, m/s.
       static: sizes (T, dt).
+      eps, level: the throw's (5,) swing draws and the variability level
+        (docs/model.md §11.9); without them (or at level 0) the template.
 
     Returns:
       (T, 6): rows at t = (a - T + 1) dt, columns position xyz (m) then
       velocity xyz (m/s); the last row is (p0, v0).
     """
     pos_t, vel_t = template(static, p0.dtype)
+    if eps is not None:
+        pos_v, vel_v = varied_template(static, eps, level, p0.dtype)
+        # Level 0 is the template bit for bit (the varied formulas round differently).
+        same = jnp.asarray(level) == 0
+        pos_t, vel_t = jnp.where(same, pos_t, pos_v), jnp.where(same, vel_t, vel_v)
     n = static.throw_samples
     dur = (n - 1) * static.dt
     tau = jnp.linspace(0.0, 1.0, n, dtype=p0.dtype)[:, None]
