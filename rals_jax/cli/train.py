@@ -45,6 +45,12 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--patience", type=int_arg(1, 1_000_000), default=250)
     p.add_argument("--noise", choices=("gaussian", "uniform"), default="gaussian")
     p.add_argument(
+        "--throw-var",
+        type=real_arg(),
+        default=0.0,
+        help="throw variability level of the training throws, in [0, 5] (docs/model.md §11.9; default 0)",
+    )
+    p.add_argument(
         "--splits", type=int_arg(1, 10_000_000), nargs=3, default=list(PAPER_SPLITS), metavar=("TRAIN", "VAL", "TEST")
     )
     p.add_argument("--key", type=seed_arg, default=0, help="PRNG seed of the data and the initial weights (< 2**32)")
@@ -81,7 +87,7 @@ def run_train(args: argparse.Namespace) -> int:
         check_train_args(
             snrs, hidden, args.seeds, args.model, args.optimizer, args.max_iter, args.patience, 1e-2, 10, None
         )
-        cfg = paper(memory=args.memory, noise=args.noise)
+        cfg = paper(memory=args.memory, noise=args.noise, throw_var=args.throw_var)
         key = jax.random.key(args.key)
         t0 = time.perf_counter()
         print(
