@@ -50,9 +50,9 @@ class LSSums:
     Attributes:
       y_ref: first received observation, gravity-corrected, m.
       sy: sum of (corrected observation - y_ref), m.
-      sty: sum of tau (corrected observation - y_ref), tau = t - t_first, m s.
+      sty: sum of tau (corrected observation - y_ref), tau = t - dt, m s.
       n: () int32, samples received.
-      j_first, j_last: () int32, the first and the last received sample.
+      j_last: () int32, the last received sample.
       st, stt: sums of tau and tau^2 over the received samples, s and s^2.
     """
 
@@ -60,7 +60,6 @@ class LSSums:
     sy: tuple
     sty: tuple
     n: jnp.ndarray
-    j_first: jnp.ndarray
     j_last: jnp.ndarray
     st: jnp.ndarray
     stt: jnp.ndarray
@@ -70,17 +69,15 @@ def ls_init(dtype) -> LSSums:
     """Empty sums."""
     z = jnp.zeros((), dtype)
     i = jnp.zeros((), jnp.int32)
-    return LSSums(y_ref=(z, z, z), sy=(z, z, z), sty=(z, z, z), n=i, j_first=i, j_last=i, st=z, stt=z)
+    return LSSums(y_ref=(z, z, z), sy=(z, z, z), sty=(z, z, z), n=i, j_last=i, st=z, stt=z)
 
 
 def ls_update(s: LSSums, j, y: tuple, dt: float, g) -> LSSums:
     """Add received flight sample j >= 1 (observed position y, components) at t = j dt."""
-    j = jnp.asarray(j, jnp.int32)
     t = j * dt
+    tau = t - dt
     yc = (y[0], y[1], y[2] + 0.5 * g * t * t)
     first = s.n == 0
-    j_first = jnp.where(first, j, s.j_first)
-    tau = t - j_first.astype(t.dtype) * dt
     y_ref = tuple(jnp.where(first, yc[i], s.y_ref[i]) for i in range(3))
     dy = tuple(yc[i] - y_ref[i] for i in range(3))
     return LSSums(
@@ -88,8 +85,7 @@ def ls_update(s: LSSums, j, y: tuple, dt: float, g) -> LSSums:
         sy=tuple(s.sy[i] + dy[i] for i in range(3)),
         sty=tuple(s.sty[i] + tau * dy[i] for i in range(3)),
         n=s.n + 1,
-        j_first=j_first,
-        j_last=j,
+        j_last=jnp.asarray(j, jnp.int32),
         st=s.st + tau,
         stt=s.stt + tau * tau,
     )
@@ -104,18 +100,18 @@ def ls_estimate(s: LSSums, dt: float):
     """
     ok = s.n >= 2
     nf = jnp.maximum(s.n, 2).astype(s.sy[0].dtype)
-    # Consecutive samples j_first .. j_last, tau = 0, dt, ..., (n - 1) dt: the
-    # sums and the determinant in closed form (the paper's case, exactly
-    # today's arithmetic); any other set: the carried sums.
-    run = s.j_last - s.j_first + 1 == s.n
+    # Samples 1 .. n (the paper's case: nothing lost, the last one is the
+    # n-th): the time sums and the determinant in closed form, exactly the
+    # paper's arithmetic; any other set of samples: the carried sums.
+    # (Both measure tau from the first sample time dt: least squares is
+    # shift-equivariant, the shift only keeps float32 accurate.)
+    run = s.j_last == s.n
     st = jnp.where(run, dt * nf * (nf - 1) / 2, s.st)
     stt = jnp.where(run, dt * dt * (nf - 1) * nf * (2 * nf - 1) / 6, s.stt)
-    det = jnp.where(run, dt * dt * nf * nf * (nf * nf - 1) / 12, nf * s.stt - s.st * s.st)
-    det = jnp.where(ok, det, 1.0)
+    det = jnp.where(run, dt * dt * nf * nf * (nf * nf - 1) / 12, jnp.where(ok, nf * s.stt - s.st * s.st, 1.0))
     v = tuple((nf * s.sty[i] - st * s.sy[i]) / det for i in range(3))
     a = tuple((stt * s.sy[i] - st * s.sty[i]) / det for i in range(3))
-    t_first = s.j_first.astype(nf.dtype) * dt
-    p0 = tuple(s.y_ref[i] + a[i] - v[i] * t_first for i in range(3))
+    p0 = tuple(s.y_ref[i] + a[i] - v[i] * dt for i in range(3))
     return p0, v, ok
 
 
