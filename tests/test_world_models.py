@@ -15,6 +15,7 @@ import rals_jax
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import evaluate_grid
 from rals_jax.sim.methods import CLASSICAL, World, resolve_world, world_needs
+from rals_jax.testing import reference
 from rals_jax.testing import reference_world as rw
 from rals_jax.world.flight import DRAG, LIGHT_BALL_K, PARABOLA, TENNIS_BALL_K, drag_k, drag_table
 from rals_jax.world.sensing import CAMERA, LOSSY_CAMERA, delay_samples, drop_uniforms
@@ -234,3 +235,22 @@ def test_simulate_episode_refuses_a_world_that_would_ignore_the_knobs(launches):
         world=World(DRAG, CAMERA),
     )
     assert out.caught.shape == ()
+
+
+def test_path_reachable_counts_what_drag_moves_out_of_reach(launches):
+    """Against the float64 reference: the dragged path sampled every 1 ms, tested with its IK."""
+    ok0 = rals_jax.path_reachable(launches, CFG)
+    # Launches are validated drag-free: all but ones reachable only between 1 ms points stay reachable.
+    assert ok0.mean() >= 0.98
+    cfg = rals_jax.paper(drag_k=LIGHT_BALL_K)
+    ok = rals_jax.path_reachable(launches, cfg)
+    assert ok.mean() < ok0.mean() - 0.1  # a light ball falls short of a good part of the box
+    for i in range(24):
+        p0, v0 = np.asarray(launches.p0[i], np.float64), np.asarray(launches.v0[i], np.float64)
+        pos, vel = rw.drag_trajectory(p0, v0, LIGHT_BALL_K, 0.01, 150)
+        t_land = rw.landing_time_drag(p0, v0, LIGHT_BALL_K, 0.01, 150)
+        s = np.arange(10)[:, None] * 1e-3
+        pts = [pos[k] + vel[k] * s - np.outer(0.5 * 9.81 * s[:, 0] ** 2, [0, 0, 1]) for k in range(151)]
+        t = (np.arange(151)[:, None] * 0.01 + s[:, 0]).ravel()
+        pts = np.concatenate(pts)[t <= t_land]
+        assert bool(ok[i]) == any(reference.reachable(p) for p in pts), i

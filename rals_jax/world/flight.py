@@ -32,16 +32,18 @@ DRAG by itself wherever a run has ``drag_k`` > 0 (:func:`ball_for`).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from rals_jax.ballistics import distance_to_path, interval_min_distance_xyz, position_xyz, velocity_xyz
 from rals_jax.config import Params, StaticConfig
-from rals_jax.robot.kinematics import components, reach_window
+from rals_jax.robot.kinematics import components, reach_window, reach_xyz
 
 
 class BallModel(NamedTuple):
@@ -252,6 +254,48 @@ def exit_time_of(ball: BallModel, p0, v0, t_ground, params: Params, static: Stat
     return ball.exit_time(state, ball.landing_time(state, params, static), params, static)
 
 
+def path_reachable(launches, config) -> np.ndarray:
+    """Whether each launch's true path still has a reachable point (docs/model.md §11.1), (n,) bool.
+
+    The ball at 1 ms steps of its flight (ten points per control period on
+    the period's parabola, up to the landing time) under ``config.params.drag_k`` (the RK4 flight where it is
+    > 0, the parabola otherwise), tested with the arm's reachability. Launches
+    are drawn and validated drag-free (§3) and a grid does not redraw the ones
+    drag moves out of reach: this counts them.
+
+    Args:
+      launches: a :class:`rals_jax.Launches` ((n, 3) p0 m, v0 m/s, (n,) t_ground s).
+      config: the configuration (robot, g, drag_k, horizon).
+    """
+    params, static = config.params, config.static
+    ball = DRAG if float(params.drag_k) > 0 else PARABOLA
+    p0, v0, tg = (jnp.asarray(a) for a in (launches.p0, launches.v0, launches.t_ground))
+    return np.asarray(_reachable_kernel(ball, static)(p0, v0, tg, params))
+
+
+_SUB = 10
+
+
+@functools.cache
+def _reachable_kernel(ball: BallModel, static: StaticConfig):
+    k = jnp.arange(static.horizon_steps + 1, dtype=jnp.int32)
+
+    # Ten points per period on the period's parabola (as the catch check moves the ball): 1 ms apart.
+    frac = jnp.arange(_SUB) / _SUB
+
+    def one(p0, v0, tg, params):
+        state = ball.init(p0, v0, tg, params, static)
+        t_land = ball.landing_time(state, params, static)
+        p, v = ball.at(state, k, params, static)
+        s = frac[None, :].astype(p[0].dtype) * static.dt
+        col = lambda c: jnp.broadcast_to(c, k.shape)[:, None]  # noqa: E731  (the parabola's vx, vy are constants)
+        x, y, z = position_xyz(tuple(map(col, p)), tuple(map(col, v)), s, params.g)
+        t = k[:, None].astype(x.dtype) * static.dt + s
+        return jnp.any(reach_xyz(x, y, z, params.robot) & (t <= t_land))
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None)))
+
+
 def ball_for(ball: BallModel, drag: bool) -> BallModel:
     """The ball model a run uses: the paper's parabola becomes :data:`DRAG` where ``drag`` (some drag_k > 0)."""
     return DRAG if drag and ball is PARABOLA else ball
@@ -268,4 +312,5 @@ __all__ = [
     "drag_table",
     "exit_time_of",
     "parabola_exit_time",
+    "path_reachable",
 ]
