@@ -254,3 +254,20 @@ def test_path_reachable_counts_what_drag_moves_out_of_reach(launches):
         t = (np.arange(151)[:, None] * 0.01 + s[:, 0]).ravel()
         pts = np.concatenate(pts)[t <= t_land]
         assert bool(ok[i]) == any(reference.reachable(p) for p in pts), i
+
+
+def test_trace_episodes_of_the_fused_method_equals_simulate(launches):
+    """trace_episodes measures the same calibrated prior as simulate, so the outcomes are the same."""
+    key = jax.random.key(10)
+    cfg = rals_jax.paper(chunk=128, drop_p=0.1)
+    la = launches.take(slice(0, 32))
+    out = rals_jax.simulate(key, la, cfg, "fused", predictor=_last_sample)
+    traced, trace = rals_jax.trace_episodes(key, la, cfg, "fused", predictor=_last_sample)
+    for v in DISCRETE:
+        np.testing.assert_array_equal(np.asarray(getattr(out, v)), np.asarray(getattr(traced, v)), err_msg=v)
+    # No switch: the filter has an estimate from the first instant (its prior) on.
+    assert bool(np.all(np.asarray(trace.has_estimate)[:, 0]))
+
+
+def _last_sample(obs):
+    return obs[-1]

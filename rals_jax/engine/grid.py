@@ -311,7 +311,6 @@ def make_plan(
         if len(sets) != 1:
             raise ValueError("a fused method on several launch sets needs calibration= launches per set")
         calibration = (draw_calibration(key_data, config),)
-    cal_noise = calibration_noise_key(key_data) if with_var else None
     if needs:
         # One release-state table per distinct (launch set, model, throw-noise setting) of the predictor cells.
         rel_values = {
@@ -341,21 +340,15 @@ def make_plan(
                 release.append(est.astype(dtype, copy=False))
                 var = np.zeros(6)
                 if with_var:
-                    C = calibration[cell_set[i]]
-                    cal = release_states(
-                        cal_noise,
-                        C.p0,
-                        C.v0,
-                        C.index,
-                        params,
-                        config.static,
+                    var = prior_variance(
+                        key_data,
+                        config.replace(params=params),
                         models.predictor,
                         model_row,
+                        calibration[cell_set[i]],
                         devices=devices,
                         chunk=chunk,
                     )
-                    truth = np.concatenate([C.p0, C.v0], axis=-1)
-                    var = np.mean((np.asarray(cal, np.float64) - truth) ** 2, axis=0)
                 release_var.append(var)
             cell_row[i] = setting_row[key]
         from rals_jax.engine.runner import check_release_states
@@ -415,6 +408,40 @@ def draw_calibration(key_data: np.ndarray, config: Config) -> Launches:
     """The calibration launches of a run's key: ``CALIBRATION_LAUNCHES`` from its GRID_CALIBRATION key."""
     k = jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(key_data)), GRID_CALIBRATION)
     return sample_launches(k, CALIBRATION_LAUNCHES, config, stream=EVAL_STREAM).to_host()
+
+
+def prior_variance(
+    key_data: np.ndarray,
+    config: Config,
+    predictor,
+    model_row: int | None = None,
+    calibration: Launches | None = None,
+    devices=None,
+    chunk: int | None = None,
+) -> np.ndarray:
+    """The fused prior's variance: the predictor's mean squared residual on the calibration launches, (6,).
+
+    Per component, (prediction - truth)^2 averaged over the run's
+    ``CALIBRATION_LAUNCHES`` calibration launches (default
+    :func:`draw_calibration` of ``key_data``), their throws observed at
+    ``config``'s SNR and throw variability with :func:`calibration_noise_key`
+    (docs/model.md §11.5): m^2 for the position, (m/s)^2 for the velocity.
+    """
+    C = draw_calibration(key_data, config) if calibration is None else calibration
+    est = release_states(
+        calibration_noise_key(key_data),
+        C.p0,
+        C.v0,
+        C.index,
+        config.params,
+        config.static,
+        predictor,
+        model_row,
+        devices=devices,
+        chunk=chunk,
+    )
+    truth = np.concatenate([C.p0, C.v0], axis=-1)
+    return np.mean((np.asarray(est, np.float64) - truth) ** 2, axis=0)
 
 
 def calibration_noise_key(key_data: np.ndarray) -> np.ndarray:

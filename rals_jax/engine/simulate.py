@@ -19,7 +19,7 @@ import numpy as np
 
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
-from rals_jax.engine.grid import make_plan, resolve_models
+from rals_jax.engine.grid import make_plan, prior_variance, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
 from rals_jax.estimate.anticipation import Predictor
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
@@ -185,10 +185,9 @@ def trace_episodes(
     else:
         est = np.concatenate([host.p0, host.v0], axis=-1)
     if method.needs_prior_variance:
-        raise ValueError(
-            f"trace_episodes does not calibrate a prior: method {method.name!r} starts from the predictor with "
-            "a variance; use simulate or evaluate_grid"
-        )
+        # The same prior as simulate's: measured on the calibration launches of this key.
+        var = prior_variance(np.asarray(jax.random.key_data(key)), config, predictor)
+        est = np.concatenate([est, np.broadcast_to(var.astype(est.dtype), (len(est), 6))], axis=-1)
     cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
     prog = method.program(resolve_world(world, *world_needs(cells.values)))
     return _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
