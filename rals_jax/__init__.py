@@ -78,12 +78,22 @@ from rals_jax.sim.methods import (
 )
 from rals_jax.sim.outcome import CAUSES, Outcome
 from rals_jax.version import __version__ as __version__
-from rals_jax.world.flight import DRAG, LIGHT_BALL_K, PARABOLA, TENNIS_BALL_K, BallModel, drag_k, path_reachable
+from rals_jax.world.flight import (
+    DRAG,
+    LIGHT_BALL_K,
+    PARABOLA,
+    TENNIS_BALL_K,
+    BallModel,
+    drag_k,
+    path_reachable,
+    tennis_ball,
+)
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
 from rals_jax.world.sensing import CAMERA, LOSSY_CAMERA, Observer, noisy_throws, unit_noise
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
 
 __all__ = [
+    "tennis_ball",
     "path_reachable",
     "TIME_AWARE",
     "FUSED_RALS",

@@ -271,3 +271,12 @@ def test_trace_episodes_of_the_fused_method_equals_simulate(launches):
 
 def _last_sample(obs):
     return obs[-1]
+
+
+def test_tennis_ball_preset_is_the_paper_with_drag():
+    cfg = rals_jax.tennis_ball(snr_db=30.0)
+    assert cfg.params.drag_k == TENNIS_BALL_K and cfg.params.snr_db == 30.0
+    from rals_jax.estimate.model_io import config_to_dict
+
+    plain = cfg.replace(params=cfg.params.replace(drag_k=0.0))
+    assert config_to_dict(plain) == config_to_dict(rals_jax.paper(snr_db=30.0))

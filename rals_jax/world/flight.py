@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.ballistics import distance_to_path, interval_min_distance_xyz, position_xyz, velocity_xyz
-from rals_jax.config import Params, StaticConfig
+from rals_jax.config import Config, Params, StaticConfig, paper
 from rals_jax.robot.kinematics import components, reach_window, reach_xyz
 
 
@@ -144,6 +144,11 @@ def drag_k(mass_kg: float, diameter_m: float, cd: float, air_density: float = 1.
 TENNIS_BALL_K = drag_k(0.057, 0.066, 0.55)
 #: A light ball of the tennis ball's size and drag coefficient, 25 g, 1/m.
 LIGHT_BALL_K = drag_k(0.025, 0.066, 0.55)
+
+
+def tennis_ball(**overrides) -> Config:
+    """The paper's configuration with a tennis ball's air drag (k = :data:`TENNIS_BALL_K`); ``paper()``'s keywords."""
+    return paper(**{"drag_k": TENNIS_BALL_K, **overrides})
 
 
 class _Table(NamedTuple):
@@ -313,4 +318,5 @@ __all__ = [
     "exit_time_of",
     "parabola_exit_time",
     "path_reachable",
+    "tennis_ball",
 ]
