@@ -40,6 +40,7 @@ def test_study_runs_on_a_tiny_grid(tmp_path):
         vmax_deg_s=(135.0,),
         methods=("classical", "oracle"),
         log=lambda _: None,
+        chunk=16,
     )
     ds = study["results"]["snr_db"]
     assert ds["caught"].shape == (2, 2, 1, 1, 4)

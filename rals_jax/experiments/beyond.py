@@ -179,6 +179,7 @@ def run_study(
     seed: int = 0,
     progress: bool = False,
     log: Callable[[str], None] = print,
+    chunk: int | None = None,
 ) -> dict:
     """Evaluate the study's grids and the any-policy ceiling.
 
@@ -195,6 +196,10 @@ def run_study(
       vmax_deg_s: joint-velocity limits, deg/s. methods: preset names.
       config: the configuration of everything not swept (default :func:`rals_jax.paper`).
       seed: grid seed (launches and noise; the same in every knob, so all cells are paired).
+      progress: show evaluate_grid's progress bar. log: where the one-line notes go.
+      chunk: episodes per device and chunk (default: the backend's, see
+        :func:`rals_jax.evaluate_grid`); a tiny run is faster with a small one.
+        Outcomes do not depend on it.
 
     Returns:
       ``{"results": {axis: xarray.Dataset}, "ceiling": dict}`` (the ceiling as
@@ -214,7 +219,7 @@ def run_study(
         if where is not None:
             os.makedirs(where, exist_ok=True)
         log(f"beyond: {axis} {grid.shape} x {n_launches} launches" + (f" -> {where}" if where else ""))
-        ds = evaluate_grid(grid, cfg, seed, models, out_dir=where, progress=progress)
+        ds = evaluate_grid(grid, cfg, seed, models, out_dir=where, progress=progress, chunk=chunk)
         if where is not None:
             _save_summary(ds, where)
         results[axis] = ds
