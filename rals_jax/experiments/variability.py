@@ -1,0 +1,357 @@
+"""Throw variability study (docs/throw_variability.md; the world of docs/model.md §11.9).
+
+For each variability level s: train Model 2 (hidden 5, the paper's splits)
+at 40 dB on throws of level s, report its test MSE, then evaluate classical,
+RALS, fused and the oracle at 135 deg/s, S = 20, 40 dB on launches whose
+throws have level s; plus the cross case, the net trained at s = 0 on throws
+of s = 2. Every level uses the same training key (the same training launches
+and noise draws: only the swings differ) and the same evaluation seed (the
+same launches and flight noise: paired across s).
+
+Run ``python -m rals_jax.experiments.variability --figure F --json J``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import rals_jax
+from rals_jax.estimate.training import PAPER_SPLITS
+
+#: Variability levels of the study (0 the template, 1 medium, 2 high).
+LEVELS = (0.0, 1.0, 2.0)
+#: Methods evaluated at every level (docs/model.md §11.7).
+METHODS = ("classical", "rals", "fused", "oracle")
+SNR_DB = 40.0
+VMAX_DEG_S = 135.0
+SWITCH_SAMPLES = 20
+HIDDEN = 5
+#: Training iteration cap (the paper's 5000; training stops 250 iterations after the best validation loss).
+MAX_ITER = 5000
+#: The (train level, evaluation level) of the mismatched net: the world varies and the net does not know it.
+CROSS = (0.0, 2.0)
+
+
+def study_config(level: float) -> rals_jax.Config:
+    """The study's configuration at variability ``level`` s: 40 dB, 135 deg/s, S = 20, L = 20."""
+    return rals_jax.paper(snr_db=SNR_DB, vmax_deg_s=VMAX_DEG_S, switch_samples=SWITCH_SAMPLES, throw_var=float(level))
+
+
+def train_level(
+    level: float, seed: int = 0, max_iter: int = MAX_ITER, sizes: Sequence[int] = PAPER_SPLITS
+) -> rals_jax.TrainedModels:
+    """Model 2 (hidden 5) trained at 40 dB on throws of level ``level``.
+
+    Args:
+      level: throw variability s (dimensionless, [0, 5]).
+      seed: training key ``jax.random.key(seed)``; the same at every level, so
+        the training launches and noise draws are shared and only the swings differ.
+      max_iter: L-BFGS iteration cap (patience 250, the paper's).
+      sizes: (train, validation, test) launches (paper: 1500, 1000, 500).
+
+    Returns:
+      the :class:`rals_jax.TrainedModels` (one SNR, one width, one seed).
+    """
+    return rals_jax.train_models(
+        jax.random.key(seed),
+        study_config(level),
+        snr_db=SNR_DB,
+        hidden=HIDDEN,
+        model="model2",
+        max_iter=max_iter,
+        sizes=sizes,
+    )
+
+
+def net_errors(
+    models: rals_jax.TrainedModels, level: float, seed: int = 0, sizes: Sequence[int] = PAPER_SPLITS
+) -> dict:
+    """Test-split errors of ``models`` on throws of level ``level``.
+
+    The test split is the one :func:`train_level` (same ``seed`` and ``sizes``)
+    makes at ``level``: the held-out launches of training, with throws of that level.
+
+    Returns:
+      dict with ``pos`` and ``vel``: (mean, low, high) of the MSE per
+      component, m^2 and (m/s)^2 (mean over the test launches and the three
+      axes, as ``TrainedModels.metrics["test_mse"]``); low/high a 95 %
+      normal interval of that mean over launches; ``n`` the test launches.
+    """
+    test = rals_jax.make_splits(jax.random.key(seed), study_config(level), [SNR_DB], sizes)[0].test
+    n, mem = test.x.shape[0], models.memory
+    x = jnp.asarray(test.x)
+    obs = jnp.concatenate([x[:, : 3 * mem].reshape(n, mem, 3), x[:, 3 * mem :].reshape(n, mem, 3)], axis=-1)
+    err2 = (np.asarray(rals_jax.predict_release(models, obs), np.float64) - np.asarray(test.y, np.float64)) ** 2
+    out = {"n": int(n)}
+    for name, cols in (("pos", slice(0, 3)), ("vel", slice(3, 6))):
+        per = err2[:, cols].mean(axis=1)  # (n,) per launch
+        mean, half = float(per.mean()), float(1.96 * per.std(ddof=1) / np.sqrt(n))
+        out[name] = (mean, mean - half, mean + half)
+    return out
+
+
+def evaluate_level(models: rals_jax.TrainedModels, level: float, n_launches: int = 1000, seed: int = 1) -> dict:
+    """Success of :data:`METHODS` on ``n_launches`` launches with throws of level ``level``.
+
+    Args:
+      models: the nets of rals and fused (trained at 40 dB).
+      level: throw variability s of the evaluation throws (fused's prior
+        variance is measured on calibration throws of the same level).
+      n_launches: launches (the same for every level with the same ``seed``).
+      seed: :func:`rals_jax.evaluate_grid`'s seed.
+
+    Returns:
+      dict: ``success`` {method: (low, rate, high)} (fractions, 95 % Wilson),
+      ``paired`` counts of rals vs classical (``only_rals``,
+      ``only_classical``, ``both``, ``neither``), ``gain`` rals minus
+      classical success rate with ``gain_ci`` its 95 % paired (normal,
+      McNemar-type) interval, ``bad_prediction`` {method: rate}, ``n``.
+    """
+    grid = rals_jax.Grid(axes={"method": list(METHODS), "throw_var": [float(level)]}, n_launches=n_launches)
+    ds = rals_jax.evaluate_grid(grid, study_config(level), seed, models=models)
+    summ = rals_jax.summarize(ds)
+    success, bad = {}, {}
+    for m in METHODS:
+        cell = summ.sel({"method": m}).squeeze()
+        success[m] = (float(cell["success_low"]), float(cell["success_rate"]), float(cell["success_high"]))
+        bad[m] = float(cell["bad_prediction_rate"])
+    split = rals_jax.paired_split(ds, "rals", "classical").squeeze()
+    paired = {k: int(split[k]) for k in ("only_rals", "only_classical", "both", "neither")}
+    n = int(split["n"])
+    b, c = paired["only_rals"], paired["only_classical"]
+    gain = (b - c) / n
+    half = 1.96 * np.sqrt(max(b + c - (b - c) ** 2 / n, 0.0)) / n
+    return {
+        "n": n,
+        "success": success,
+        "paired": paired,
+        "gain": gain,
+        "gain_ci": (gain - half, gain + half),
+        "bad_prediction": bad,
+    }
+
+
+def run_study(
+    seed: int = 0,
+    levels: Sequence[float] = LEVELS,
+    max_iter: int = MAX_ITER,
+    n_launches: int = 1000,
+    sizes: Sequence[int] = PAPER_SPLITS,
+    cross: tuple[float, float] | None = CROSS,
+    eval_seed: int = 1,
+    log=None,
+) -> dict:
+    """The whole study: a row per level, then the cross row.
+
+    Args:
+      seed: training key seed (every level). levels: the s values.
+      max_iter, sizes: training (:func:`train_level`).
+      n_launches, eval_seed: evaluation (:func:`evaluate_level`).
+      cross: (s_train, s_eval) of the mismatched net (its s_train must be in
+        ``levels``), or None.
+      log: optional ``print``-like callable for progress.
+
+    Returns:
+      dict with ``setup`` (the settings) and ``rows``: per row ``label``,
+      ``train_level``, ``eval_level``, ``test_mse_pos`` (m^2),
+      ``test_mse_vel`` ((m/s)^2), ``test`` (:func:`net_errors`),
+      ``stop_iter`` (per head), ``train_s`` / ``eval_s`` (wall seconds)
+      and the :func:`evaluate_level` fields.
+    """
+    say = log or (lambda *a: None)
+    models, rows = {}, []
+
+    def row(s_train, s_eval, label):
+        t = time.perf_counter()
+        ev = evaluate_level(models[s_train], s_eval, n_launches, eval_seed)
+        eval_s = time.perf_counter() - t
+        te = net_errors(models[s_train], s_eval, seed, sizes)
+        r = {
+            "label": label,
+            "train_level": float(s_train),
+            "eval_level": float(s_eval),
+            "test_mse_pos": te["pos"][0],
+            "test_mse_vel": te["vel"][0],
+            "test": te,
+            "stop_iter": np.asarray(models[s_train].curves["stop_iter"]).ravel().tolist(),
+            "train_s": train_s[s_train],
+            "eval_s": eval_s,
+            **ev,
+        }
+        say(f"{label}: {json.dumps(_jsonable(r))}")
+        rows.append(r)
+
+    train_s = {}
+    for s in levels:
+        t = time.perf_counter()
+        models[s] = train_level(s, seed, max_iter, sizes)
+        train_s[s] = time.perf_counter() - t
+        row(s, s, f"s = {s:g}")
+    if cross is not None:
+        row(cross[0], cross[1], f"net of s = {cross[0]:g} on s = {cross[1]:g}")
+    setup = {
+        "levels": [float(s) for s in levels],
+        "methods": list(METHODS),
+        "snr_db": SNR_DB,
+        "vmax_deg_s": VMAX_DEG_S,
+        "switch_samples": SWITCH_SAMPLES,
+        "hidden": HIDDEN,
+        "model": "model2",
+        "max_iter": int(max_iter),
+        "sizes": [int(v) for v in sizes],
+        "seed": int(seed),
+        "eval_seed": int(eval_seed),
+        "n_launches": int(n_launches),
+        "version": rals_jax.__version__,
+    }
+    return {"setup": setup, "rows": rows, "models": models}
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items() if k != "models"}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return obj
+
+
+def table_markdown(study: dict) -> str:
+    """The study as a markdown table: test MSE, success rates (95 % Wilson) and the paired gain, one row per case."""
+    head = (
+        "| case | test MSE pos (m²) | test MSE vel ((m/s)²) | "
+        + " | ".join(f"{m} (%)" for m in METHODS)
+        + " | gain rals − classical (pp) | only rals / only classical / both / neither |"
+    )
+    lines = [head, "|" + "---|" * (len(METHODS) + 5)]
+    for r in study["rows"]:
+        cells = [
+            f"{100 * r['success'][m][1]:.1f} [{100 * r['success'][m][0]:.1f}, {100 * r['success'][m][2]:.1f}]"
+            for m in METHODS
+        ]
+        p = r["paired"]
+        lo, hi = r["gain_ci"]
+        lines.append(
+            f"| {r['label']} | {r['test_mse_pos']:.2e} | {r['test_mse_vel']:.3f} | "
+            + " | ".join(cells)
+            + f" | {100 * r['gain']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+            + f" | {p['only_rals']} / {p['only_classical']} / {p['both']} / {p['neither']} |"
+        )
+    return "\n".join(lines)
+
+
+def _yerr(mean, lo, hi):
+    """Asymmetric error bars, clipped at 0 (a Wilson bound can round past the rate)."""
+    mean, lo, hi = (np.atleast_1d(np.asarray(v, np.float64)) for v in (mean, lo, hi))
+    return [np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)]
+
+
+def plot_study(study: dict, path: str | Path) -> Path:
+    """Figure: test MSE (position, velocity) and success rate vs s, 95 % intervals; the cross case marked.
+
+    Returns:
+      the written path (PNG).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in study["rows"] if r["train_level"] == r["eval_level"]]
+    cross = [r for r in study["rows"] if r["train_level"] != r["eval_level"]]
+    s = np.array([r["eval_level"] for r in rows])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    for ax, key, unit, title in (
+        (axes[0], "pos", "m²", "release position"),
+        (axes[1], "vel", "(m/s)²", "release velocity"),
+    ):
+        mean = np.array([r["test"][key][0] for r in rows])
+        lo = np.array([r["test"][key][1] for r in rows])
+        hi = np.array([r["test"][key][2] for r in rows])
+        ax.errorbar(s, mean, yerr=_yerr(mean, lo, hi), marker="o", capsize=4, label="net trained at its own s")
+        for r in cross:
+            m, lo_c, hi_c = r["test"][key]
+            ax.errorbar(
+                [r["eval_level"] + 0.05],
+                [m],
+                yerr=_yerr(m, lo_c, hi_c),
+                marker="s",
+                color="C3",
+                capsize=4,
+                linestyle="none",
+                label=f"net of s = {r['train_level']:g}",
+            )
+        ax.set_yscale("log")
+        ax.set_xlabel("throw variability s (evaluation throws)")
+        ax.set_ylabel(f"test MSE per component, {unit}")
+        ax.set_title(f"Model 2 (H = 5, 40 dB), {title}")
+        ax.set_xticks(s)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    ax = axes[2]
+    offsets = np.linspace(-0.09, 0.09, len(METHODS))
+    for j, m in enumerate(METHODS):
+        rate = np.array([r["success"][m][1] for r in rows]) * 100
+        lo = np.array([r["success"][m][0] for r in rows]) * 100
+        hi = np.array([r["success"][m][2] for r in rows]) * 100
+        ax.errorbar(s + offsets[j], rate, yerr=_yerr(rate, lo, hi), marker="o", capsize=3, label=m)
+    for r in cross:
+        for j, m in enumerate(("rals", "fused")):
+            lo, rate, hi = (100 * v for v in r["success"][m])
+            ax.errorbar(
+                [r["eval_level"] + 0.2 + 0.06 * j],
+                [rate],
+                yerr=_yerr(rate, lo, hi),
+                marker="s",
+                mfc="none",
+                color=f"C{METHODS.index(m)}",
+                capsize=3,
+                linestyle="none",
+                label=f"{m}, net of s = {r['train_level']:g}",
+            )
+    su = study["setup"]
+    ax.set_xlabel("throw variability s")
+    ax.set_ylabel("success rate, % (95 % Wilson)")
+    ax.set_title(f"{su['vmax_deg_s']:g} deg/s, S = {su['switch_samples']}, {su['snr_db']:g} dB, n = {su['n_launches']}")
+    ax.set_xticks(s)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """CLI: run the study, print the table, write the figure and (optionally) the numbers as JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-seed", type=int, default=1)
+    ap.add_argument("--max-iter", type=int, default=MAX_ITER)
+    ap.add_argument("--n-launches", type=int, default=1000)
+    ap.add_argument("--figure", default="docs/figures/throw_variability.png")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    t = time.perf_counter()
+    study = run_study(a.seed, LEVELS, a.max_iter, a.n_launches, eval_seed=a.eval_seed, log=print)
+    print(table_markdown(study))
+    print("figure:", plot_study(study, a.figure))
+    if a.json:
+        Path(a.json).write_text(json.dumps(_jsonable(study), indent=1))
+    print(f"total {time.perf_counter() - t:.0f} s")
+    return study
+
+
+if __name__ == "__main__":
+    main()
