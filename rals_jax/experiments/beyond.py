@@ -37,6 +37,7 @@ import numpy as np
 from rals_jax.config import Config, paper
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.results import paired_split, summarize, wilson_interval
+from rals_jax.experiments import figures
 
 #: The methods of the study, in drawing and table order (presets, docs/model.md §11.7).
 STUDY_METHODS = ("classical", "rals", "fused", "fused_time", "oracle")
@@ -48,13 +49,10 @@ STUDY_S = 20
 TABLE_VMAX = 135.0
 #: The [model] table of the sweep files: the paper's Model 2 with H = 5, one restart.
 STUDY_MODEL = {"kind": "model2", "hidden": 5, "seeds": 1}
-#: Line colour, marker and label of each method in the study's figures.
+#: Line colour, marker and label of each method in the study's figures (those of every figure).
 METHOD_STYLE = {
-    "classical": ("tab:orange", "s", "classical"),
-    "rals": ("tab:blue", "o", "RALS"),
-    "fused": ("tab:purple", "D", "fused (prior + every sample)"),
-    "fused_time": ("tab:red", "v", "fused + time-aware catch point"),
-    "oracle": ("tab:green", "^", "oracle (true release state)"),
+    m: (figures.METHOD_COLORS[m], figures.METHOD_MARKERS[m], figures.METHOD_LABELS[m])
+    for m in ("classical", "rals", "fused", "fused_time", "oracle")
 }
 
 

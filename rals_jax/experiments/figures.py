@@ -54,18 +54,36 @@ from rals_jax.robot.kinematics import forward_kinematics
 #: Cell axes of a result (the grid's, without "launch").
 CELL_DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples")
 #: Line colour of each method (in every figure, :func:`plot_episode` included).
-METHOD_COLORS = {"classical": "tab:orange", "rals": "tab:blue", "oracle": "tab:green"}
+METHOD_COLORS = {
+    "classical": "tab:orange",
+    "rals": "tab:blue",
+    "oracle": "tab:green",
+    "kalman": "tab:brown",
+    "fused": "tab:purple",
+    "fused_time": "tab:red",
+}
 #: Marker of each method's lines where a figure has at most 20 points per line.
-METHOD_MARKERS = {"classical": "s", "rals": "o", "oracle": "^"}
+METHOD_MARKERS = {"classical": "s", "rals": "o", "oracle": "^", "kalman": "P", "fused": "D", "fused_time": "v"}
 #: Methods drawn as a dashed reference line without an interval band.
 REFERENCE_METHODS = ("oracle",)
 #: Legend label of each method.
-METHOD_LABELS = {"classical": "classical", "rals": "RALS", "oracle": "oracle (true release state)"}
+METHOD_LABELS = {
+    "classical": "classical",
+    "rals": "RALS",
+    "oracle": "oracle (true release state)",
+    "kalman": "classical, Kalman filter",
+    "fused": "fused (prior + every sample)",
+    "fused_time": "fused + time-aware catch point",
+}
 #: Axis label of each cell dimension, with units.
 AXIS_LABELS = {
     "snr_db": "SNR of the observed samples (dB)",
     "vmax_deg_s": "joint-velocity limit $v_{max}$ (deg/s)",
     "switch_samples": "switching time S (flight samples)",
+    "drag_k": "air drag $k$ (1/m)",
+    "latency_s": "sensing latency (s)",
+    "drop_p": "frame-drop probability",
+    "throw_var": "throw variability level",
 }
 #: Panel title format of each cell dimension.
 PANEL_TITLES = {

@@ -118,7 +118,8 @@ def resolve_world(world: World, drag: bool, lossy: bool) -> World:
     ``latency_s`` > 0 or ``drop_p`` > 0 (docs/model.md §11). The models the
     user chose otherwise are kept. Every episode of a run then goes through
     the same models (a drag sweep's k = 0 cells integrate the parabola with
-    RK4, equal to the closed form to rounding), so the cells stay paired.
+    RK4: equal to the closed form to rounding, which flips a borderline
+    catch now and then), so the cells stay paired.
     """
     return World(ball=ball_for(world.ball, drag), observer=observer_for(world.observer, lossy))
 
