@@ -54,6 +54,12 @@ def test_study_runs_on_a_tiny_grid(tmp_path):
     assert [Path(p).name for p in paths] == ["beyond_snr.png", "beyond_causes.png"]  # no fused: no split figure
     assert all(Path(p).stat().st_size > 5000 for p in paths)
     assert "ceiling" in beyond.tables_markdown(back)
+    # rals-jax reproduce --beyond's summary section is these tables under its own heading.
+    from rals_jax.experiments.reproduce import beyond_section
+
+    section = beyond_section(back)
+    assert section.startswith("## Beyond the paper") and "### Success % [95 % CI]" in section
+    assert lines[2] in section and "\n## " not in section[3:]
 
 
 def _fake_results(n=10):

@@ -523,6 +523,7 @@ def reproduce(
     progress: bool = False,
     model_studies: bool = True,
     studies: Mapping | None = None,
+    beyond: bool = False,
 ) -> dict:
     """Reproduce the paper's Figs. 4-15 and write ``out_dir/summary.md`` and ``out_dir/claims.json``.
 
@@ -550,6 +551,11 @@ def reproduce(
         and summarised (as :func:`summary_from_dir` does).
       studies: overrides of the model-study settings (:data:`PAPER_STUDIES`,
         or :data:`SMALL_STUDIES` when ``small``).
+      beyond: also run the study "beyond the paper" (docs/beyond.md:
+        :func:`rals_jax.experiments.beyond.run_study` into ``out_dir/beyond``,
+        its figures ``beyond_*.png`` and a section of summary.md); the models
+        then also cover its SNRs (10 and 20 dB). With ``small``: one level
+        per knob beside the default, at 135 deg/s.
 
     Returns:
       ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
@@ -577,6 +583,11 @@ def reproduce(
     cfg = paper()
     os.makedirs(out_dir, exist_ok=True)
     snrs = sorted({s for g in chosen.values() for s in g.snr_db})
+    if beyond:
+        from rals_jax.experiments import beyond as study
+
+        extra = SMALL_BEYOND_LEVELS["snr_db"] if small else study.KNOBS["snr_db"].levels
+        snrs = sorted(set(snrs) | set(extra))
     train = (dict(SMALL_TRAINING) if small else {}) | dict(training or {})
     trained = _resolve_models(models, snrs, cfg, out_dir, seed, train, log)
 
@@ -645,6 +656,16 @@ def reproduce(
     log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
 
     text, claims = build_summary(results, fig4, cfg, ms)
+    if beyond:
+        t = time.perf_counter()
+        kw = {"levels": SMALL_BEYOND_LEVELS, "vmax_deg_s": (135.0,), "chunk": 64} if small else {}
+        found = study.run_study(
+            trained, os.path.join(out_dir, "beyond"), int(launches), seed=seed, progress=progress, log=log, **kw
+        )
+        for p in study.draw_figures(found, out_dir):
+            png[os.path.splitext(os.path.basename(p))[0]] = p
+        text += "\n\n" + beyond_section(found)
+        log(f"beyond the paper: {time.perf_counter() - t:.1f} s")
     summary = os.path.join(out_dir, "summary.md")
     write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
     atomic_write(summary, lambda tmp: _write(tmp, size_banner(results) + text), ".md")
@@ -658,6 +679,23 @@ def reproduce(
         "claims": claims,
         "seconds": time.perf_counter() - t0,
     }
+
+
+#: The levels of the small (CI) study beyond the paper: the default and the hardest of each knob.
+SMALL_BEYOND_LEVELS = {"snr_db": (40.0, 20.0), "latency_s": (0.0, 0.1), "drop_p": (0.0, 0.3), "drag_k": (0.0, 0.0452)}
+
+
+def beyond_section(found: Mapping) -> str:
+    """The "Beyond the paper" section of summary.md from :func:`rals_jax.experiments.beyond.run_study`'s result."""
+    from rals_jax.experiments.beyond import tables_markdown
+
+    body = tables_markdown(found).replace("\n## ", "\n### ")
+    body = body[3:] if body.startswith("## ") else body
+    return (
+        "## Beyond the paper: does anticipation still win in a less kind world?\n\n"
+        "Each knob of docs/model.md §11 swept with the others at the paper's defaults (docs/beyond.md "
+        "explains the setup and reads the results; figures `beyond_*.png`).\n\n### " + body + "\n"
+    )
 
 
 def summary_from_dir(out_dir: str | os.PathLike, write: bool = False) -> str:
@@ -742,6 +780,12 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         help="skip the model studies of Figs. 5-10 (about 4 min at full size on 2 cores; an existing "
         "model_studies.json is still drawn)",
     )
+    p.add_argument(
+        "--beyond",
+        action="store_true",
+        help="also run the study beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB; about "
+        "3 min at full size on 2 cores plus training at 10 and 20 dB)",
+    )
     p.set_defaults(func=run_reproduce)
     return p
 
@@ -759,6 +803,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             training=training,
             progress=args.progress,
             model_studies=args.model_studies,
+            beyond=args.beyond,
         )
     except ValueError as err:
         print(f"rals-jax reproduce: error: {err}")
@@ -774,6 +819,7 @@ __all__ = [
     "SLICES",
     "SMALL_STUDIES",
     "add_reproduce_parser",
+    "beyond_section",
     "bad_prediction_note",
     "build_summary",
     "claims_from_dir",
