@@ -23,8 +23,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import rals_jax
-from rals_jax.estimate.training import PAPER_SPLITS
+from rals_jax.config import Config, paper
+from rals_jax.engine.axes import Grid
+from rals_jax.engine.grid import evaluate_grid
+from rals_jax.engine.results import paired_split, summarize
+from rals_jax.estimate.anticipation import TrainedModels, predict_release
+from rals_jax.estimate.datasets import make_splits
+from rals_jax.estimate.training import PAPER_SPLITS, train_models
+from rals_jax.version import __version__
 
 #: Variability levels of the study (0 the template, 1 medium, 2 high).
 LEVELS = (0.0, 1.0, 2.0)
@@ -40,14 +46,14 @@ MAX_ITER = 5000
 CROSS = (0.0, 2.0)
 
 
-def study_config(level: float) -> rals_jax.Config:
+def study_config(level: float) -> Config:
     """The study's configuration at variability ``level`` s: 40 dB, 135 deg/s, S = 20, L = 20."""
-    return rals_jax.paper(snr_db=SNR_DB, vmax_deg_s=VMAX_DEG_S, switch_samples=SWITCH_SAMPLES, throw_var=float(level))
+    return paper(snr_db=SNR_DB, vmax_deg_s=VMAX_DEG_S, switch_samples=SWITCH_SAMPLES, throw_var=float(level))
 
 
 def train_level(
     level: float, seed: int = 0, max_iter: int = MAX_ITER, sizes: Sequence[int] = PAPER_SPLITS
-) -> rals_jax.TrainedModels:
+) -> TrainedModels:
     """Model 2 (hidden 5) trained at 40 dB on throws of level ``level``.
 
     Args:
@@ -58,9 +64,9 @@ def train_level(
       sizes: (train, validation, test) launches (paper: 1500, 1000, 500).
 
     Returns:
-      the :class:`rals_jax.TrainedModels` (one SNR, one width, one seed).
+      the :class:`TrainedModels` (one SNR, one width, one seed).
     """
-    return rals_jax.train_models(
+    return train_models(
         jax.random.key(seed),
         study_config(level),
         snr_db=SNR_DB,
@@ -71,9 +77,7 @@ def train_level(
     )
 
 
-def net_errors(
-    models: rals_jax.TrainedModels, level: float, seed: int = 0, sizes: Sequence[int] = PAPER_SPLITS
-) -> dict:
+def net_errors(models: TrainedModels, level: float, seed: int = 0, sizes: Sequence[int] = PAPER_SPLITS) -> dict:
     """Test-split errors of ``models`` on throws of level ``level``.
 
     The test split is the one :func:`train_level` (same ``seed`` and ``sizes``)
@@ -85,11 +89,11 @@ def net_errors(
       axes, as ``TrainedModels.metrics["test_mse"]``); low/high a 95 %
       normal interval of that mean over launches; ``n`` the test launches.
     """
-    test = rals_jax.make_splits(jax.random.key(seed), study_config(level), [SNR_DB], sizes)[0].test
+    test = make_splits(jax.random.key(seed), study_config(level), [SNR_DB], sizes)[0].test
     n, mem = test.x.shape[0], models.memory
     x = jnp.asarray(test.x)
     obs = jnp.concatenate([x[:, : 3 * mem].reshape(n, mem, 3), x[:, 3 * mem :].reshape(n, mem, 3)], axis=-1)
-    err2 = (np.asarray(rals_jax.predict_release(models, obs), np.float64) - np.asarray(test.y, np.float64)) ** 2
+    err2 = (np.asarray(predict_release(models, obs), np.float64) - np.asarray(test.y, np.float64)) ** 2
     out = {"n": int(n)}
     for name, cols in (("pos", slice(0, 3)), ("vel", slice(3, 6))):
         per = err2[:, cols].mean(axis=1)  # (n,) per launch
@@ -98,7 +102,7 @@ def net_errors(
     return out
 
 
-def evaluate_level(models: rals_jax.TrainedModels, level: float, n_launches: int = 1000, seed: int = 1) -> dict:
+def evaluate_level(models: TrainedModels, level: float, n_launches: int = 1000, seed: int = 1) -> dict:
     """Success of :data:`METHODS` on ``n_launches`` launches with throws of level ``level``.
 
     Args:
@@ -115,15 +119,15 @@ def evaluate_level(models: rals_jax.TrainedModels, level: float, n_launches: int
       classical success rate with ``gain_ci`` its 95 % paired (normal,
       McNemar-type) interval, ``bad_prediction`` {method: rate}, ``n``.
     """
-    grid = rals_jax.Grid(axes={"method": list(METHODS), "throw_var": [float(level)]}, n_launches=n_launches)
-    ds = rals_jax.evaluate_grid(grid, study_config(level), seed, models=models)
-    summ = rals_jax.summarize(ds)
+    grid = Grid(axes={"method": list(METHODS), "throw_var": [float(level)]}, n_launches=n_launches)
+    ds = evaluate_grid(grid, study_config(level), seed, models=models)
+    summ = summarize(ds)
     success, bad = {}, {}
     for m in METHODS:
         cell = summ.sel({"method": m}).squeeze()
         success[m] = (float(cell["success_low"]), float(cell["success_rate"]), float(cell["success_high"]))
         bad[m] = float(cell["bad_prediction_rate"])
-    split = rals_jax.paired_split(ds, "rals", "classical").squeeze()
+    split = paired_split(ds, "rals", "classical").squeeze()
     paired = {k: int(split[k]) for k in ("only_rals", "only_classical", "both", "neither")}
     n = int(split["n"])
     b, c = paired["only_rals"], paired["only_classical"]
@@ -210,7 +214,7 @@ def run_study(
         "seed": int(seed),
         "eval_seed": int(eval_seed),
         "n_launches": int(n_launches),
-        "version": rals_jax.__version__,
+        "version": __version__,
     }
     return {"setup": setup, "rows": rows, "models": models}
 
