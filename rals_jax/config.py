@@ -81,8 +81,9 @@ TRACED_RANGES = {
     "drop_p": ("", 0.0, 1.0, False),
     # 0 trusts the predictor exactly; 1e6 is as good as no prior.
     "prior_scale": ("", 0.0, 1e6, False),
-    # Spreads are per unit of throw_var (docs/model.md §11.9); 5 makes the swing's radius vary 1.6x.
-    "throw_var": ("", 0.0, 5.0, False),
+    # Spreads are per unit of throw_var (docs/model.md §11.9); beyond 2 the speed profile of many
+    # swings reverses the hand before release (alpha > 1.5), which no thrower does.
+    "throw_var": ("", 0.0, 2.0, False),
 }
 #: Fields of TRACED_RANGES whose high end is excluded.
 HI_OPEN = frozenset({"drop_p"})
@@ -537,7 +538,7 @@ def paper(
     latency_s        s         0           number in [0, 1] (§11.2)
     drop_p           -         0           number in [0, 1) (§11.3)
     prior_scale      -         1           number in [0, 1e6] (§11.5)
-    throw_var        -         0           number in [0, 5] (§11.9)
+    throw_var        -         0           number in [0, 2] (§11.9)
     dt               s         0.01        number in [1e-4, 1]
     throw_samples    samples   36          int T in [2, 1000]
     memory           samples   20          int L in [1, T - 1]

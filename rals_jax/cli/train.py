@@ -48,7 +48,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         "--throw-var",
         type=real_arg(),
         default=0.0,
-        help="throw variability level of the training throws, in [0, 5] (docs/model.md §11.9; default 0)",
+        help="throw variability level of the training throws, in [0, 2] (docs/model.md §11.9; default 0)",
     )
     p.add_argument(
         "--splits", type=int_arg(1, 10_000_000), nargs=3, default=list(PAPER_SPLITS), metavar=("TRAIN", "VAL", "TEST")

@@ -24,8 +24,9 @@ every throw draws its own swing from five unit normals ``eps`` (per launch,
 common across cells): radius ``R exp(0.10 s e0)``, start angle ``phi_s + 8
 deg s e1``, release angle ``phi_r + 8 deg s e2``, speed profile ``alpha
 exp(0.5 s e3)`` and swing duration ``D exp(0.15 s e4)`` (a longer swing
-started before the first sample, a shorter one from rest). s = 0 is the
-template itself, bit for bit.
+started before the first sample, a shorter one from rest). s = 0 selects
+the template itself (equal to float32 rounding: XLA fuses the combined
+program differently, 1 ulp in 14 % of the entries).
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def synthesize_throw(
     pos_t, vel_t = template(static, p0.dtype)
     if eps is not None:
         pos_v, vel_v = varied_template(static, eps, level, p0.dtype)
-        # Level 0 is the template bit for bit (the varied formulas round differently).
+        # Level 0 is the template's own arithmetic (the varied formulas round differently).
         same = jnp.asarray(level) == 0
         pos_t, vel_t = jnp.where(same, pos_t, pos_v), jnp.where(same, vel_t, vel_v)
     n = static.throw_samples
