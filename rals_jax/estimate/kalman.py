@@ -11,7 +11,7 @@ filter's estimate is the Bayesian linear-regression posterior mean
 ``FUSED`` starts from the method's release estimate.
 
 Formulation: an information filter on centred running moments of
-residuals against a moving reference, solved by a row-scaled 2 x 2 system.
+residuals against a fixed reference, solved by a row-scaled 2 x 2 system.
 
 - **Update** (O(1) per received sample): the information of the samples,
   carried as Welford's running moments of the sample times and of the
@@ -21,23 +21,20 @@ residuals against a moving reference, solved by a row-scaled 2 x 2 system.
   sums (raw sums lose bits to ``n sum t^2 - (sum t)^2``), so float32 keeps
   its accuracy for any set of received samples. The reference starts at the
   prior mean where the variance is finite, else (as in least squares) at
-  the first received observation and zero velocity; after every sample it
-  moves to the current estimate (the moments and the prior mean relative
-  to the reference, ``dm``, transform exactly under that shift), so the
-  residuals stay at the noise level however far off the prior mean or the
-  first observation is: the filter carries its estimate plus small
-  corrections, the Kalman filter's own form. A zero-variance component
-  keeps the prior mean as reference (dm = 0), so it is the prior to the
-  last bit. Measured in float32 (positions ~3.5 m, sigma 1 mm - 4 cm, up
-  to 150 samples): within 3e-6 m and m/s of the float64 posterior, half
-  the error of the float32 least squares of §11.4, the rest being the
-  rounding of t = j dt and of the observations.
+  the first received observation and zero velocity, and stays there: the
+  update is a handful of multiply-adds, no solve. (Moving the reference to
+  the estimate after every sample keeps the residuals at the noise level
+  and halves the float32 error, 3e-6 instead of 8e-6 m/s against the
+  float64 posterior, but costs a 2 x 2 solve per sample: the fused method
+  ran 1.74x the classical one's time instead of 1.58x; both errors are far
+  below any noise the camera has.) A zero-variance component keeps the
+  prior mean as reference, so it is the prior to the last bit.
 - **Estimate**: the normal equations times ``sigma^2``, row i then scaled
   by ``w_i = rho_i / (1 + rho_i)`` with ``rho_i = P_i / sigma^2``, so the
   prior enters as ``u_i = 1 / (1 + rho_i)`` on the diagonal:
-  ``(diag(u) + diag(w) A') delta = diag(w) b' + diag(u) dm``. One system
+  ``(diag(u) + diag(w) A') delta = diag(w) b'`` (delta: the estimate minus the reference). One system
   covers the whole range: P = 0 gives u = 1, w = 0 (the row pins
-  delta_i = dm_i: the prior, whatever the samples; the covariance form's
+  delta_i = 0: the prior, whatever the samples; the covariance form's
   strength), P = inf gives u = 0, w = 1 (the plain data row: least squares;
   the information form's strength), and any P in between is the same
   equation times a positive factor, with no inf or 0/0 in either limit. In
@@ -69,13 +66,10 @@ class KalmanState:
 
     Attributes:
       ref_p, ref_v: the reference release state whose path the residuals are
-        taken against, m and m/s: the estimate after the last sample where
-        it is defined, except on a component of zero prior variance (the
-        prior mean, for ever). Before: the prior mean where its variance is
-        finite; else (position) the first received observation carried
-        back to t = 0 along ``ref_v``, (velocity) 0.
-      dm_p, dm_v: the prior mean minus the reference, m and m/s (0 until
-        the reference moves; read only where the prior variance is finite).
+        taken against, m and m/s: the prior mean where its variance is
+        finite (so the prior's mean relative to the reference is 0); else
+        (position) the first received observation carried back to t = 0
+        along ``ref_v``, (velocity) 0.
       u_p, w_p, u_v, w_v: the prior's row weights of the scaled normal
         equations, dimensionless in [0, 1] (module docstring; u = 0, w = 1
         for an infinite variance, u = 1, w = 0 for a zero one).
@@ -88,8 +82,6 @@ class KalmanState:
 
     ref_p: tuple
     ref_v: tuple
-    dm_p: tuple
-    dm_v: tuple
     u_p: tuple
     w_p: tuple
     u_v: tuple
@@ -129,8 +121,6 @@ def kalman_init(prior: Prior) -> KalmanState:
     return KalmanState(
         ref_p=ref_p,
         ref_v=ref_v,
-        dm_p=(z, z, z),
-        dm_v=(z, z, z),
         u_p=tuple(a[0] for a in uw_p),
         w_p=tuple(a[1] for a in uw_p),
         u_v=tuple(a[0] for a in uw_v),
@@ -149,15 +139,15 @@ def _solve(s: KalmanState, i: int) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarra
     tb, b2 = s.t_mean, s.t_m2
     up, wp, uv, wv = s.u_p[i], s.w_p[i], s.u_v[i], s.w_v[i]
     rb, c = s.r_mean[i], s.c_tr[i]
-    mp, mv = s.dm_p[i], s.dm_v[i]
     ok = s.n + (up > 0).astype(jnp.int32) + (uv > 0).astype(jnp.int32) >= 2
-    # sigma^2 times the row-scaled normal equations, in residuals:
-    #   [[up + wp a,   wp a tb              ], [dp]   [wp a rb + up mp         ]
-    #    [wv a tb,     uv + wv (a tb^2 + b2)]] [dv] = [wv (a tb rb + c) + uv mv]
+    # sigma^2 times the row-scaled normal equations, in residuals (the prior
+    # mean is the reference where it counts, so it adds no right-hand side):
+    #   [[up + wp a,   wp a tb              ], [dp]   [wp a rb           ]
+    #    [wv a tb,     uv + wv (a tb^2 + b2)]] [dv] = [wv (a tb rb + c)  ]
     # with the a^2 tb^2 terms of det and numerators cancelled by hand.
     det = up * uv + up * wv * (a * tb * tb + b2) + wp * uv * a + wp * wv * a * b2
-    num_p = wp * a * (uv * (rb - tb * mv) + wv * (b2 * rb - tb * c)) + up * mp * (uv + wv * (a * tb * tb + b2))
-    num_v = wv * (up * (a * tb * (rb - mp) + c) + wp * a * c) + uv * mv * (up + wp * a)
+    num_p = wp * a * (uv * rb + wv * (b2 * rb - tb * c))
+    num_v = wv * (up * a * tb * rb + c * (up + wp * a))
     # det > 0 whenever ok in exact arithmetic; the guard only keeps a
     # degenerate call (e.g. a repeated sample time) finite.
     det = jnp.where(ok & (det > 0), det, 1.0)
@@ -191,38 +181,7 @@ def kalman_update(s: KalmanState, j, y: tuple, dt: float, g) -> KalmanState:
         r_mean=r_mean,
         c_tr=tuple(s.c_tr[i] + dt_old * (res[i] - r_mean[i]) for i in range(3)),
     )
-    return _rereference(s)
-
-
-def _rereference(s: KalmanState) -> KalmanState:
-    """Move the reference to the posterior mean (where defined; never on a component of zero variance).
-
-    The residual moments transform exactly under a change of reference path
-    by dp + dv t: ``r_mean -= dp + dv t_mean``, ``c_tr -= dv t_m2``, and the
-    prior mean relative to it by ``dm -= d``. With the reference at the
-    current estimate the residuals stay at the noise level, so their
-    rounding does too, however far the prior mean or the first observation
-    is from the path. The shift applied is the one the rounded reference
-    actually moved by (``(ref + d) - ref``, exact by Fast2Sum when
-    |d| <= |ref|), so the estimate (reference plus moments) is conserved to
-    the rounding of the small moments. A zero-variance component keeps the
-    prior mean as reference and dm = 0, so its estimate is the prior to the
-    last bit.
-    """
-    new = {k: [] for k in ("ref_p", "ref_v", "dm_p", "dm_v", "r_mean", "c_tr")}
-    for i in range(3):
-        dp, dv, ok = _solve(s, i)
-        dp = jnp.where(ok & (s.w_p[i] > 0), dp, 0.0)
-        dv = jnp.where(ok & (s.w_v[i] > 0), dv, 0.0)
-        rp, rv = s.ref_p[i] + dp, s.ref_v[i] + dv
-        dp, dv = rp - s.ref_p[i], rv - s.ref_v[i]
-        new["ref_p"].append(rp)
-        new["ref_v"].append(rv)
-        new["dm_p"].append(s.dm_p[i] - dp)
-        new["dm_v"].append(s.dm_v[i] - dv)
-        new["r_mean"].append(s.r_mean[i] - dp - dv * s.t_mean)
-        new["c_tr"].append(s.c_tr[i] - dv * s.t_m2)
-    return s.replace(**{k: tuple(v) for k, v in new.items()})
+    return s
 
 
 def kalman_estimate(s: KalmanState) -> tuple[tuple, tuple, jnp.ndarray]:
