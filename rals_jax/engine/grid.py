@@ -503,28 +503,14 @@ def plan_grid(
         cells = grid.cells()
         shape = tuple(len(grid[a]) for a in drawn)
         cell_set = np.ravel_multi_index([cells[f"{a}_index"] for a in drawn], shape).astype(np.int32)
-        launches = []
-        for combo in np.ndindex(*shape):
-            params = config.params
-            for a, i in zip(drawn, combo, strict=True):
-                params = with_value(params, a, grid[a][i])
-            launches.append(
-                sample_launches(k_launch, grid.n_launches, config.replace(params=params), stream=EVAL_STREAM)
-            )
+        launches = _launch_sets(grid, config, drawn, k_launch, grid.n_launches)
     elif launches is None:
         launches = sample_launches(k_launch, grid.n_launches, config, stream=EVAL_STREAM)
     noise_key_data = np.asarray(jax.random.key_data(jax.random.fold_in(key, GRID_NOISE)))
     calibration = None
     if drawn and any(m.needs_prior_variance for m in grid.methods):
         k_cal = jax.random.fold_in(key, GRID_CALIBRATION)
-        calibration = []
-        for combo in np.ndindex(*shape):
-            params = config.params
-            for a, i in zip(drawn, combo, strict=True):
-                params = with_value(params, a, grid[a][i])
-            calibration.append(
-                sample_launches(k_cal, CALIBRATION_LAUNCHES, config.replace(params=params), stream=EVAL_STREAM)
-            )
+        calibration = _launch_sets(grid, config, drawn, k_cal, CALIBRATION_LAUNCHES)
     return make_plan(
         grid,
         config,
@@ -539,6 +525,17 @@ def plan_grid(
         chunk=chunk,
         calibration=calibration,
     )
+
+
+def _launch_sets(grid: Grid, config: Config, drawn: tuple, key, n: int) -> list:
+    """n launches from ``key`` per combination of the launch axes ``drawn``' values, in C order."""
+    sets = []
+    for combo in np.ndindex(*(len(grid[a]) for a in drawn)):
+        params = config.params
+        for a, i in zip(drawn, combo, strict=True):
+            params = with_value(params, a, grid[a][i])
+        sets.append(sample_launches(key, n, config.replace(params=params), stream=EVAL_STREAM))
+    return sets
 
 
 # --------------------------------------------------------------------------- results

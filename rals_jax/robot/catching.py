@@ -58,14 +58,15 @@ def _candidate(p, v, m, valid, ee, params: Params, dt: float):
     return (x, y, z), jnp.where(ok, d2, jnp.inf), ok
 
 
-def select_catch_point_xyz(p, v, k, ee, params: Params, static: StaticConfig):
-    """Target of one episode at control instant k, in components.
+def window_search(p, v, k, params: Params, static: StaticConfig, candidate: Callable):
+    """The candidate search of docs/model.md §8 for any cost, one episode in components.
 
-    Args:
-      p, v: estimated release state (parabola through it at t = 0), (x, y, z)
-        components, m and m/s.
-      k: () int32 control instant (t = k dt).
-      ee: current end effector, components, m.
+    ``candidate(m (n,) int32 instants, valid (n,) bool) -> (points
+    components m, cost (n,), ok (n,))`` scores the estimated ball positions
+    at instants m (cost inf where not a candidate). The search tests every
+    lookahead instant (``search="full"``) or the analytic reach window with
+    a coarse pass of ``static.coarse`` instants and a refinement of
+    ``static.fine`` around the best; the least cost wins, the earliest on ties.
 
     Returns:
       (target components m, found bool, m_target int32 absolute instant).
@@ -75,8 +76,8 @@ def select_catch_point_xyz(p, v, k, ee, params: Params, static: StaticConfig):
     m_hi = k + static.lookahead_steps
     if static.search == "full":
         m = k + 1 + jnp.arange(static.lookahead_steps, dtype=jnp.int32)
-        pts, d2, ok = _candidate(p, v, m, m >= m_lo, ee, params, dt)
-        j = jnp.argmin(d2)
+        pts, cost, ok = candidate(m, m >= m_lo)
+        j = jnp.argmin(cost)
         return tuple(c[j] for c in pts), jnp.any(ok), m[j]
 
     t_a, t_b = reach_window_xyz(p, v, params)
@@ -89,14 +90,29 @@ def select_catch_point_xyz(p, v, k, ee, params: Params, static: StaticConfig):
     # them as a chain of scalar selects looks cheaper but lets XLA duplicate
     # the chain into every consumer: 100x slower.)
     mc = m_a + stride * jnp.arange(static.coarse, dtype=jnp.int32)
-    _, d2c, _ = _candidate(p, v, mc, mc <= m_b, ee, params, dt)
-    jc = jnp.argmin(d2c)
+    _, cc, _ = candidate(mc, mc <= m_b)
+    jc = jnp.argmin(cc)
     h = (static.fine - 1) // 2
     mf = mc[jc] + jnp.arange(-h, h + 1, dtype=jnp.int32)
-    valid = jnp.isfinite(d2c[jc]) & (mf >= m_a) & (mf <= m_b)
-    pts, d2, _ = _candidate(p, v, mf, valid, ee, params, dt)
-    j = jnp.argmin(d2)
-    return tuple(c[j] for c in pts), jnp.isfinite(d2[j]), mf[j]
+    valid = jnp.isfinite(cc[jc]) & (mf >= m_a) & (mf <= m_b)
+    pts, cost, _ = candidate(mf, valid)
+    j = jnp.argmin(cost)
+    return tuple(c[j] for c in pts), jnp.isfinite(cost[j]), mf[j]
+
+
+def select_catch_point_xyz(p, v, k, ee, params: Params, static: StaticConfig):
+    """Target of one episode at control instant k, in components: the reachable candidate nearest ee.
+
+    Args:
+      p, v: estimated release state (parabola through it at t = 0), (x, y, z)
+        components, m and m/s.
+      k: () int32 control instant (t = k dt).
+      ee: current end effector, components, m.
+
+    Returns:
+      (target components m, found bool, m_target int32 absolute instant).
+    """
+    return window_search(p, v, k, params, static, lambda m, ok: _candidate(p, v, m, ok, ee, params, static.dt))
 
 
 class CatchRule(NamedTuple):
@@ -186,33 +202,13 @@ def select_time_aware_xyz(p, v, k, q, params: Params, static: StaticConfig):
       (target components m, found bool, m_target int32 absolute instant);
       the target is finite (a candidate point) even when nothing is found.
     """
-    dt = static.dt
-    m_lo = jnp.maximum(k + 1, 1)
-    m_hi = k + static.lookahead_steps
-    if static.search == "full":
-        m = k + 1 + jnp.arange(static.lookahead_steps, dtype=jnp.int32)
-        pts, margin, ok = _margin_candidate(p, v, m, m >= m_lo, k, q, params, dt)
-        j = jnp.argmax(margin)  # the first maximum: the earliest instant on ties
-        return tuple(c[j] for c in pts), jnp.any(ok), m[j]
 
-    t_a, t_b = reach_window_xyz(p, v, params)
-    big = 1.0e6
-    m_a = jnp.maximum(jnp.ceil(jnp.clip(t_a / dt, -big, big) - 1e-4).astype(jnp.int32), m_lo)
-    m_b = jnp.minimum(jnp.floor(jnp.clip(t_b / dt, -big, big) + 1e-4).astype(jnp.int32), m_hi)
-    n = m_b - m_a + 1
-    stride = jnp.maximum((n + static.coarse - 1) // static.coarse, 1)
-    # Candidates on a small array axis reduced with argmax, not an unrolled
-    # chain of scalar selects (XLA duplicates such a chain into every
-    # consumer; see select_catch_point_xyz).
-    mc = m_a + stride * jnp.arange(static.coarse, dtype=jnp.int32)
-    _, mgc, _ = _margin_candidate(p, v, mc, mc <= m_b, k, q, params, dt)
-    jc = jnp.argmax(mgc)
-    h = (static.fine - 1) // 2
-    mf = mc[jc] + jnp.arange(-h, h + 1, dtype=jnp.int32)
-    valid = jnp.isfinite(mgc[jc]) & (mf >= m_a) & (mf <= m_b)
-    pts, mg, _ = _margin_candidate(p, v, mf, valid, k, q, params, dt)
-    j = jnp.argmax(mg)
-    return tuple(c[j] for c in pts), jnp.isfinite(mg[j]), mf[j]
+    def cost(m, valid):
+        # The largest margin is the least cost; inf where not a candidate, as the search expects.
+        pts, margin, ok = _margin_candidate(p, v, m, valid, k, q, params, static.dt)
+        return pts, -margin, ok
+
+    return window_search(p, v, k, params, static, cost)
 
 
 def _time_aware(p, v, k, ee, params: Params, static: StaticConfig, q):
