@@ -560,17 +560,9 @@ def plot_split(
         lv = _levels(results[axis], axis)
         ax = axes[0][j]
         xs = np.arange(len(lv))
-        bottom = np.zeros(len(lv))
         parts = (("both", "caught by both", "0.55"), (f"only_{a}", f"only {la}", ca), (f"only_{b}", f"only {lb}", cb),
                  ("neither", "caught by neither", "0.88"))  # fmt: skip
-        for var, label, color in parts:
-            h = np.asarray(sp[var].values, np.float64).reshape(len(lv))
-            ax.bar(xs, h, bottom=bottom, color=color, label=label, width=0.7, edgecolor="white", lw=0.5)
-            if var.startswith("only_"):
-                for xi, yi, hi in zip(xs, bottom, h, strict=True):
-                    if hi > 0:
-                        ax.text(xi + 0.37, yi + hi / 2, f"{int(hi)}", ha="left", va="center", fontsize=7, color=color)
-            bottom += h
+        figures.split_bars(ax, xs, {v: sp[v].values for v, _, _ in parts}, parts, fontsize=7)
         if axis == "drag_k":
             ax.set_xticks(xs, [f"{v:g}\n{DRAG_NAMES.get(round(v, 6), '')}" for v in lv])
         else:

@@ -410,6 +410,25 @@ def plot_joint_velocity(ds, *, fixed: Mapping | None = None, path: str | os.Path
     )
 
 
+def split_bars(ax, x: np.ndarray, counts: dict, parts, fontsize: float = 8) -> None:
+    """Stacked bars of a paired split at positions ``x``: ``parts`` (var, label, colour) bottom to top.
+
+    ``counts``: {var: launches per bar} (any shape of ``x``'s size); the
+    "only" parts get their count written beside the bar.
+    """
+    bottom = np.zeros(x.size)
+    for var, label, color in parts:
+        h = np.asarray(counts[var], np.float64).reshape(x.size)
+        ax.bar(x, h, bottom=bottom, color=color, label=label, width=0.7, edgecolor="white", lw=0.5)
+        if var.startswith("only_"):
+            for xi, yi, hi in zip(x, bottom, h, strict=True):
+                if hi > 0:
+                    ax.text(
+                        xi + 0.37, yi + hi / 2, f"{int(hi)}", ha="left", va="center", fontsize=fontsize, color=color
+                    )
+        bottom += h
+
+
 def plot_paired_split(
     ds, a: str = "rals", b: str = "classical", *, fixed: Mapping | None = None, path: str | os.PathLike | None = None
 ):
@@ -441,15 +460,7 @@ def plot_paired_split(
     ]
     fig, (ax,) = _new_figure(1, width=8.0, height=4.6)
     x = np.arange(vm.size)
-    bottom = np.zeros(vm.size)
-    for var, label, color in parts:
-        h = np.asarray(split[var].values, np.float64).reshape(vm.size)
-        ax.bar(x, h, bottom=bottom, color=color, label=label, width=0.7, edgecolor="white", lw=0.5)
-        if var.startswith("only_"):
-            for xi, yi, hi in zip(x, bottom, h, strict=True):
-                if hi > 0:
-                    ax.text(xi + 0.37, yi + hi / 2, f"{int(hi)}", ha="left", va="center", fontsize=8, color=color)
-        bottom += h
+    split_bars(ax, x, {v: split[v].values for v, _, _ in parts}, parts, fontsize=8)
     ax.set_xticks(x, [f"{v:g}" for v in vm])
     ax.set_xlabel(AXIS_LABELS["vmax_deg_s"])
     ax.set_ylabel(f"launches (of {n} per cell)")
@@ -1089,6 +1100,7 @@ __all__ = [
     "plot_mse_vs_memory",
     "plot_noisy_copies",
     "plot_paired_split",
+    "split_bars",
     "plot_snr",
     "plot_switching_time",
 ]
