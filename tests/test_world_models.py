@@ -52,7 +52,7 @@ def test_dragged_flight_matches_the_float64_reference(launches):
         rp, rv = rw.drag_trajectory(p0[i].astype(np.float64), v0[i].astype(np.float64), TENNIS_BALL_K, 0.01, 150)
         worst_p = max(worst_p, float(np.max(np.abs(pos[i] - rp))))
         worst_v = max(worst_v, float(np.max(np.abs(vel[i] - rv))))
-    # float32 rounding over 600 RK4 sub-steps (measured: about 3e-6 m, 2e-6 m/s).
+    # float32 rounding over 600 RK4 sub-steps (measured on 64 launches: 8.2e-6 m, 1.1e-5 m/s).
     assert worst_p < 3e-5 and worst_v < 3e-5, (worst_p, worst_v)
 
 
