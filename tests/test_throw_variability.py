@@ -6,6 +6,7 @@ angle, speed profile, duration), then the warp of §4 (rotation about z,
 scale to |v0|, translation, quartic correction).
 """
 
+import json
 import math
 
 import jax
@@ -390,11 +391,33 @@ def test_variability_study_runs_on_a_tiny_size(tmp_path):
         p = r["paired"]
         assert p["only_rals"] + p["only_classical"] + p["both"] + p["neither"] == r["n"] == 6
         assert r["success"]["rals"][1] - r["success"]["classical"][1] == pytest.approx(r["gain"])
+        # One cell per vmax of the study; the top-level fields are the 135 deg/s cell's.
+        assert list(r["by_vmax"]) == list(tv.VMAXES) == [90.0, 135.0, 180.0]
+        assert r["success"] == r["by_vmax"][tv.VMAX_DEG_S]["success"]
+        for cell in r["by_vmax"].values():
+            assert set(cell["success"]) == set(tv.METHODS) >= {"fused_time"}
+            for a, b in tv.PAIRS:
+                g = cell[f"{a}-{b}"]
+                assert sum(g["counts"].values()) == 6
+                assert cell["success"][a][1] - cell["success"][b][1] == pytest.approx(g["gain"])
+                assert g["gain_ci"][0] <= g["gain"] <= g["gain_ci"][1]
+    # Same launches and flight noise at every level (§11.9 leaves the flight alone): classical and the
+    # oracle do not depend on s or on the net, at every vmax.
+    own, crossed = study["rows"]
+    for v in tv.VMAXES:
+        for m in ("classical", "oracle"):
+            assert own["by_vmax"][v]["success"][m] == crossed["by_vmax"][v]["success"][m]
     # net_errors on the training level is the training's own test MSE (position, velocity).
     own = study["models"][0.0].metrics["test_mse"][0, 0, 0]
     assert study["rows"][0]["test_mse_pos"] == pytest.approx(float(own[1]), rel=1e-4)
     assert study["rows"][0]["test_mse_vel"] == pytest.approx(float(own[2]), rel=1e-4)
     text = tv.table_markdown(study)
-    assert "| s = 0 |" in text and "| net of s = 0 on s = 2 |" in text
+    assert "| s = 0 |" in text and "| net of s = 0 on s = 2 |" in text and "fused_time (%)" in text
+    gains = tv.gain_table_markdown(study)
+    assert "rals − classical, 90 deg/s (pp)" in gains and "fused − rals, 180 deg/s (pp)" in gains
+    assert len(gains.splitlines()) == 2 + len(study["rows"])
+    # The JSON form: vmax keys as strings.
+    dumped = json.loads(json.dumps(tv._jsonable(study)))
+    assert list(dumped["rows"][0]["by_vmax"]) == ["90", "135", "180"] and "models" not in dumped
     path = tv.plot_study(study, tmp_path / "fig.png")
     assert path.stat().st_size > 1000

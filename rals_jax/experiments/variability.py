@@ -2,10 +2,12 @@
 
 For each variability level s: train Model 2 (hidden 5, the paper's splits)
 at 40 dB on throws of level s, report its test MSE, then evaluate classical,
-RALS, fused and the oracle at 135 deg/s, S = 20, 40 dB on launches whose
-throws have level s; plus the cross case, the net trained at s = 0 on throws
-of s = 2. Every level uses the same training key (the same training launches
-and noise draws: only the swings differ) and the same evaluation seed (the
+RALS, fused, fused_time and the oracle at 90 / 135 / 180 deg/s (one grid per
+level: method x throw_var x vmax_deg_s, one compile), S = 20, 40 dB on
+launches whose throws have level s; plus the cross case, the net trained at
+s = 0 on throws of s = 2. The joint-velocity limit does not enter training.
+Every level uses the same training key (the same training launches and
+noise draws: only the swings differ) and the same evaluation seed (the
 same launches and flight noise: paired across s).
 
 Run ``python -m rals_jax.experiments.variability --figure F --json J``.
@@ -35,9 +37,14 @@ from rals_jax.version import __version__
 #: Variability levels of the study (0 the template, 1 medium, 2 high).
 LEVELS = (0.0, 1.0, 2.0)
 #: Methods evaluated at every level (docs/model.md §11.7).
-METHODS = ("classical", "rals", "fused", "oracle")
+METHODS = ("classical", "rals", "fused", "fused_time", "oracle")
 SNR_DB = 40.0
+#: Joint-velocity limits of the evaluation, deg/s (those of the project's other studies).
+VMAXES = (90.0, 135.0, 180.0)
+#: The vmax of the training config and of the per-level table, deg/s (training does not depend on it).
 VMAX_DEG_S = 135.0
+#: The paired comparisons of the compact table: (a, b) -> a's success rate minus b's.
+PAIRS = (("rals", "classical"), ("fused", "rals"))
 SWITCH_SAMPLES = 20
 HIDDEN = 5
 #: Training iteration cap (the paper's 5000; training stops 250 iterations after the best validation loss).
@@ -102,44 +109,82 @@ def net_errors(models: TrainedModels, level: float, seed: int = 0, sizes: Sequen
     return out
 
 
-def evaluate_level(models: TrainedModels, level: float, n_launches: int = 1000, seed: int = 1) -> dict:
-    """Success of :data:`METHODS` on ``n_launches`` launches with throws of level ``level``.
+def paired_gain(ds, a: str, b: str) -> dict:
+    """Paired comparison of methods ``a`` and ``b`` in one cell (``ds`` with only the method and launch dims left).
+
+    Returns:
+      dict: ``counts`` (``only_<a>``, ``only_<b>``, ``both``, ``neither``),
+      ``gain`` a's minus b's success rate (fraction) and ``gain_ci`` its 95 %
+      paired (normal, McNemar-type) interval (b_ − c_)/n ± 1.96·√(b_ + c_ − (b_ − c_)²/n)/n.
+    """
+    split = paired_split(ds, a, b).squeeze()
+    counts = {k: int(split[k]) for k in (f"only_{a}", f"only_{b}", "both", "neither")}
+    n = int(split["n"])
+    wa, wb = counts[f"only_{a}"], counts[f"only_{b}"]
+    gain = (wa - wb) / n
+    half = 1.96 * np.sqrt(max(wa + wb - (wa - wb) ** 2 / n, 0.0)) / n
+    return {"counts": counts, "gain": gain, "gain_ci": (gain - half, gain + half)}
+
+
+def evaluate_level(
+    models: TrainedModels,
+    level: float,
+    n_launches: int = 1000,
+    seed: int = 1,
+    vmaxes: Sequence[float] = VMAXES,
+) -> dict:
+    """Success of :data:`METHODS` on ``n_launches`` launches with throws of level ``level``, at each vmax.
+
+    One grid (method x throw_var = [level] x vmax_deg_s = ``vmaxes``): one
+    compile, the same launches and flight noise in every cell.
 
     Args:
-      models: the nets of rals and fused (trained at 40 dB).
+      models: the nets of rals, fused and fused_time (trained at 40 dB).
       level: throw variability s of the evaluation throws (fused's prior
         variance is measured on calibration throws of the same level).
       n_launches: launches (the same for every level with the same ``seed``).
       seed: :func:`rals_jax.evaluate_grid`'s seed.
+      vmaxes: joint-velocity limits, deg/s; must hold :data:`VMAX_DEG_S`.
 
     Returns:
-      dict: ``success`` {method: (low, rate, high)} (fractions, 95 % Wilson),
-      ``paired`` counts of rals vs classical (``only_rals``,
-      ``only_classical``, ``both``, ``neither``), ``gain`` rals minus
-      classical success rate with ``gain_ci`` its 95 % paired (normal,
-      McNemar-type) interval, ``bad_prediction`` {method: rate}, ``n``.
+      dict: ``n``; ``by_vmax`` {vmax: cell}, each cell with ``success``
+      {method: (low, rate, high)} (fractions, 95 % Wilson),
+      ``bad_prediction`` {method: rate} and, per pair (a, b) of
+      :data:`PAIRS`, ``"<a>-<b>"``: :func:`paired_gain`; and, at
+      :data:`VMAX_DEG_S`, the table's fields at the top level: ``success``,
+      ``bad_prediction``, ``paired`` (rals vs classical counts), ``gain``,
+      ``gain_ci``.
     """
-    grid = Grid(axes={"method": list(METHODS), "throw_var": [float(level)]}, n_launches=n_launches)
+    vmaxes = [float(v) for v in vmaxes]
+    if VMAX_DEG_S not in vmaxes:
+        raise ValueError(f"vmaxes must hold the table's {VMAX_DEG_S:g} deg/s, got {vmaxes}")
+    grid = Grid(
+        axes={"method": list(METHODS), "throw_var": [float(level)], "vmax_deg_s": vmaxes}, n_launches=n_launches
+    )
     ds = evaluate_grid(grid, study_config(level), seed, models=models)
     summ = summarize(ds)
-    success, bad = {}, {}
-    for m in METHODS:
-        cell = summ.sel({"method": m}).squeeze()
-        success[m] = (float(cell["success_low"]), float(cell["success_rate"]), float(cell["success_high"]))
-        bad[m] = float(cell["bad_prediction_rate"])
-    split = paired_split(ds, "rals", "classical").squeeze()
-    paired = {k: int(split[k]) for k in ("only_rals", "only_classical", "both", "neither")}
-    n = int(split["n"])
-    b, c = paired["only_rals"], paired["only_classical"]
-    gain = (b - c) / n
-    half = 1.96 * np.sqrt(max(b + c - (b - c) ** 2 / n, 0.0)) / n
+    by_vmax = {}
+    for v in vmaxes:
+        cell_ds = ds.sel({"vmax_deg_s": v})
+        success, bad = {}, {}
+        for m in METHODS:
+            cell = summ.sel({"method": m, "vmax_deg_s": v}).squeeze()
+            success[m] = (float(cell["success_low"]), float(cell["success_rate"]), float(cell["success_high"]))
+            bad[m] = float(cell["bad_prediction_rate"])
+        out = {"success": success, "bad_prediction": bad}
+        for a, b in PAIRS:
+            out[f"{a}-{b}"] = paired_gain(cell_ds, a, b)
+        by_vmax[v] = out
+    main = by_vmax[VMAX_DEG_S]
+    rc = main["rals-classical"]
     return {
-        "n": n,
-        "success": success,
-        "paired": paired,
-        "gain": gain,
-        "gain_ci": (gain - half, gain + half),
-        "bad_prediction": bad,
+        "n": int(ds.sizes["launch"]),
+        "by_vmax": by_vmax,
+        "success": main["success"],
+        "bad_prediction": main["bad_prediction"],
+        "paired": rc["counts"],
+        "gain": rc["gain"],
+        "gain_ci": rc["gain_ci"],
     }
 
 
@@ -152,13 +197,14 @@ def run_study(
     cross: tuple[float, float] | None = CROSS,
     eval_seed: int = 1,
     log=None,
+    vmaxes: Sequence[float] = VMAXES,
 ) -> dict:
     """The whole study: a row per level, then the cross row.
 
     Args:
       seed: training key seed (every level). levels: the s values.
       max_iter, sizes: training (:func:`train_level`).
-      n_launches, eval_seed: evaluation (:func:`evaluate_level`).
+      n_launches, eval_seed, vmaxes: evaluation (:func:`evaluate_level`).
       cross: (s_train, s_eval) of the mismatched net (its s_train must be in
         ``levels``), or None.
       log: optional ``print``-like callable for progress.
@@ -175,7 +221,7 @@ def run_study(
 
     def row(s_train, s_eval, label):
         t = time.perf_counter()
-        ev = evaluate_level(models[s_train], s_eval, n_launches, eval_seed)
+        ev = evaluate_level(models[s_train], s_eval, n_launches, eval_seed, vmaxes)
         eval_s = time.perf_counter() - t
         te = net_errors(models[s_train], s_eval, seed, sizes)
         r = {
@@ -206,6 +252,7 @@ def run_study(
         "methods": list(METHODS),
         "snr_db": SNR_DB,
         "vmax_deg_s": VMAX_DEG_S,
+        "vmaxes": [float(v) for v in vmaxes],
         "switch_samples": SWITCH_SAMPLES,
         "hidden": HIDDEN,
         "model": "model2",
@@ -221,7 +268,7 @@ def run_study(
 
 def _jsonable(obj):
     if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items() if k != "models"}
+        return {(f"{k:g}" if isinstance(k, float) else k): _jsonable(v) for k, v in obj.items() if k != "models"}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, (np.floating, np.integer)):
@@ -230,7 +277,7 @@ def _jsonable(obj):
 
 
 def table_markdown(study: dict) -> str:
-    """The study as a markdown table: test MSE, success rates (95 % Wilson) and the paired gain, one row per case."""
+    """The study at :data:`VMAX_DEG_S` as a markdown table: test MSE, success (95 % Wilson), the paired gain."""
     head = (
         "| case | test MSE pos (m²) | test MSE vel ((m/s)²) | "
         + " | ".join(f"{m} (%)" for m in METHODS)
@@ -245,11 +292,37 @@ def table_markdown(study: dict) -> str:
         p = r["paired"]
         lo, hi = r["gain_ci"]
         lines.append(
-            f"| {r['label']} | {r['test_mse_pos']:.2e} | {r['test_mse_vel']:.3f} | "
+            f"| {r['label']} | {_mse_cell(r['test']['pos'])} | {_mse_cell(r['test']['vel'], sci=False)} | "
             + " | ".join(cells)
             + f" | {100 * r['gain']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
             + f" | {p['only_rals']} / {p['only_classical']} / {p['both']} / {p['neither']} |"
         )
+    return "\n".join(lines)
+
+
+def _mse_cell(mle, sci: bool = True) -> str:
+    """'1.07e-04 [0.94, 1.20]' (interval in units of the leading factor), or '0.148 [0.128, 0.167]' (3 digits)."""
+    mean, lo, hi = mle
+    if not sci:
+        return f"{mean:.3g} [{lo:.3g}, {hi:.3g}]"
+    exp = int(np.floor(np.log10(abs(mean)))) if mean else 0
+    f = 10.0**exp
+    return f"{mean:.2e} [{lo / f:.2f}, {hi / f:.2f}]"
+
+
+def gain_table_markdown(study: dict) -> str:
+    """The paired gains of :data:`PAIRS` (pp, 95 % paired interval) per case and vmax, as a markdown table."""
+    vmaxes = study["setup"]["vmaxes"]
+    head = "| case | " + " | ".join(f"{a} − {b}, {v:g} deg/s (pp)" for v in vmaxes for a, b in PAIRS) + " |"
+    lines = [head, "|" + "---|" * (1 + len(vmaxes) * len(PAIRS))]
+    for r in study["rows"]:
+        cells = []
+        for v in vmaxes:
+            for a, b in PAIRS:
+                g = r["by_vmax"][v][f"{a}-{b}"]
+                lo, hi = g["gain_ci"]
+                cells.append(f"{100 * g['gain']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+        lines.append(f"| {r['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -260,7 +333,11 @@ def _yerr(mean, lo, hi):
 
 
 def plot_study(study: dict, path: str | Path) -> Path:
-    """Figure: test MSE (position, velocity) and success rate vs s, 95 % intervals; the cross case marked.
+    """Figure: success rate vs s, one panel per vmax (every method, 95 % Wilson), then the nets' test MSE.
+
+    Top row: success per method vs s at each vmax, the cross case as open
+    squares. Bottom row: test MSE of the release position and velocity vs s
+    (95 % normal intervals), the cross case marked; the last slot holds the legend.
 
     Returns:
       the written path (PNG).
@@ -270,21 +347,68 @@ def plot_study(study: dict, path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS
+
     rows = [r for r in study["rows"] if r["train_level"] == r["eval_level"]]
     cross = [r for r in study["rows"] if r["train_level"] != r["eval_level"]]
     s = np.array([r["eval_level"] for r in rows])
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    su = study["setup"]
+    vmaxes = su["vmaxes"]
+    ncol = max(len(vmaxes), 3)
+    fig, axes = plt.subplots(2, ncol, figsize=(4.6 * ncol, 8.4), squeeze=False)
+    offsets = np.linspace(-0.12, 0.12, len(METHODS))
+    handles = {}
+    for k, v in enumerate(vmaxes):
+        ax = axes[0, k]
+        for j, m in enumerate(METHODS):
+            lo, rate, hi = (np.array([r["by_vmax"][v]["success"][m][i] for r in rows]) * 100 for i in range(3))
+            h = ax.errorbar(
+                s + offsets[j],
+                rate,
+                yerr=_yerr(rate, lo, hi),
+                marker=METHOD_MARKERS[m],
+                color=METHOD_COLORS[m],
+                capsize=3,
+                label=METHOD_LABELS[m],
+            )
+            handles.setdefault(METHOD_LABELS[m], h)
+        for r in cross:
+            for j, m in enumerate(("rals", "fused", "fused_time")):
+                lo, rate, hi = (100 * x for x in r["by_vmax"][v]["success"][m])
+                label = f"{METHOD_LABELS[m]}, net of s = {r['train_level']:g} on s = {r['eval_level']:g} (open)"
+                h = ax.errorbar(
+                    [r["eval_level"] + 0.25 + 0.07 * j],
+                    [rate],
+                    yerr=_yerr(rate, lo, hi),
+                    marker="s",
+                    mfc="none",
+                    color=METHOD_COLORS[m],
+                    capsize=3,
+                    linestyle="none",
+                    label=label,
+                )
+                handles.setdefault(label, h)
+        ax.set_xlabel("throw variability s (evaluation throws)")
+        ax.set_ylabel("success rate, % (95 % Wilson)")
+        ax.set_title(f"vmax {v:g} deg/s, S = {su['switch_samples']}, {su['snr_db']:g} dB, n = {su['n_launches']}")
+        ax.set_xticks(s)
+        ax.set_xlim(s.min() - 0.3, s.max() + 0.5)
+        ax.grid(alpha=0.3)
+    lows = [ax.get_ylim()[0] for ax in axes[0, : len(vmaxes)]]
+    for ax in axes[0, : len(vmaxes)]:
+        ax.set_ylim(min(lows), 100)
+    for ax in axes[0, len(vmaxes) :]:
+        ax.axis("off")
     for ax, key, unit, title in (
-        (axes[0], "pos", "m²", "release position"),
-        (axes[1], "vel", "(m/s)²", "release velocity"),
+        (axes[1, 0], "pos", "m²", "release position"),
+        (axes[1, 1], "vel", "(m/s)²", "release velocity"),
     ):
-        mean = np.array([r["test"][key][0] for r in rows])
-        lo = np.array([r["test"][key][1] for r in rows])
-        hi = np.array([r["test"][key][2] for r in rows])
-        ax.errorbar(s, mean, yerr=_yerr(mean, lo, hi), marker="o", capsize=4, label="net trained at its own s")
+        mean, lo, hi = (np.array([r["test"][key][i] for r in rows]) for i in range(3))
+        h = ax.errorbar(s, mean, yerr=_yerr(mean, lo, hi), marker="o", color="k", capsize=4)
+        handles.setdefault("net trained at its own s (test MSE)", h)
         for r in cross:
             m, lo_c, hi_c = r["test"][key]
-            ax.errorbar(
+            h = ax.errorbar(
                 [r["eval_level"] + 0.05],
                 [m],
                 yerr=_yerr(m, lo_c, hi_c),
@@ -292,43 +416,17 @@ def plot_study(study: dict, path: str | Path) -> Path:
                 color="C3",
                 capsize=4,
                 linestyle="none",
-                label=f"net of s = {r['train_level']:g}",
             )
+            handles.setdefault(f"net of s = {r['train_level']:g} on s = {r['eval_level']:g} (test MSE)", h)
         ax.set_yscale("log")
         ax.set_xlabel("throw variability s (evaluation throws)")
         ax.set_ylabel(f"test MSE per component, {unit}")
-        ax.set_title(f"Model 2 (H = 5, 40 dB), {title}")
+        ax.set_title(f"Model 2 (H = 5, {su['snr_db']:g} dB), {title}")
         ax.set_xticks(s)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
-    ax = axes[2]
-    offsets = np.linspace(-0.09, 0.09, len(METHODS))
-    for j, m in enumerate(METHODS):
-        rate = np.array([r["success"][m][1] for r in rows]) * 100
-        lo = np.array([r["success"][m][0] for r in rows]) * 100
-        hi = np.array([r["success"][m][2] for r in rows]) * 100
-        ax.errorbar(s + offsets[j], rate, yerr=_yerr(rate, lo, hi), marker="o", capsize=3, label=m)
-    for r in cross:
-        for j, m in enumerate(("rals", "fused")):
-            lo, rate, hi = (100 * v for v in r["success"][m])
-            ax.errorbar(
-                [r["eval_level"] + 0.2 + 0.06 * j],
-                [rate],
-                yerr=_yerr(rate, lo, hi),
-                marker="s",
-                mfc="none",
-                color=f"C{METHODS.index(m)}",
-                capsize=3,
-                linestyle="none",
-                label=f"{m}, net of s = {r['train_level']:g}",
-            )
-    su = study["setup"]
-    ax.set_xlabel("throw variability s")
-    ax.set_ylabel("success rate, % (95 % Wilson)")
-    ax.set_title(f"{su['vmax_deg_s']:g} deg/s, S = {su['switch_samples']}, {su['snr_db']:g} dB, n = {su['n_launches']}")
-    ax.set_xticks(s)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    for ax in axes[1, 2:]:
+        ax.axis("off")
+    axes[1, 2].legend(list(handles.values()), list(handles.keys()), loc="center", fontsize=9, frameon=False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -350,6 +448,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     t = time.perf_counter()
     study = run_study(a.seed, LEVELS, a.max_iter, a.n_launches, eval_seed=a.eval_seed, log=print)
     print(table_markdown(study))
+    print()
+    print(gain_table_markdown(study))
     print("figure:", plot_study(study, a.figure))
     if a.json:
         Path(a.json).write_text(json.dumps(_jsonable(study), indent=1))
