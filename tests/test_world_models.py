@@ -215,6 +215,7 @@ def test_replace_params_refuses_bad_world_values():
 
 
 def test_simulate_episode_refuses_a_world_that_would_ignore_the_knobs(launches):
+    """Refused before anything compiles: the drag world is passed explicitly to simulate_episode."""
     cfg = rals_jax.paper(drag_k=TENNIS_BALL_K)
     z = jnp.zeros((150, 3))
     est = jnp.zeros(6)
@@ -222,19 +223,6 @@ def test_simulate_episode_refuses_a_world_that_would_ignore_the_knobs(launches):
         rals_jax.simulate_episode(
             launches.p0[0], launches.v0[0], launches.t_ground[0], z, est, False, cfg.params, cfg.static
         )
-    out = rals_jax.simulate_episode(
-        launches.p0[0],
-        launches.v0[0],
-        launches.t_ground[0],
-        z,
-        est,
-        False,
-        cfg.params,
-        cfg.static,
-        method=CLASSICAL,
-        world=World(DRAG, CAMERA),
-    )
-    assert out.caught.shape == ()
 
 
 def test_path_reachable_counts_what_drag_moves_out_of_reach(launches):
@@ -256,6 +244,7 @@ def test_path_reachable_counts_what_drag_moves_out_of_reach(launches):
         assert bool(ok[i]) == any(reference.reachable(p) for p in pts), i
 
 
+@pytest.mark.slow  # 17 s: the recorded scan of the fused program compiles on its own
 def test_trace_episodes_of_the_fused_method_equals_simulate(launches):
     """trace_episodes measures the same calibrated prior as simulate, so the outcomes are the same."""
     key = jax.random.key(10)
@@ -280,3 +269,25 @@ def test_tennis_ball_preset_is_the_paper_with_drag():
 
     plain = cfg.replace(params=cfg.params.replace(drag_k=0.0))
     assert config_to_dict(plain) == config_to_dict(rals_jax.paper(snr_db=30.0))
+
+
+@pytest.mark.slow  # 11 s: a batch-of-one rollout compiles for its own shape
+def test_simulate_episode_runs_in_the_world_it_asks_for(launches):
+    """Noise-free (300 dB, zero draws), simulate_episode in the drag world gives simulate's outcome."""
+    cfg = rals_jax.paper(drag_k=TENNIS_BALL_K, snr_db=300.0)
+    one = launches.take(slice(0, 1))
+    out = rals_jax.simulate_episode(
+        one.p0[0],
+        one.v0[0],
+        one.t_ground[0],
+        jnp.zeros((150, 3)),
+        jnp.zeros(6),
+        False,
+        cfg.params,
+        cfg.static,
+        method=CLASSICAL,
+        world=World(DRAG, CAMERA),
+    )
+    want = rals_jax.simulate(jax.random.key(0), one, cfg, "classical")
+    for v in DISCRETE:
+        assert int(getattr(out, v)) == int(np.asarray(getattr(want, v))[0]), v
