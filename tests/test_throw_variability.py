@@ -383,6 +383,12 @@ def test_variability_study_runs_on_a_tiny_size(tmp_path):
     sizes = (40, 20, 20)
     study = tv.run_study(seed=0, levels=(0.0,), max_iter=3, n_launches=6, sizes=sizes, cross=(0.0, 2.0))
     assert [r["label"] for r in study["rows"]] == ["s = 0", "net of s = 0 on s = 2"]
+    # rals-jax reproduce --beyond's section is both tables under its heading.
+    from rals_jax.experiments.reproduce import variability_section
+
+    section = variability_section(study)
+    assert section.startswith("### Throw variability") and tv.table_markdown(study) in section
+    assert tv.gain_table_markdown(study) in section
     tol = 1e-12
     for r in study["rows"]:
         assert r["test_mse_pos"] > 0 and r["test_mse_vel"] > 0 and r["test"]["n"] == sizes[2]

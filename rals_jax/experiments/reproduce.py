@@ -555,7 +555,9 @@ def reproduce(
         :func:`rals_jax.experiments.beyond.run_study` into ``out_dir/beyond``,
         its figures ``beyond_*.png`` and a section of summary.md); the models
         then also cover its SNRs (10 and 20 dB). With ``small``: one level
-        per knob beside the default, at 135 deg/s.
+        per knob beside the default, at 135 deg/s. Then the throw-variability
+        study (:func:`rals_jax.experiments.variability.run_study`: nets
+        retrained per level; ``throw_variability.png`` and its tables).
 
     Returns:
       ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
@@ -665,6 +667,13 @@ def reproduce(
         for p in study.draw_figures(found, out_dir):
             png[os.path.splitext(os.path.basename(p))[0]] = p
         text += "\n\n" + beyond_section(found)
+        # Throw variability needs nets retrained per level (docs/throw_variability.md), not a grid axis.
+        from rals_jax.experiments import variability
+
+        small_tv = {"max_iter": 20, "n_launches": int(launches), "sizes": (60, 40, 20), "vmaxes": (135.0,)}
+        tv = variability.run_study(seed, log=log, **(small_tv if small else {"n_launches": int(launches)}))
+        png["throw_variability"] = str(variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png")))
+        text += "\n" + variability_section(tv)
         log(f"beyond the paper: {time.perf_counter() - t:.1f} s")
     summary = os.path.join(out_dir, "summary.md")
     write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
@@ -695,6 +704,20 @@ def beyond_section(found: Mapping) -> str:
         "## Beyond the paper: does anticipation still win in a less kind world?\n\n"
         "Each knob of docs/model.md §11 swept with the others at the paper's defaults (docs/beyond.md "
         "explains the setup and reads the results; figures `beyond_*.png`).\n\n### " + body + "\n"
+    )
+
+
+def variability_section(study: Mapping) -> str:
+    """The throw-variability part of summary.md from :func:`rals_jax.experiments.variability.run_study`."""
+    from rals_jax.experiments.variability import gain_table_markdown, table_markdown
+
+    return (
+        "### Throw variability (docs/model.md §11.9; docs/throw_variability.md)\n\n"
+        "Nets retrained at each level; figure `throw_variability.png`.\n\n"
+        + table_markdown(study)
+        + "\n\n"
+        + gain_table_markdown(study)
+        + "\n"
     )
 
 
@@ -783,8 +806,8 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--beyond",
         action="store_true",
-        help="also run the study beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB; about "
-        "3 min at full size on 2 cores plus training at 10 and 20 dB)",
+        help="also run the studies beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB, about "
+        "3 min at full size on 2 cores plus training at 10 and 20 dB; docs/throw_variability.md, about 1.5 min)",
     )
     p.set_defaults(func=run_reproduce)
     return p
@@ -820,6 +843,7 @@ __all__ = [
     "SMALL_STUDIES",
     "add_reproduce_parser",
     "beyond_section",
+    "variability_section",
     "bad_prediction_note",
     "build_summary",
     "claims_from_dir",
