@@ -133,11 +133,10 @@ class _Episode:
     """Per-episode constants of the control loop (components, scalars).
 
     ``t_ground`` is the true flight's landing time (the launch's own for the
-    parabola); ``ball`` the ball model's state of the flight.
+    parabola); ``ball`` the ball model's state of the flight (the true
+    release state is in it: nothing else reads it).
     """
 
-    p0: tuple
-    v0: tuple
     release_p: tuple
     release_v: tuple
     release_var: tuple
@@ -290,8 +289,6 @@ def _make_episode(prog: Program, p0, v0, t_ground, release_est, anticipate, para
     # A release estimate without its variance (n, 6) is taken as exact.
     var = release_est[6:12] if release_est.shape[-1] == 12 else jnp.zeros((6,), release_est.dtype)
     return _Episode(
-        p0=(p0[0], p0[1], p0[2]),
-        v0=(v0[0], v0[1], v0[2]),
         release_p=(release_est[0], release_est[1], release_est[2]),
         release_v=(release_est[3], release_est[4], release_est[5]),
         release_var=tuple(var[i] for i in range(6)),
@@ -310,7 +307,7 @@ def _noise_at(z_b, k):
     return tuple(row[..., i] for i in range(z_b.shape[-1]))
 
 
-def _finish(prog: Program, ep: _Episode, c: _Carry, p0, v0, params: Params, static: StaticConfig) -> Outcome:
+def _finish(prog: Program, ep: _Episode, c: _Carry, params: Params, static: StaticConfig) -> Outcome:
     dt = static.dt
     target = jnp.stack(c.target)
     err = prog.world.ball.distance_to_path(target, ep.ball, ep.t_ground, params, static)
@@ -323,7 +320,7 @@ def _finish(prog: Program, ep: _Episode, c: _Carry, p0, v0, params: Params, stat
         catch_step=c.catch_step,
         catch_time_s=c.catch_time,
         min_distance_m=jnp.where(jnp.isfinite(c.min_dist), c.min_dist, -1.0),
-        start_time_s=jnp.where(moved, c.start_step.astype(p0.dtype) * dt, -1.0),
+        start_time_s=jnp.where(moved, c.start_step.astype(ep.t_ground.dtype) * dt, -1.0),
         target_error_m=jnp.where(c.has_target, err, -1.0),
         has_target=c.has_target,
     )
@@ -434,9 +431,7 @@ def rollout_batch(
 
         k, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
     final = jax.vmap(lambda ep, c, cell: _check_pending(prog, ep, c, k, cell.apply(params), static))(eps, c, cells)
-    outcome = jax.vmap(lambda ep, c, p, v, cell: _finish(prog, ep, c, p, v, cell.apply(params), static))(
-        eps, final, p0, v0, cells
-    )
+    outcome = jax.vmap(lambda ep, c, cell: _finish(prog, ep, c, cell.apply(params), static))(eps, final, cells)
     return (outcome, trace) if record else outcome
 
 

@@ -23,9 +23,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rals_jax.ballistics import ball_position
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
+from rals_jax.world.flight import PARABOLA
 from rals_jax.world.launches import Launches
 from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
 
@@ -91,10 +91,7 @@ def flight_sigma(p0, v0, t_ground, params: Params, static: StaticConfig, ball=No
     :class:`rals_jax.world.flight.BallModel` (default the parabola); its
     landing time replaces ``t_ground``.
     """
-    if ball is None:
-        k = jnp.arange(static.horizon_steps + 1, dtype=p0.dtype)
-        pts = ball_position(p0, v0, k * static.dt, params.g)
-        return _flight_sigma(pts, t_ground, params, static)
+    ball = PARABOLA if ball is None else ball
     state = ball.init(p0, v0, t_ground, params, static)
     return path_sigma(ball, state, ball.landing_time(state, params, static), params, static)
 
