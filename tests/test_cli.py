@@ -25,3 +25,10 @@ def test_wilson_interval_against_closed_form():
     np.testing.assert_allclose([lo, hi], [0.5 - half, 0.5 + half], rtol=1e-12)
     lo0, hi0 = wilson(0, 50)
     assert lo0 == 0.0 and 0 < hi0 < 0.1
+
+
+def test_bench_offers_every_method_preset():
+    from rals_jax.cli.main import BENCH_METHODS
+    from rals_jax.sim.methods import PRESETS
+
+    assert tuple(PRESETS) == BENCH_METHODS

@@ -42,6 +42,11 @@ def int_arg(lo: int, hi: int):
     return parse
 
 
+#: ``rals-jax bench --method`` choices: the presets of :data:`rals_jax.sim.methods.PRESETS`, spelt
+#: out because the CLI parses its arguments before it imports JAX (tests/test_cli.py keeps them equal).
+BENCH_METHODS = ("classical", "rals", "oracle", "kalman", "fused", "fused_time")
+
+
 def real_arg(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False):
     """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``)."""
     span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
@@ -283,10 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     d.set_defaults(func=_demo)
     b = sub.add_parser("bench", help="episodes/s of the JAX rollout vs the numpy reference")
     b.add_argument("--sizes", type=int_arg(1, MAX_LAUNCHES), nargs="+", default=[1000, 10_000, 100_000])
-    # The presets of rals_jax.sim.methods (not imported here: the CLI parses before it loads JAX).
-    b.add_argument(
-        "--method", default="classical", choices=["classical", "rals", "oracle", "kalman", "fused", "fused_time"]
-    )
+    b.add_argument("--method", default="classical", choices=BENCH_METHODS)
     b.add_argument("--drag-k", type=float, default=None, help="quadratic drag k, 1/m (tennis ball 0.0198)")
     b.add_argument("--latency-s", type=float, default=None, help="sensing latency, s")
     b.add_argument("--drop-p", type=float, default=None, help="frame-drop probability in [0, 1)")
