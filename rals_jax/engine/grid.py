@@ -357,10 +357,13 @@ def make_plan(
     release = np.stack(release)
     # Launch by launch in order of exit time (each chunk's loop stops early);
     # within a launch, the cells that search earliest first; program by program.
+    # The drag-free parabola's exit time, whatever the world: the order only
+    # makes chunks stop early, and the RK4 table of a dragged flight would be
+    # integrated once here and again in the rollout (0.27 s per 1e5 launches).
     launch_order = np.stack(
         [
             np.argsort(
-                exit_times(L.p0, L.v0, L.t_ground, config.params, config.static, devices, ball=world.ball, chunk=chunk),
+                exit_times(L.p0, L.v0, L.t_ground, config.params, config.static, devices, chunk=chunk),
                 kind="stable",
             )
             for L in sets
