@@ -28,6 +28,7 @@ import functools
 import hashlib
 import json
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -35,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Config, check_params, check_seed, get_path
+from rals_jax.config import Config, Params, check_params, check_seed, get_path
 from rals_jax.distributed import sync
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes, with_value
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
@@ -47,8 +48,8 @@ from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_worl
 from rals_jax.sim.outcome import OUTCOME_VARS, empty_outcomes, netcdf_attrs
 from rals_jax.world.launches import EVAL_STREAM, Launches, sample_launches
 
-#: Fields a predictor's input depends on (the throw noise): cells that agree on them share release states.
-#: The fields the predictor's release estimates depend on (the throw's noise and shape).
+#: The fields the predictor's release estimates depend on (the throw's noise and shape): cells that agree
+#: on them share release states.
 RELEASE_FIELDS = ("snr_db", "noise_pos_m", "noise_vel_m_s", "throw_var")
 
 
@@ -72,6 +73,33 @@ class _Predictors:
         if self.trained is None or len(self.trained.snr_db) == 1:
             return None
         return self.fixed_row if self.fixed_row is not None else self.trained.snr_index(snr_db)
+
+    def stored_variance(self, model_row: int | None, params: Params, drawn_launches: bool) -> np.ndarray | None:
+        """The prior variance stored with the model of ``model_row``, (6,), where it describes the cell's throws.
+
+        The models' validation residuals (:meth:`TrainedModels.residual_variance`)
+        measure the net on the throws it was trained on. They are the cell's
+        prior when the cell's throws are those: the model's training SNR, the
+        training configuration's sensor noise, throw variability and launch
+        box. Elsewhere (a model used away from its SNR, another variability, a
+        swept launch axis), a predictor function, or models that carry no
+        variance: None, and the prior is measured on calibration launches
+        (docs/model.md §11.5).
+        """
+        t = self.trained
+        var = None if t is None else t.residual_variance()
+        if var is None or drawn_launches:
+            return None
+        row = 0 if model_row is None else model_row
+        trained = t.config.params
+        same = np.isclose(float(params.snr_db), float(t.snr_db[row]), rtol=0.0, atol=1e-6) and all(
+            float(getattr(params, f)) == float(getattr(trained, f)) for f in RELEASE_FIELDS[1:]
+        )
+        same = same and all(
+            np.array_equal(np.asarray(getattr(params.launch, f.name)), np.asarray(getattr(trained.launch, f.name)))
+            for f in dataclasses.fields(params.launch)
+        )
+        return var[row] if same else None
 
 
 def resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Config, models, model_snr_db):
@@ -166,7 +194,8 @@ class Plan:
       cell_row: (n_cells,) row of ``release`` each cell uses.
       release: (rows, n_launch, 6): row 0 the truth, then one per predictor setting.
       release_var: (rows, 6) the variance of each row's estimates (truth 0;
-        a predictor row's mean squared residual on the calibration launches),
+        a predictor row's validation MSE stored with its model, or its mean
+        squared residual on the calibration launches, docs/model.md §11.5),
         m^2 and (m/s)^2; None when no method starts from a prior.
       order: (n_episodes,) flat episode ids (cell * n_launch + launch) in run order,
         grouped by program.
@@ -307,10 +336,24 @@ def make_plan(
     needs = [i for i, m in enumerate(methods) if m.needs_predictor]
     with_var = any(m.needs_prior_variance for m in methods)
     release_var = [np.zeros(6)] * len(release)
-    if with_var and calibration is None:
-        if len(sets) != 1:
-            raise ValueError("a fused method on several launch sets needs calibration= launches per set")
-        calibration = (draw_calibration(key_data, config),)
+    drawn_launches = len(sets) > 1 or any(n.startswith("launch.") for n in grid.names)
+
+    def calibration_set(i: int) -> Launches:
+        nonlocal calibration
+        if calibration is None:
+            if len(sets) != 1:
+                raise ValueError("a fused method on several launch sets needs calibration= launches per set")
+            calibration = (draw_calibration(key_data, config),)
+        return calibration[i]
+
+    if with_var and models is not None and models.trained is not None and models.trained.residual_variance() is None:
+        warnings.warn(
+            "these models carry no validation residual variance (trained before rals_jax recorded it): the fused "
+            f"prior's variance is measured on {CALIBRATION_LAUNCHES} calibration launches instead (docs/model.md "
+            "§11.5); retrain to use the stored one",
+            UserWarning,
+            stacklevel=3,
+        )
     if needs:
         # One release-state table per distinct (launch set, model, throw-noise setting) of the predictor cells.
         rel_values = {
@@ -340,12 +383,13 @@ def make_plan(
                 release.append(est.astype(dtype, copy=False))
                 var = np.zeros(6)
                 if with_var:
-                    var = prior_variance(
+                    var = cell_prior_variance(
+                        models,
+                        model_row,
                         key_data,
                         config.replace(params=params),
-                        models.predictor,
-                        model_row,
-                        calibration[cell_set[i]],
+                        lambda i=i: calibration_set(int(cell_set[i])),
+                        drawn_launches,
                         devices=devices,
                         chunk=chunk,
                     )
@@ -445,6 +489,30 @@ def prior_variance(
     )
     truth = np.concatenate([C.p0, C.v0], axis=-1)
     return np.mean((np.asarray(est, np.float64) - truth) ** 2, axis=0)
+
+
+def cell_prior_variance(
+    models: _Predictors,
+    model_row: int | None,
+    key_data: np.ndarray,
+    config: Config,
+    calibration: Callable[[], Launches] | None = None,
+    drawn_launches: bool = False,
+    devices=None,
+    chunk: int | None = None,
+) -> np.ndarray:
+    """A fused cell's prior variance (6,): the one stored with its model where it applies, else measured.
+
+    :meth:`_Predictors.stored_variance` decides whether the model's validation
+    MSE describes the cell's throws (``config``'s parameters); otherwise
+    :func:`prior_variance` measures it on ``calibration()``'s launches (default
+    :func:`draw_calibration` of ``key_data``). docs/model.md §11.5.
+    """
+    var = models.stored_variance(model_row, config.params, drawn_launches)
+    if var is not None:
+        return var
+    C = None if calibration is None else calibration()
+    return prior_variance(key_data, config, models.predictor, model_row, C, devices=devices, chunk=chunk)
 
 
 def calibration_noise_key(key_data: np.ndarray) -> np.ndarray:

@@ -19,9 +19,9 @@ import numpy as np
 
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
-from rals_jax.engine.grid import make_plan, prior_variance, resolve_models
+from rals_jax.engine.grid import cell_prior_variance, make_plan, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
-from rals_jax.estimate.anticipation import Predictor
+from rals_jax.estimate.anticipation import Predictor, TrainedModels, make_predictor
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
 from rals_jax.sim.methods import (
     CLASSICAL,
@@ -51,9 +51,14 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS} or pass a rals_jax.Method")
     method = as_method(method)
     if method.needs_predictor:
+        if isinstance(predictor, TrainedModels):
+            # Its model at the configuration's SNR (resolve_models checks that there is one).
+            resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
+            predictor = make_predictor(predictor, snr_index=predictor.snr_index(float(config.params.snr_db)))
         if predictor is None or not callable(predictor):
             raise ValueError(
-                f"method {method.name!r} needs a predictor: fn((L, 6) noisy samples) -> (6,) release state"
+                f"method {method.name!r} needs a predictor: fn((L, 6) noisy samples) -> (6,) release state, "
+                "or a rals_jax.TrainedModels"
             )
         check_predictor(predictor, config.static)  # on JAX's default float, the dtype the launches run in
     elif predictor is not None:
@@ -87,7 +92,7 @@ def simulate(
     launches: Launches,
     config: Config,
     method: Method | str = "classical",
-    predictor: Predictor | Callable | None = None,
+    predictor: Predictor | Callable | TrainedModels | None = None,
     release_error=None,
     *,
     world: World = PAPER_WORLD,
@@ -111,7 +116,9 @@ def simulate(
         :func:`rals_jax.make_predictor`; its weights are traced, so another
         model of the same architecture compiles nothing new) or a plain pure
         function (a compile-time constant: each new function object compiles
-        the release-state kernel anew).
+        the release-state kernel anew), or a :class:`rals_jax.TrainedModels`
+        (its model trained at ``config``'s SNR; a fused method then takes its
+        prior variance from the models' validation errors, docs/model.md §11.5).
       release_error: for a method whose release is the truth (oracle), an
         error added to the true release state, broadcastable to (n, 6) (m, m/s).
       world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
@@ -179,14 +186,18 @@ def trace_episodes(
     method = _check_call(key, launches, config, method, predictor, world)
     host = launches.to_host()
     params, static = config.params, config.static
+    models = resolve_models((method,), (float(params.snr_db),), config, predictor, None)
     if method.needs_predictor:
-        est = release_states(jax.random.key_data(key), host.p0, host.v0, host.index, params, static, predictor)
+        row = models.row(float(params.snr_db))
+        est = release_states(
+            jax.random.key_data(key), host.p0, host.v0, host.index, params, static, models.predictor, row
+        )
         check_release_states(est, host.index)
     else:
         est = np.concatenate([host.p0, host.v0], axis=-1)
     if method.needs_prior_variance:
-        # The same prior as simulate's: measured on the calibration launches of this key.
-        var = prior_variance(np.asarray(jax.random.key_data(key)), config, predictor)
+        # The same prior as simulate's (stored with the models, or measured on this key's calibration launches).
+        var = cell_prior_variance(models, row, np.asarray(jax.random.key_data(key)), config)
         est = np.concatenate([est, np.broadcast_to(var.astype(est.dtype), (len(est), 6))], axis=-1)
     cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
     prog = method.program(resolve_world(world, *world_needs(cells.values)))

@@ -181,7 +181,10 @@ class TrainedModels:
       scaler: :class:`Scaler`, leaves (n_snr, ...) (one per SNR's training split).
       metrics: ``train_mse``, ``val_mse``, ``test_mse``: (n_snr, n_hidden, n_seeds, 3)
         MSE in physical units of [all 6 outputs, position (m^2), velocity ((m/s)^2)]
-        of the best-validation weights.
+        of the best-validation weights; ``val_component_mse`` (n_snr, n_hidden,
+        n_seeds, 6), the validation MSE of each output (m^2, (m/s)^2): the fused
+        estimator's prior variance (:meth:`residual_variance`). Files written
+        before it existed lack it.
       curves: ``train_loss``, ``val_loss`` (n_snr, n_hidden, n_seeds, n_heads, max_iter + 1)
         scaled MSE per iteration (index 0 = initial weights, NaN after the
         stop); ``stop_iter``, ``best_iter`` (..., n_heads) int; ``best_val``
@@ -217,6 +220,27 @@ class TrainedModels:
         if hit.size == 0:
             raise ValueError(f"no model trained at {snr_db} dB; trained SNRs: {self.snr_db.tolist()}")
         return int(hit[0])
+
+    def residual_variance(self, hidden_index: int = 0, seed_index: int | None = None) -> np.ndarray | None:
+        """The validation MSE of each output of the nets :func:`make_predictor` picks, (n_snr, 6) m^2 and (m/s)^2.
+
+        Per training SNR, each head's components come from the seed that head
+        uses (the best validation loss per head when ``seed_index`` is None,
+        as :func:`make_predictor` chooses). None when the models carry no
+        ``val_component_mse`` (trained before it was recorded).
+        """
+        mse = self.metrics.get("val_component_mse")
+        if mse is None:
+            return None
+        mse = np.asarray(mse, np.float64)[:, hidden_index]  # (n_snr, n_seeds, 6)
+        out = np.empty((mse.shape[0], 6))
+        for h, (lo, hi) in enumerate(HEADS[self.model]):
+            if seed_index is None:
+                seed = np.argmin(np.asarray(self.curves["best_val"])[:, hidden_index, :, h], axis=1)
+            else:
+                seed = np.full(mse.shape[0], seed_index)
+            out[:, lo:hi] = mse[np.arange(mse.shape[0]), seed, lo:hi]
+        return out
 
 
 #: The old name of :class:`TrainedModels`, kept so that existing code still runs.

@@ -22,6 +22,12 @@ entry of the same map, so the format stays version 1 and older files load
 unchanged; a file without ``key_data`` is accepted wherever the key is not
 compared (an explicit model file) and refused as a sweep directory's cached
 ``models.msgpack`` (:func:`rals_jax.experiments.sweep.models_for` says so).
+
+Prior variance: ``metrics["val_component_mse"]`` (every file trained since
+it was added) holds the validation MSE of each output, the fused
+estimator's prior variance. It is optional in the same way: a file without
+it loads, and a fused method then measures its prior on calibration
+launches and says so (docs/model.md §11.5).
 """
 
 from __future__ import annotations
@@ -305,7 +311,8 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
     (``params``) and the scaler of the shapes the grid and L give, finite,
     each scaler range max > min; ``metrics`` (n_snr, n_hidden, n_seeds, 3);
     ``curves`` led by (n_snr, n_hidden, n_seeds, n_heads), ``best_val``
-    finite; ``options`` a map.
+    finite; the optional ``metrics.val_component_mse`` (n_snr, n_hidden,
+    n_seeds, 6) finite and >= 0; ``options`` a map.
     """
     if not isinstance(t.model, str) or t.model not in HEADS:
         raise ValueError(f"{where}: field 'model' must be one of {tuple(HEADS)}, got {t.model!r}")
@@ -359,9 +366,15 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
                 f"{where}: field 'scaler.{hi}' equals 'scaler.{lo}' in every column of SNR row {int(flat[0])} "
                 "(a zero range everywhere: the scaler is corrupt)"
             )
-    m = _map(where, "metrics", t.metrics, _METRICS)
+    has_var = isinstance(t.metrics, dict) and "val_component_mse" in t.metrics
+    m = _map(where, "metrics", t.metrics, (*_METRICS, "val_component_mse") if has_var else _METRICS)
     for k in _METRICS:
         _array(where, f"metrics.{k}", m[k], "f", (*grid[:3], 3), finite=False)
+    if has_var:
+        # The fused prior's variance: a negative or non-finite one would be a NaN in the filter.
+        v = _array(where, "metrics.val_component_mse", m["val_component_mse"], "f", (*grid[:3], 6))
+        if np.any(v < 0):
+            raise ValueError(f"{where}: field 'metrics.val_component_mse' has negative mean squared errors")
     c = _map(where, "curves", t.curves, _CURVES)
     for k in ("stop_iter", "best_iter"):
         _array(where, f"curves.{k}", c[k], "iu", grid)

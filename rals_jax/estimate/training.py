@@ -467,12 +467,12 @@ def _split_heads(y, model):
 
 
 def _eval_metrics(params, scaler: Scaler, x, y, hidden, h_max: int, model: str):
-    """(..., 3) physical MSE [all, pos, vel] of grid params on one split per SNR."""
+    """(..., 9) physical MSE of grid params on one split per SNR: [all, pos, vel], then each of the 6 outputs."""
 
     def one(p, sc, xs, ys, h):
         pred = sc.unscale_y(predict_scaled(p, sc.scale_x(xs), hidden_mask(h, h_max, xs.dtype), model))
         err = (pred - ys) ** 2
-        return jnp.stack([err.mean(), err[:, :3].mean(), err[:, 3:].mean()])
+        return jnp.concatenate([jnp.stack([err.mean(), err[:, :3].mean(), err[:, 3:].mean()]), err.mean(axis=0)])
 
     over_seed = jax.vmap(one, in_axes=(0, None, None, None, None))
     over_h = jax.vmap(over_seed, in_axes=(0, None, None, None, 0))
@@ -618,7 +618,11 @@ def train_models(
     for name, part in (("train_mse", 0), ("val_mse", 1), ("test_mse", 2)):
         x = jnp.stack([s[part].x for s in splits])
         y = jnp.stack([s[part].y for s in splits])
-        metrics[name] = np.asarray(_eval_metrics_jit(res.params, scaler, x, y, hidden_arr, h_max, model))
+        m = np.asarray(_eval_metrics_jit(res.params, scaler, x, y, hidden_arr, h_max, model))
+        metrics[name] = m[..., :3]
+        if name == "val_mse":
+            # The fused prior's variance (docs/model.md §11.5): per output, on the validation split.
+            metrics["val_component_mse"] = m[..., 3:]
     curves = {
         "train_loss": np.asarray(res.train_loss),
         "val_loss": np.asarray(res.val_loss),
