@@ -43,11 +43,22 @@ def test_ranges_expand_inclusively():
         ("snr_db = [40.0, 30.0]", "", "needs \\['snr_db'\\]"),
         ("seed = 3", "seed = 3\n[config]\nmemory = 99", "config"),
         ("seed = 3", "seed = [", "not valid TOML"),
+        # The world of docs/model.md §11 in [config]: paper()'s ranges, before anything runs.
+        ("seed = 3", "seed = 3\n[config]\ndrag_k = -0.1", "drag_k"),
+        ("seed = 3", "seed = 3\n[config]\ndrop_p = 1.0", "drop_p"),
+        ("seed = 3", "seed = 3\n[config]\nlatency_s = nan", "latency_s must be a finite number"),
+        ("seed = 3", 'seed = 3\n[config]\nthrow_var = "high"', "throw_var must be a finite number"),
     ],
 )
 def test_bad_sweep_files_are_refused(old, new, match):
     with pytest.raises(ValueError, match=match):
         parse_sweep(TINY.replace(old, new))
+
+
+def test_config_sets_the_world_beyond_the_paper():
+    s = parse_sweep(TINY.replace("seed = 3", "seed = 3\n[config]\ndrag_k = 0.0198\nthrow_var = 1.5\nlatency_s = 0.05"))
+    p = s.config().params
+    assert (float(p.drag_k), float(p.throw_var), float(p.latency_s)) == (0.0198, 1.5, 0.05)
 
 
 def test_cli_sweep_end_to_end(tmp_path, capsys):

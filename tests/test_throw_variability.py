@@ -428,3 +428,21 @@ def test_variability_study_runs_on_a_tiny_size(tmp_path):
     assert list(dumped["rows"][0]["by_vmax"]) == ["90", "135", "180"] and "models" not in dumped
     path = tv.plot_study(study, tmp_path / "fig.png")
     assert path.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("level", [0.0, 1.0, 2.0])
+def test_sweep_files_are_the_study_levels(level):
+    """sweeps/beyond_variability_<s>.toml: the variability study's grid and model at level s, as sweep files."""
+    from pathlib import Path
+
+    from rals_jax.experiments import variability
+    from rals_jax.experiments.sweep import load_sweep
+
+    assert level in variability.LEVELS
+    s = load_sweep(Path(__file__).parents[1] / "sweeps" / f"beyond_variability_{level:.0f}.toml")
+    assert tuple(m.name for m in s.grid.methods) == variability.METHODS
+    assert tuple(s.grid["vmax_deg_s"]) == variability.VMAXES
+    assert tuple(s.grid["switch_samples"]) == (variability.SWITCH_SAMPLES,)
+    p = s.config().params
+    assert float(p.throw_var) == level and float(p.snr_db) == variability.SNR_DB
+    assert (s.model["kind"], s.model["hidden"]) == ("model2", variability.HIDDEN)

@@ -239,7 +239,21 @@ def check_model_table(model: dict, where: str = "[model]") -> dict:
     return m
 
 
-_PAPER_REALS = ("snr_db", "vmax_deg_s", "noise_pos_m", "noise_vel_m_s", "catch_radius_m", "hold_tol_m", "g")
+_PAPER_REALS = (
+    "snr_db",
+    "vmax_deg_s",
+    "noise_pos_m",
+    "noise_vel_m_s",
+    "catch_radius_m",
+    "hold_tol_m",
+    "g",
+    # The world beyond the paper (docs/model.md §11).
+    "drag_k",
+    "latency_s",
+    "drop_p",
+    "prior_scale",
+    "throw_var",
+)
 _PAPER_TABLES = {"robot": "rals_jax.config.make_robot", "launch": "rals_jax.config.make_launch_box"}
 
 
