@@ -44,7 +44,7 @@ def _numpy_forward(trained, s, h, seed, x):
     p = trained.weights["params"]
     width = int(trained.hidden[h])
     out = []
-    for head, (lo, hi) in enumerate(HEADS[trained.model]):
+    for head in range(len(HEADS[trained.model])):
         w1 = np.asarray(p["hidden"]["kernel"], np.float64)[s, h, seed, head][:, :width]
         b1 = np.asarray(p["hidden"]["bias"], np.float64)[s, h, seed, head][:width]
         w2 = np.asarray(p["out"]["kernel"], np.float64)[s, h, seed, head][:width]
@@ -121,9 +121,7 @@ def test_elsewhere_it_is_measured_on_the_calibration_launches(trained):
 
 
 def test_models_without_it_load_and_say_they_measure(trained):
-    old = dataclasses.replace(
-        trained, metrics={k: v for k, v in trained.metrics.items() if k != "val_component_mse"}
-    )
+    old = dataclasses.replace(trained, metrics={k: v for k, v in trained.metrics.items() if k != "val_component_mse"})
     assert old.residual_variance() is None
     with pytest.warns(UserWarning, match="calibration launches"):
         plan = _plan(old, axes={"snr_db": [40.0]})

@@ -59,7 +59,11 @@ def study_config(level: float) -> Config:
 
 
 def train_level(
-    level: float, seed: int = 0, max_iter: int = MAX_ITER, sizes: Sequence[int] = PAPER_SPLITS
+    level: float,
+    seed: int = 0,
+    max_iter: int = MAX_ITER,
+    sizes: Sequence[int] = PAPER_SPLITS,
+    optimizer: str = "lbfgs",
 ) -> TrainedModels:
     """Model 2 (hidden 5) trained at 40 dB on throws of level ``level``.
 
@@ -69,6 +73,7 @@ def train_level(
         the training launches and noise draws are shared and only the swings differ.
       max_iter: L-BFGS iteration cap (patience 250, the paper's).
       sizes: (train, validation, test) launches (paper: 1500, 1000, 500).
+      optimizer: "lbfgs" (the study's) or "adam" (compiles faster: tiny runs).
 
     Returns:
       the :class:`TrainedModels` (one SNR, one width, one seed).
@@ -79,6 +84,7 @@ def train_level(
         snr_db=SNR_DB,
         hidden=HIDDEN,
         model="model2",
+        optimizer=optimizer,
         max_iter=max_iter,
         sizes=sizes,
     )
@@ -132,6 +138,7 @@ def evaluate_level(
     n_launches: int = 1000,
     seed: int = 1,
     vmaxes: Sequence[float] = VMAXES,
+    chunk: int | None = None,
 ) -> dict:
     """Success of :data:`METHODS` on ``n_launches`` launches with throws of level ``level``, at each vmax.
 
@@ -140,11 +147,15 @@ def evaluate_level(
 
     Args:
       models: the nets of rals, fused and fused_time (trained at 40 dB).
-      level: throw variability s of the evaluation throws (fused's prior
-        variance is measured on calibration throws of the same level).
+      level: throw variability s of the evaluation throws. Fused's prior
+        variance is the nets' stored validation MSE where they were trained
+        on this level, else (the cross row) measured on calibration throws
+        of the level (docs/model.md §11.5).
       n_launches: launches (the same for every level with the same ``seed``).
       seed: :func:`rals_jax.evaluate_grid`'s seed.
       vmaxes: joint-velocity limits, deg/s; must hold :data:`VMAX_DEG_S`.
+      chunk: episodes per device and chunk (default the backend's; the
+        outcomes do not depend on it, a tiny run pads less with a small one).
 
     Returns:
       dict: ``n``; ``by_vmax`` {vmax: cell}, each cell with ``success``
@@ -161,7 +172,7 @@ def evaluate_level(
     grid = Grid(
         axes={"method": list(METHODS), "throw_var": [float(level)], "vmax_deg_s": vmaxes}, n_launches=n_launches
     )
-    ds = evaluate_grid(grid, study_config(level), seed, models=models)
+    ds = evaluate_grid(grid, study_config(level), seed, models=models, chunk=chunk)
     summ = summarize(ds)
     by_vmax = {}
     for v in vmaxes:
@@ -198,13 +209,15 @@ def run_study(
     eval_seed: int = 1,
     log=None,
     vmaxes: Sequence[float] = VMAXES,
+    optimizer: str = "lbfgs",
+    chunk: int | None = None,
 ) -> dict:
     """The whole study: a row per level, then the cross row.
 
     Args:
       seed: training key seed (every level). levels: the s values.
-      max_iter, sizes: training (:func:`train_level`).
-      n_launches, eval_seed, vmaxes: evaluation (:func:`evaluate_level`).
+      max_iter, sizes, optimizer: training (:func:`train_level`).
+      n_launches, eval_seed, vmaxes, chunk: evaluation (:func:`evaluate_level`).
       cross: (s_train, s_eval) of the mismatched net (its s_train must be in
         ``levels``), or None.
       log: optional ``print``-like callable for progress.
@@ -221,7 +234,7 @@ def run_study(
 
     def row(s_train, s_eval, label):
         t = time.perf_counter()
-        ev = evaluate_level(models[s_train], s_eval, n_launches, eval_seed, vmaxes)
+        ev = evaluate_level(models[s_train], s_eval, n_launches, eval_seed, vmaxes, chunk)
         eval_s = time.perf_counter() - t
         te = net_errors(models[s_train], s_eval, seed, sizes)
         r = {
@@ -242,7 +255,7 @@ def run_study(
     train_s = {}
     for s in levels:
         t = time.perf_counter()
-        models[s] = train_level(s, seed, max_iter, sizes)
+        models[s] = train_level(s, seed, max_iter, sizes, optimizer)
         train_s[s] = time.perf_counter() - t
         row(s, s, f"s = {s:g}")
     if cross is not None:
@@ -257,6 +270,7 @@ def run_study(
         "hidden": HIDDEN,
         "model": "model2",
         "max_iter": int(max_iter),
+        "optimizer": optimizer,
         "sizes": [int(v) for v in sizes],
         "seed": int(seed),
         "eval_seed": int(eval_seed),
@@ -264,6 +278,11 @@ def run_study(
         "version": __version__,
     }
     return {"setup": setup, "rows": rows, "models": models}
+
+
+def study_json(study: dict) -> dict:
+    """:func:`run_study`'s result as plain JSON data (the models left out; float keys as text)."""
+    return _jsonable(study)
 
 
 def _jsonable(obj):
@@ -342,10 +361,8 @@ def plot_study(study: dict, path: str | Path) -> Path:
     Returns:
       the written path (PNG).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A Figure of its own, as every figure of the package: no pyplot state, no backend switched.
+    from matplotlib.figure import Figure
 
     from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS
 
@@ -355,7 +372,8 @@ def plot_study(study: dict, path: str | Path) -> Path:
     su = study["setup"]
     vmaxes = su["vmaxes"]
     ncol = max(len(vmaxes), 3)
-    fig, axes = plt.subplots(2, ncol, figsize=(4.6 * ncol, 8.4), squeeze=False)
+    fig = Figure(figsize=(4.6 * ncol, 8.4))
+    axes = fig.subplots(2, ncol, squeeze=False)
     offsets = np.linspace(-0.12, 0.12, len(METHODS))
     handles = {}
     for k, v in enumerate(vmaxes):
@@ -431,7 +449,6 @@ def plot_study(study: dict, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -452,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(gain_table_markdown(study))
     print("figure:", plot_study(study, a.figure))
     if a.json:
-        Path(a.json).write_text(json.dumps(_jsonable(study), indent=1))
+        Path(a.json).write_text(json.dumps(study_json(study), indent=1))
     print(f"total {time.perf_counter() - t:.0f} s")
     return study
 
