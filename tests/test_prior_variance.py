@@ -118,6 +118,11 @@ def test_elsewhere_it_is_measured_on_the_calibration_launches(trained):
     cfg_v = CFG.replace(params=CFG.params.replace(throw_var=1.0))
     want = prior_variance(key_data, cfg_v, make_predictor(trained), 1, draw_calibration(key_data, CFG))
     np.testing.assert_allclose(plan.release_var[plan.cell_row[0]], want, rtol=1e-6)
+    # Another kind of sensor noise than the training one: measured.
+    uni = rals_jax.paper(noise="uniform")
+    plan = plan_grid(Grid(axes={"method": ["fused"], "snr_db": [40.0]}, n_launches=16), uni, 3, models=trained)
+    want = prior_variance(key_data, uni, make_predictor(trained), 1, draw_calibration(key_data, uni))
+    np.testing.assert_allclose(plan.release_var[plan.cell_row[0]], want, rtol=1e-6)
 
 
 def test_models_without_it_load_and_say_they_measure(trained):

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Config, Params, check_params, check_seed, get_path
+from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.distributed import sync
 from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes, with_value
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
@@ -74,14 +74,14 @@ class _Predictors:
             return None
         return self.fixed_row if self.fixed_row is not None else self.trained.snr_index(snr_db)
 
-    def stored_variance(self, model_row: int | None, params: Params, drawn_launches: bool) -> np.ndarray | None:
+    def stored_variance(self, model_row: int | None, config: Config, drawn_launches: bool) -> np.ndarray | None:
         """The prior variance stored with the model of ``model_row``, (6,), where it describes the cell's throws.
 
         The models' validation residuals (:meth:`TrainedModels.residual_variance`)
         measure the net on the throws it was trained on. They are the cell's
         prior when the cell's throws are those: the model's training SNR, the
-        training configuration's sensor noise, throw variability and launch
-        box. Elsewhere (a model used away from its SNR, another variability, a
+        training configuration's sensor noise (its levels, kind and mode),
+        throw variability and launch box. Elsewhere (a model used away from its SNR, another variability, a
         swept launch axis), a predictor function, or models that carry no
         variance: None, and the prior is measured on calibration launches
         (docs/model.md §11.5).
@@ -91,7 +91,9 @@ class _Predictors:
         if var is None or drawn_launches:
             return None
         row = 0 if model_row is None else model_row
-        trained = t.config.params
+        params, trained = config.params, t.config.params
+        if any(getattr(config.static, f) != getattr(t.config.static, f) for f in ("noise", "noise_mode")):
+            return None
         same = np.isclose(float(params.snr_db), float(t.snr_db[row]), rtol=0.0, atol=1e-6) and all(
             float(getattr(params, f)) == float(getattr(trained, f)) for f in RELEASE_FIELDS[1:]
         )
@@ -508,7 +510,7 @@ def cell_prior_variance(
     :func:`prior_variance` measures it on ``calibration()``'s launches (default
     :func:`draw_calibration` of ``key_data``). docs/model.md §11.5.
     """
-    var = models.stored_variance(model_row, config.params, drawn_launches)
+    var = models.stored_variance(model_row, config, drawn_launches)
     if var is not None:
         return var
     C = None if calibration is None else calibration()
