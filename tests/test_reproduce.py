@@ -55,7 +55,14 @@ EXPECTED_AXES = {
 
 
 #: Sweep files that go beyond the paper (any-axes grids), checked in tests/test_named_axes.py.
-BEYOND_THE_PAPER = {"catch_radius", "beyond_snr", "beyond_latency", "beyond_drops", "beyond_drag"}
+BEYOND_THE_PAPER = {
+    "catch_radius",
+    "beyond_snr",
+    "beyond_latency",
+    "beyond_drops",
+    "beyond_drag",
+    *(f"beyond_variability_{s}" for s in (0, 1, 2)),
+}
 
 
 def test_every_sweep_file_is_a_paper_slice():
