@@ -670,7 +670,15 @@ def reproduce(
         # Throw variability needs nets retrained per level (docs/throw_variability.md), not a grid axis.
         from rals_jax.experiments import variability
 
-        small_tv = {"max_iter": 20, "n_launches": int(launches), "sizes": (60, 40, 20), "vmaxes": (135.0,)}
+        small_tv = {
+            "max_iter": 20,
+            "n_launches": int(launches),
+            "sizes": (60, 40, 20),
+            "vmaxes": (135.0,),
+            # As the beyond study's small run: a chunk that pads a tiny batch less, Adam that compiles faster.
+            "chunk": 64,
+            "optimizer": "adam",
+        }
         tv = variability.run_study(seed, log=log, **(small_tv if small else {"n_launches": int(launches)}))
         png["throw_variability"] = str(variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png")))
         text += "\n" + variability_section(tv)
