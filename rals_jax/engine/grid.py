@@ -81,10 +81,10 @@ class _Predictors:
         measure the net on the throws it was trained on. They are the cell's
         prior when the cell's throws are those: the model's training SNR, the
         training configuration's sensor noise (its levels, kind and mode),
-        throw variability and launch box. Elsewhere (a model used away from its SNR, another variability, a
-        swept launch axis), a predictor function, or models that carry no
-        variance: None, and the prior is measured on calibration launches
-        (docs/model.md §11.5).
+        throw variability and launch box. Elsewhere (a model used away from
+        its SNR, another variability, a swept launch axis), for a predictor
+        function, or for models that carry no variance: None, and the prior
+        is measured on calibration launches (docs/model.md §11.5).
         """
         t = self.trained
         var = None if t is None else t.residual_variance()
