@@ -63,6 +63,7 @@ refused before any training (delete the file to retrain).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import os
 import tomllib
@@ -239,22 +240,21 @@ def check_model_table(model: dict, where: str = "[model]") -> dict:
     return m
 
 
-_PAPER_REALS = (
-    "snr_db",
-    "vmax_deg_s",
-    "noise_pos_m",
-    "noise_vel_m_s",
-    "catch_radius_m",
-    "hold_tol_m",
-    "g",
-    # The world beyond the paper (docs/model.md §11).
-    "drag_k",
-    "latency_s",
-    "drop_p",
-    "prior_scale",
-    "throw_var",
-)
 _PAPER_TABLES = {"robot": "rals_jax.config.make_robot", "launch": "rals_jax.config.make_launch_box"}
+
+
+def _paper_keywords() -> dict[str, str]:
+    """paper()'s keyword arguments and their [config] kind ("float", "int" or "table"), from its signature.
+
+    Read off the signature so that a traced field paper() gains is a [config]
+    key at once (the world of docs/model.md §11 was missing from a copied list).
+    """
+    kinds = {}
+    for name, p in inspect.signature(paper).parameters.items():
+        if p.kind is inspect.Parameter.VAR_KEYWORD:
+            continue  # the static overrides: StaticConfig's fields
+        kinds[name] = "table" if name in _PAPER_TABLES else str(p.annotation)
+    return kinds
 
 
 def _check_config_table(c: Any, where: str) -> dict:
@@ -262,8 +262,7 @@ def _check_config_table(c: Any, where: str) -> dict:
     if not isinstance(c, dict):
         raise ValueError(f"{where}: [config] must be a table of rals_jax.paper() keyword arguments, got {c!r}")
     static = {f.name: f.type for f in dataclasses.fields(StaticConfig)}
-    kinds = {k: "float" for k in _PAPER_REALS} | {"switch_samples": "int"} | static
-    kinds |= {k: "table" for k in _PAPER_TABLES}
+    kinds = _paper_keywords() | static
     unknown = set(c) - set(kinds)
     if unknown:
         raise ValueError(f"{where}: unknown [config] key(s) {sorted(unknown)}; keys are {sorted(kinds)}")
