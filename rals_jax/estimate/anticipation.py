@@ -233,18 +233,21 @@ class TrainedModels:
         if mse is None:
             return None
         mse = np.asarray(mse, np.float64)[:, hidden_index]  # (n_snr, n_seeds, 6)
-        out = np.empty((mse.shape[0], 6))
+        n_snr, n_heads = mse.shape[0], len(HEADS[self.model])
+        seeds = _best_seeds(self, hidden_index) if seed_index is None else np.full((n_snr, n_heads), seed_index)
+        out = np.empty((n_snr, 6))
         for h, (lo, hi) in enumerate(HEADS[self.model]):
-            if seed_index is None:
-                seed = np.argmin(np.asarray(self.curves["best_val"])[:, hidden_index, :, h], axis=1)
-            else:
-                seed = np.full(mse.shape[0], seed_index)
-            out[:, lo:hi] = mse[np.arange(mse.shape[0]), seed, lo:hi]
+            out[:, lo:hi] = mse[np.arange(n_snr), seeds[:, h], lo:hi]
         return out
 
 
 #: The old name of :class:`TrainedModels`, kept so that existing code still runs.
 Trained = TrainedModels
+
+
+def _best_seeds(trained: TrainedModels, hidden_index: int) -> np.ndarray:
+    """(n_snr, n_heads) the restart with the lowest validation loss, head by head (the heads are independent nets)."""
+    return np.argmin(np.asarray(trained.curves["best_val"])[:, hidden_index], axis=1)
 
 
 def _select(trained: TrainedModels, hidden_index: int, seed_index: int | None):
@@ -254,8 +257,7 @@ def _select(trained: TrainedModels, hidden_index: int, seed_index: int | None):
         raise ValueError(f"hidden_index must be in [0, {n_h}), got {hidden_index}")
     p = jax.tree.map(lambda a: jnp.asarray(a)[:, hidden_index], trained.weights)  # (n_snr, n_seed, n_heads, ...)
     if seed_index is None:
-        # Best of the restarts, head by head (the heads are independent nets).
-        best = np.argmin(np.asarray(trained.curves["best_val"])[:, hidden_index], axis=1)  # (n_snr, n_heads)
+        best = _best_seeds(trained, hidden_index)  # (n_snr, n_heads)
         n_heads = best.shape[-1]
         rows = np.arange(n_snr)[:, None]
         heads = np.arange(n_heads)[None, :]
