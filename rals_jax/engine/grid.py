@@ -95,7 +95,7 @@ class _Predictors:
         if any(getattr(config.static, f) != getattr(t.config.static, f) for f in ("noise", "noise_mode")):
             return None
         same = np.isclose(float(params.snr_db), float(t.snr_db[row]), rtol=0.0, atol=1e-6) and all(
-            float(getattr(params, f)) == float(getattr(trained, f)) for f in RELEASE_FIELDS[1:]
+            float(getattr(params, f)) == float(getattr(trained, f)) for f in RELEASE_FIELDS if f != "snr_db"
         )
         same = same and all(
             np.array_equal(np.asarray(getattr(params.launch, f.name)), np.asarray(getattr(trained.launch, f.name)))

@@ -39,8 +39,12 @@ from rals_jax.world.launches import Launches, check_key
 from rals_jax.world.sensing import flight_draws
 
 
-def _check_call(key, launches: Launches, config: Config, method, predictor, world) -> Method:
-    """Every argument check of :func:`simulate` and :func:`trace_episodes`, before anything compiles."""
+def _check_call(key, launches: Launches, config: Config, method, predictor, world):
+    """Every argument check of :func:`simulate` and :func:`trace_episodes`, before anything compiles.
+
+    Returns:
+      (the Method, the resolved predictor of :func:`rals_jax.engine.grid.resolve_models`, or None).
+    """
     check_key(key)
     check_launches(launches)
     if not isinstance(config, Config):
@@ -50,22 +54,23 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
     if isinstance(method, str) and method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS} or pass a rals_jax.Method")
     method = as_method(method)
-    if method.needs_predictor:
-        if isinstance(predictor, TrainedModels):
-            # Its model at the configuration's SNR (resolve_models checks that there is one).
-            resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
-            predictor = make_predictor(predictor, snr_index=predictor.snr_index(float(config.params.snr_db)))
-        if predictor is None or not callable(predictor):
+    if not method.needs_predictor:
+        if predictor is not None:
             raise ValueError(
-                f"method {method.name!r} needs a predictor: fn((L, 6) noisy samples) -> (6,) release state, "
-                "or a rals_jax.TrainedModels"
+                f"a predictor is only used by a method whose release comes from one (rals), not {method.name!r}"
             )
-        check_predictor(predictor, config.static)  # on JAX's default float, the dtype the launches run in
-    elif predictor is not None:
+        return method, None
+    if not isinstance(predictor, TrainedModels) and (predictor is None or not callable(predictor)):
         raise ValueError(
-            f"a predictor is only used by a method whose release comes from one (rals), not {method.name!r}"
+            f"method {method.name!r} needs a predictor: fn((L, 6) noisy samples) -> (6,) release state, "
+            "or a rals_jax.TrainedModels"
         )
-    return method
+    snr = float(config.params.snr_db)
+    models = resolve_models((method,), (snr,), config, predictor, None)  # a TrainedModels: one at this SNR
+    row = models.row(snr)
+    # The predictor as the episodes call it (a model per SNR: the one of this SNR), on JAX's default float.
+    check_predictor(models.predictor if row is None else make_predictor(models.trained, snr_index=row), config.static)
+    return method, models
 
 
 def _one_cell(method: Method, n: int) -> Grid:
@@ -138,14 +143,13 @@ def simulate(
       ValueError: after the predictor ran, a non-finite predicted release
         state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
     """
-    method = _check_call(key, launches, config, method, predictor, world)
+    method, models = _check_call(key, launches, config, method, predictor, world)
     if chunk is not None:
         chunk_size(config.static, None, chunk)  # refuses a bad value
     host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast), numpy leaves
     n = host.index.shape[0]
     error = _release_error(release_error, method, n)
     key_data = np.asarray(jax.random.key_data(key))
-    models = resolve_models((method,), (float(config.params.snr_db),), config, predictor, None)
     plan = make_plan(
         _one_cell(method, n),
         config,
@@ -183,10 +187,9 @@ def trace_episodes(
     Returns:
       (Outcome (n,), Trace (n, K)), K = ``static.n_steps`` control instants.
     """
-    method = _check_call(key, launches, config, method, predictor, world)
+    method, models = _check_call(key, launches, config, method, predictor, world)
     host = launches.to_host()
     params, static = config.params, config.static
-    models = resolve_models((method,), (float(params.snr_db),), config, predictor, None)
     if method.needs_predictor:
         row = models.row(float(params.snr_db))
         est = release_states(
