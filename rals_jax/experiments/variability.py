@@ -132,6 +132,12 @@ def paired_gain(ds, a: str, b: str) -> dict:
     return {"counts": counts, "gain": gain, "gain_ci": (gain - half, gain + half)}
 
 
+def level_grid(level: float, n_launches: int = 1000, vmaxes: Sequence[float] = VMAXES) -> Grid:
+    """The grid of one level: :data:`METHODS` x throw_var = [level] x vmax_deg_s = ``vmaxes`` (deg/s)."""
+    axes = {"method": list(METHODS), "throw_var": [float(level)], "vmax_deg_s": [float(v) for v in vmaxes]}
+    return Grid(axes=axes, n_launches=n_launches)
+
+
 def evaluate_level(
     models: TrainedModels,
     level: float,
@@ -169,10 +175,7 @@ def evaluate_level(
     vmaxes = [float(v) for v in vmaxes]
     if VMAX_DEG_S not in vmaxes:
         raise ValueError(f"vmaxes must hold the table's {VMAX_DEG_S:g} deg/s, got {vmaxes}")
-    grid = Grid(
-        axes={"method": list(METHODS), "throw_var": [float(level)], "vmax_deg_s": vmaxes}, n_launches=n_launches
-    )
-    ds = evaluate_grid(grid, study_config(level), seed, models=models, chunk=chunk)
+    ds = evaluate_grid(level_grid(level, n_launches, vmaxes), study_config(level), seed, models=models, chunk=chunk)
     summ = summarize(ds)
     by_vmax = {}
     for v in vmaxes:
