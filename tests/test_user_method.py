@@ -16,6 +16,7 @@ from rals_jax import CatchRule, Method, SwitchRule
 from rals_jax.ballistics import ball_position, position_xyz
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import evaluate_grid
+from rals_jax.engine.runner import TRACES
 from rals_jax.robot.kinematics import reach_xyz
 from rals_jax.testing import reference as ref
 from rals_jax.world.flight import parabola_exit_time
@@ -85,7 +86,11 @@ def test_users_catch_rule_picks_the_earliest_reachable_candidate(launches):
 def test_users_methods_through_simulate_and_evaluate_grid(launches):
     key = jax.random.key(9)
     grid = Grid(axes={"method": ["classical", MINE, LATE], "vmax_deg_s": [90.0, 180.0]}, n_launches=N)
+    rollouts, draws = TRACES["grid"], TRACES["draws"]
     ds = evaluate_grid(grid, CFG, 9, launches=launches)
+    # Two new methods (MINE and LATE are this file's): two new rollout programs, one flight-draws program
+    # at most (none if an earlier test drew this configuration's flight noise).
+    assert TRACES["grid"] - rollouts >= 2 and TRACES["draws"] - draws <= 1
     assert list(ds["method"].values) == ["classical", "classical_earliest", "late_switch"]
     noise = jax.random.fold_in(key, 1)
     for m in ("classical", MINE, LATE):

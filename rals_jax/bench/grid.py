@@ -31,11 +31,18 @@ def _models(path: str | None, snrs: list[float], log=print):
     return tr, 0.0 if path else time.perf_counter() - t
 
 
-def compile_time(config, n_devices: int | None = None, method="classical", models=None) -> float:
-    """Seconds to lower and compile the grid kernel of ``method`` for ``config``'s chunk on the local devices.
+def compile_times(config, n_devices: int | None = None, method="classical", models=None) -> dict:
+    """Seconds to compile the chunk kernel of ``method`` for ``config``'s chunk on the local devices.
 
     ``models``: the predictor a method that needs one runs (its weights do
     not change the kernel).
+
+    Returns:
+      dict: ``rollout_s`` (lower + compile of the rollout program), of which
+      ``rollout_lower_s`` (tracing and lowering) and ``rollout_xla_s``
+      (XLA's compile); ``draws_s`` (lower + compile of the flight-draws
+      program, one per H, noise kind, drop draws and dtype, shared by every
+      method; :class:`rals_jax.engine.runner.ChunkKernel`).
     """
     from rals_jax.engine.grid import Grid, plan_grid
     from rals_jax.engine.runner import chunk_size, sharded_core
@@ -45,10 +52,24 @@ def compile_time(config, n_devices: int | None = None, method="classical", model
     kernel, sharding = sharded_core(devices, config.static, plan.programs[0])
     size = chunk_size(config.static, devices) * len(devices)
     idx = np.resize(plan.order, size)
-    args = jax.device_put(plan.inputs(idx), sharding)
+    p0, v0, t_ground, index, est, cells = jax.device_put(plan.inputs(idx), sharding)
+    key_data = jax.numpy.asarray(plan.noise_key_data)
+    draws = kernel.draws_program(p0.dtype)
     t = time.perf_counter()
-    kernel.lower(jax.numpy.asarray(plan.noise_key_data), *args, config.params).compile()
-    return time.perf_counter() - t
+    draws.lower(key_data, index).compile()
+    t_draws = time.perf_counter() - t
+    z_b = draws(key_data, index)
+    t = time.perf_counter()
+    lowered = kernel.rollout.lower(p0, v0, t_ground, z_b, est, cells, config.params)
+    t_lower = time.perf_counter() - t
+    lowered.compile()
+    t_all = time.perf_counter() - t
+    return {"rollout_s": t_all, "rollout_lower_s": t_lower, "rollout_xla_s": t_all - t_lower, "draws_s": t_draws}
+
+
+def compile_time(config, n_devices: int | None = None, method="classical", models=None) -> float:
+    """Seconds to lower and compile the rollout program of ``method`` (:func:`compile_times`' ``rollout_s``)."""
+    return compile_times(config, n_devices, method, models)["rollout_s"]
 
 
 def run_grid_bench(

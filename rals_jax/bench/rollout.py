@@ -138,7 +138,7 @@ def run_bench(
     s, ``drop_p``), default the paper's world. Methods that need a
     predictor use the last observed hand state (:func:`_last_hand_sample`).
     """
-    from rals_jax.bench.grid import compile_time
+    from rals_jax.bench.grid import compile_times
     from rals_jax.config import paper
     from rals_jax.engine.simulate import simulate
     from rals_jax.sim.methods import as_method
@@ -166,9 +166,14 @@ def run_bench(
         f"device {jax.devices()[0]}, {jax.device_count()} device(s)"
     )
     # Every batch size runs the same fixed-shape chunk kernel: one compile, timed once.
-    t_compile = compile_time(cfg, method=method, models=pred)
-    results["compile_s"] = t_compile
-    print(f"chunk kernel compile (lower + compile, serves every batch size): {t_compile:.2f} s")
+    times = compile_times(cfg, method=method, models=pred)
+    results["compile_s"] = times["rollout_s"]
+    results["compile"] = times
+    print(
+        f"rollout kernel compile (lower + compile, serves every batch size): {times['rollout_s']:.2f} s "
+        f"(lower {times['rollout_lower_s']:.2f} s, XLA {times['rollout_xla_s']:.2f} s); "
+        f"flight-draws kernel (shared by every method): {times['draws_s']:.2f} s"
+    )
     print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
     rss0 = peak_rss_mib()
     for n in sizes:

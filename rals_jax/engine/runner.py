@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections
 import functools
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +30,7 @@ from rals_jax.sim.methods import PAPER_WORLD, Program
 from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.world.flight import exit_time_of
 from rals_jax.world.launches import Launches, working_dtype
-from rals_jax.world.sensing import flight_draws, noisy_throw
+from rals_jax.world.sensing import draws_static, flight_draws, noisy_throw
 
 #: How often each sharded kernel has been traced (tests count compilations).
 TRACES: collections.Counter = collections.Counter()
@@ -103,30 +104,81 @@ def rollout_core(prog: Program, key, p0, v0, t_ground, index, release_est, cells
     return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
 
 
-def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = None):
-    """:func:`rollout_core` of ``prog`` jitted with its episode axis sharded over ``devices``.
+class ChunkKernel(NamedTuple):
+    """The two compiled programs of a chunk: the flight draws, then the rollout on them.
 
-    Returns ``(fn, sharding)``: ``fn(key_data, p0, v0, t_ground, index,
-    release_est, cells, params)`` and the ``NamedSharding`` its per-episode
-    inputs should have (episodes divisible by the device count). ``prog``
-    defaults to the paper's stages. Cached per (devices, static, program).
+    ``draws_program(dtype)(key_data, index (m,)) -> z_b (m, H, 3 + drops)``
+    and ``rollout(p0, v0, t_ground, z_b, release_est, cells, params) ->
+    Outcome``, both jitted with the episode axis sharded over the devices.
+    They are two programs, not one, because the draws (threefry and the
+    normal transform: a fifth of what XLA compiles for the rollout) depend
+    only on H, the noise kind, the observer's drop draws and the dtype:
+    every method, world and catch rule of a configuration shares one
+    compiled draws program, and each rollout compiles faster. Calling the
+    kernel runs both, the draws in the dtype of ``p0`` (its outcomes equal
+    :func:`rollout_core`'s; tests/test_golden.py).
+    """
+
+    devices: tuple
+    draws_static: StaticConfig
+    drops: int
+    rollout: Callable
+
+    def draws_program(self, dtype) -> Callable:
+        """The jitted draws of this kernel in ``dtype``."""
+        return _sharded_draws(self.devices, self.draws_static, self.drops, np.dtype(dtype).name)
+
+    def __call__(self, key_data, p0, v0, t_ground, index, release_est, cells, params):
+        z_b = self.draws_program(p0.dtype)(key_data, index)
+        return self.rollout(p0, v0, t_ground, z_b, release_est, cells, params)
+
+
+def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = None):
+    """The chunk kernel of ``prog`` (:class:`ChunkKernel`), its episode axis sharded over ``devices``.
+
+    Returns ``(kernel, sharding)``: ``kernel(key_data, p0, v0, t_ground,
+    index, release_est, cells, params)`` and the ``NamedSharding`` its
+    per-episode inputs should have (episodes divisible by the device count).
+    ``prog`` defaults to the paper's stages. Cached per (devices, static, program).
     """
     from rals_jax.sim.methods import CLASSICAL
 
-    return _sharded_core(tuple(devices), static, CLASSICAL.program(PAPER_WORLD) if prog is None else prog)
+    prog = CLASSICAL.program(PAPER_WORLD) if prog is None else prog
+    devices = tuple(devices)
+    rollout, sharding = _sharded_rollout(devices, static, prog)
+    return ChunkKernel(devices, draws_static(static), prog.world.observer.drops, rollout), sharding
 
 
 @functools.cache
-def _sharded_core(devices: tuple, static: StaticConfig, prog: Program):
+def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str):
     mesh = Mesh(np.asarray(devices), ("ep",))
+    observer = _DrawsOf(drops)
 
-    def run(key_data, p0, v0, t_ground, index, release_est, cells, params):
-        TRACES["grid"] += 1
+    def run(key_data, index):
+        TRACES["draws"] += 1
         key = jax.random.wrap_key_data(key_data)
-        return rollout_core(prog, key, p0, v0, t_ground, index, release_est, cells, params, static)
+        return jax.vmap(lambda i: flight_draws(key, i, static, observer, jnp.dtype(dtype)))(index)
 
     ep, rep = P("ep"), P()
-    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
+    return jax.jit(jax.shard_map(run, mesh=mesh, in_specs=(rep, ep), out_specs=ep, check_vma=False))
+
+
+class _DrawsOf(NamedTuple):
+    """What :func:`flight_draws` reads of an observer: how many drop draws it needs per sample."""
+
+    drops: int
+
+
+@functools.cache
+def _sharded_rollout(devices: tuple, static: StaticConfig, prog: Program):
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def run(p0, v0, t_ground, z_b, release_est, cells, params):
+        TRACES["grid"] += 1
+        return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
+
+    ep, rep = P("ep"), P()
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
     return jax.jit(sharded), NamedSharding(mesh, ep)
 
 

@@ -206,6 +206,20 @@ def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, obser
     return z_b
 
 
+def draws_static(static: StaticConfig) -> StaticConfig:
+    """The part of ``static`` the flight draws depend on (H, the noise kind), every other field its default.
+
+    :func:`flight_draws` of ``draws_static(s)`` equals that of ``s``; the
+    compiled draws of two configurations that differ elsewhere (search,
+    lookahead, memory, chunk...) are then one program.
+    """
+    return StaticConfig(
+        horizon_steps=static.horizon_steps,
+        lookahead_steps=min(StaticConfig.lookahead_steps, static.horizon_steps),
+        noise=static.noise,
+    )
+
+
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:
     """Noisy phase-A observation (T, 6) of one throw from its unit draws."""
     return throw + throw_sigma(throw, params, static)[None, :] * z_a
