@@ -81,16 +81,28 @@ def distance_to_path(point, p0, v0, t_ground, g):
     compared with both ends of the flight. Points are (3,) arrays.
     """
 
-    def f(t):
-        return jnp.sum((ball_position(p0, v0, t, g) - point) ** 2)
-
-    df = jax.grad(f)
-    ddf = jax.grad(df)
     vx = v0[0]
     moving = jnp.abs(vx) > 1e-6
     t = jnp.where(moving, (point[0] - p0[0]) / jnp.where(moving, vx, 1.0), 0.5 * t_ground)
     t = jnp.clip(t, 0.0, t_ground)
     for _ in range(4):
-        h = ddf(t)
-        t = jnp.clip(t - df(t) / jnp.where(h > 0, h, 1.0), 0.0, t_ground)
-    return jnp.sqrt(jnp.minimum(jnp.minimum(f(t), f(jnp.zeros_like(t))), f(t_ground)))
+        t = _newton_step(t, point, p0, v0, t_ground, g)
+    f = _squared_distance
+    return jnp.sqrt(
+        jnp.minimum(
+            jnp.minimum(f(t, point, p0, v0, g), f(jnp.zeros_like(t), point, p0, v0, g)), f(t_ground, point, p0, v0, g)
+        )
+    )
+
+
+def _squared_distance(t, point, p0, v0, g):
+    return jnp.sum((ball_position(p0, v0, t, g) - point) ** 2)
+
+
+@jax.jit
+def _newton_step(t, point, p0, v0, t_ground, g):
+    # Jitted so that a trace of the rollout traces the two derivatives once,
+    # not once per iteration (XLA inlines it: the program is the same).
+    df = jax.grad(_squared_distance)
+    h = jax.grad(df)(t, point, p0, v0, g)
+    return jnp.clip(t - df(t, point, p0, v0, g) / jnp.where(h > 0, h, 1.0), 0.0, t_ground)
