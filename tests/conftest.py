@@ -17,8 +17,11 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 #: this session. A JAX_COMPILATION_CACHE_DIR already set (e.g. to "" or to a
 #: shared directory) is left as it is. The key is the compiled program, the
 #: XLA flags, the device set and the jax version, so a hit is the same program.
+#: Programs that compile in under 0.3 s (thousands of small eager ops) are not
+#: written: writing them cost more than compiling them again (measured: 7 %
+#: of the time of the kinematics, control and noise test files).
 CACHE_ENV = {
-    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.3",
     "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
 }
 

@@ -128,10 +128,10 @@ def test_bad_arguments_are_refused_before_anything_starts(kw, err, match):
 
 JOIN = """
 import sys, rals_jax
-coordinator, n, pid = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-job = sys.argv[4] if len(sys.argv) > 4 else ""
+coordinator, n, pid, timeout = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+job = sys.argv[5] if len(sys.argv) > 5 else ""
 try:
-    rals_jax.init_processes(coordinator, n, pid, timeout_s=4, job=job)
+    rals_jax.init_processes(coordinator, n, pid, timeout_s=timeout, job=job)
 except RuntimeError as e:
     print("REFUSED", e)
     sys.exit(3)
@@ -146,7 +146,8 @@ def test_a_missing_process_or_wrong_address_fails_within_the_timeout(tmp_path, w
     pid = "0" if who.startswith("missing") else "1"
     t = time.monotonic()
     res = subprocess.run(
-        [sys.executable, str(script), f"127.0.0.1:{port}", "2", pid],
+        # 1 s: nobody will ever answer, so the timeout itself is what is waited for.
+        [sys.executable, str(script), f"127.0.0.1:{port}", "2", pid, "1"],
         env=_env(),
         capture_output=True,
         text=True,
@@ -155,7 +156,7 @@ def test_a_missing_process_or_wrong_address_fails_within_the_timeout(tmp_path, w
     took = time.monotonic() - t
     assert res.returncode == 3, (res.returncode, res.stdout[-2000:], res.stderr[-2000:])
     assert "could not join the run" in res.stdout and "--num-processes" in res.stdout
-    assert took < 120, took  # the 4 s timeout, plus starting Python and JAX; never a hang
+    assert took < 120, took  # the 1 s timeout, plus starting Python and JAX; never a hang
 
 
 def test_one_process_run_keeps_its_chunk_names(tmp_path):
@@ -174,8 +175,9 @@ def test_one_process_run_keeps_its_chunk_names(tmp_path):
 @pytest.mark.parametrize(
     "args, says",
     [
-        ((("2", "0"), ("3", "1")), "--num-processes 3, process 0 with 2"),
-        ((("2", "0", "sweepA"), ("2", "1", "sweepB")), "other work (job sweepB, process 0: sweepA)"),
+        # 4 s: the two processes must meet (their imports may end a second apart) before they refuse.
+        ((("2", "0", "4"), ("3", "1", "4")), "--num-processes 3, process 0 with 2"),
+        ((("2", "0", "4", "sweepA"), ("2", "1", "4", "sweepB")), "other work (job sweepB, process 0: sweepA)"),
     ],
     ids=["different counts", "different jobs"],
 )
