@@ -62,38 +62,6 @@ def test_training_beats_predict_the_mean(splits40, cfg):
         assert np.isclose(np.nanmin(v[h]), v[h, b]) and np.isclose(c["best_val"][0, 0, 0, h], v[h, b])
 
 
-def test_vmapped_grid_equals_runs_alone(splits40, cfg):
-    """A grid cell and the same training run alone give the same weights.
-
-    In float64: L-BFGS amplifies rounding, and a batched matmul may sum in
-    another order than an unbatched one, so in float32 the two trajectories
-    drift apart at the 1e-3 level after some tens of iterations. In float64
-    the same drift stays far below the tolerance, which a real difference
-    (another key, another mask, data of another SNR) would exceed by orders
-    of magnitude.
-    """
-    kw = dict(max_iter=25, patience=10, h_max=6)
-    key = jax.random.key(4)
-    with jax.enable_x64(True):
-        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40]
-        grid = train_models(key, cfg, [40.0, 30.0], hidden=[3, 6], seeds=[0, 2], splits=sp, **kw)
-        for i, j, k in ((0, 0, 0), (1, 1, 1)):
-            alone = train_models(
-                key, cfg, float(grid.snr_db[i]), int(grid.hidden[j]), [int(grid.seeds[k])], splits=sp[i : i + 1], **kw
-            )
-            for a, b in zip(jax.tree.leaves(grid.weights), jax.tree.leaves(alone.weights), strict=True):
-                assert a.dtype == np.float64
-                np.testing.assert_allclose(
-                    a[i, j, k], b[0, 0, 0], rtol=1e-7, atol=1e-9, err_msg=f"grid cell {(i, j, k)} != alone"
-                )
-            np.testing.assert_array_equal(grid.curves["stop_iter"][i, j, k], alone.curves["stop_iter"][0, 0, 0])
-        # float64 works when the user enables it, and every output is finite.
-        assert all(np.all(np.isfinite(v)) for v in grid.metrics.values())
-    # Masked (padded) units stay exactly zero.
-    w1 = grid.weights["params"]["hidden"]["kernel"]
-    assert np.all(w1[:, 0, :, :, :, 3:] == 0.0), "masked hidden units must stay exactly 0"
-
-
 @pytest.mark.slow
 def test_model2_paper_accuracy_at_40db():
     """The real thing: paper data size (3000), L = 20, H = 5, L-BFGS, 5000/250.
@@ -121,17 +89,56 @@ def _assert_same_training(a, b, what):
     np.testing.assert_allclose(a.curves["val_loss"], b.curves["val_loss"], rtol=1e-7, atol=1e-12, err_msg=what)
 
 
-#: One float64 training serves the flat-loop and the segmented-run checks (one compile, one run): 8 members
-#: (2 widths x 2 seeds x 2 heads) whose stop iterations differ.
-SHARED = dict(hidden=[2, 4], seeds=[0, 1], max_iter=60, patience=4)
+#: One float64 training serves the vmapped-grid, flat-loop and segmented-run checks (one compile, one
+#: run): two SNRs of 8 members each (2 widths x 2 seeds x 2 heads) whose stop iterations differ. h_max is
+#: given so that a net trained alone (one width) has the grid's padded shape.
+SHARED = dict(hidden=[2, 4], seeds=[0, 1], max_iter=60, patience=4, h_max=4)
+SNRS = [40.0, 30.0]
 
 
 @pytest.fixture(scope="module")
 def flat64(splits40, cfg):
     """The shared float64 training, one call, the default (flat) loop."""
     with jax.enable_x64(True):
-        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40[:1]]
-        return sp, train_models(jax.random.key(5), cfg, 40.0, splits=sp, loop="flat", **SHARED)
+        sp = [jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), s) for s in splits40]
+        return sp, train_models(jax.random.key(5), cfg, SNRS, splits=sp, loop="flat", **SHARED)
+
+
+def test_vmapped_grid_equals_runs_alone(flat64, cfg):
+    """A grid cell and the same training run alone give the same weights.
+
+    In float64: L-BFGS amplifies rounding, and a batched matmul may sum in
+    another order than an unbatched one, so in float32 the two trajectories
+    drift apart at the 1e-3 level after some tens of iterations. In float64
+    the same drift stays far below the tolerance, which a real difference
+    (another key, another mask, data of another SNR) would exceed by orders
+    of magnitude.
+    """
+    sp, grid = flat64
+    kw = {k: v for k, v in SHARED.items() if k not in ("hidden", "seeds")}
+    with jax.enable_x64(True):
+        for i, j, k in ((0, 0, 0), (1, 1, 1)):
+            alone = train_models(
+                jax.random.key(5),
+                cfg,
+                float(grid.snr_db[i]),
+                int(grid.hidden[j]),
+                [int(grid.seeds[k])],
+                splits=sp[i : i + 1],
+                **kw,
+            )
+            for a, b in zip(jax.tree.leaves(grid.weights), jax.tree.leaves(alone.weights), strict=True):
+                assert a.dtype == np.float64
+                np.testing.assert_allclose(
+                    a[i, j, k], b[0, 0, 0], rtol=1e-7, atol=1e-9, err_msg=f"grid cell {(i, j, k)} != alone"
+                )
+            np.testing.assert_array_equal(grid.curves["stop_iter"][i, j, k], alone.curves["stop_iter"][0, 0, 0])
+    # float64 works when the user enables it, and every output is finite.
+    assert all(np.all(np.isfinite(v)) for v in grid.metrics.values())
+    # Masked (padded) units stay exactly zero: H = 2 of h_max = 4.
+    w1 = grid.weights["params"]["hidden"]["kernel"]
+    assert np.all(w1[:, 0, :, :, :, 2:] == 0.0), "masked hidden units must stay exactly 0"
+    assert np.any(w1[:, 1, :, :, :, 2:] != 0.0), "the H = 4 nets use their units 3 and 4"
 
 
 def test_flat_loop_equals_optax_lbfgs(flat64, cfg):
@@ -142,7 +149,7 @@ def test_flat_loop_equals_optax_lbfgs(flat64, cfg):
     """
     sp, flat = flat64
     with jax.enable_x64(True):
-        ref = train_models(jax.random.key(5), cfg, 40.0, splits=sp, loop="nested", **SHARED)
+        ref = train_models(jax.random.key(5), cfg, SNRS, splits=sp, loop="nested", **SHARED)
     assert flat.options["loop"] == "flat" and ref.options["loop"] == "nested"
     _assert_same_training(flat, ref, "flat loop != optax lbfgs")
     assert np.all(flat.curves["stop_iter"] > 5), "the comparison must cover several linesearches"
@@ -163,7 +170,7 @@ def test_segmented_run_with_compaction_equals_one_call(flat64, cfg, monkeypatch)
     assert one.options["loop"] == "flat"  # the one-call run is the default loop
     with jax.enable_x64(True):
         monkeypatch.setattr(training, "_grid_run_jit", spy)
-        seg = train_models(jax.random.key(5), cfg, 40.0, splits=sp, segment=6, **SHARED)
+        seg = train_models(jax.random.key(5), cfg, SNRS, splits=sp, segment=6, **SHARED)
     stops = one.curves["stop_iter"]
     assert stops.min() < stops.max(), f"stop iterations must differ for compaction to matter: {stops.ravel()}"
     assert min(widths) < max(widths) == 8, f"stopped trainings must be dropped from the batch; widths {widths}"
