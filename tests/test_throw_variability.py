@@ -111,12 +111,12 @@ def _todays_noisy_throws(key, la, cfg):
     "cfg", [CFG, rals_jax.paper(snr_db=20.0), rals_jax.paper(**CLEAN)], ids=["40dB", "20dB", "clean"]
 )
 def test_noisy_throws_at_level_zero_are_todays_throws(cfg):
-    la = _launches(48)
+    la = _launches()  # the file's usual 64: the clean case shares its compiled throws with the tests below
     key = jax.random.key(3)
     new = np.asarray(rals_jax.noisy_throws(key, la, cfg.replace_params(throw_var=0.0)))
     np.testing.assert_array_equal(new, np.asarray(rals_jax.noisy_throws(key, la, cfg)))
     today = _todays_noisy_throws(key, la, cfg)
-    # Measured: 14 % of the entries differ from the pre-variability program by one float32 ulp
+    # Measured on 48 launches: 14 % of the entries differ from the pre-variability program by one float32 ulp
     # (at most 9.5e-7 m, at x ~ 4 m): the same formulas, compiled into another program.
     np.testing.assert_allclose(new, today, rtol=2.5e-7, atol=2.5e-7)
     # Independently: truth + rms(truth per channel) 10^(-SNR/20) z (§5), z the launch's unit draws.
@@ -132,10 +132,10 @@ def test_noisy_throws_at_level_zero_are_todays_throws(cfg):
 def test_noisy_throws_at_level_zero_are_todays_throws_to_one_ulp():
     """Level 0 selects the template's own arithmetic, but XLA fuses the combined program differently.
 
-    Measured: 14 % of the entries differ by one float32 ulp (at most 9.5e-7 m
+    Measured on 48 launches: 14 % of the entries differ by one float32 ulp (at most 9.5e-7 m
     or m/s); the golden outcomes (tests/test_golden.py) hold.
     """
-    la = _launches(48)
+    la = _launches()
     key = jax.random.key(3)
     got = np.asarray(rals_jax.noisy_throws(key, la, CFG))
     want = _todays_noisy_throws(key, la, CFG)
@@ -245,12 +245,12 @@ def test_varied_template_matches_a_numpy_reimplementation(level):
 
 
 def test_the_whole_varied_throw_matches_the_numpy_warp():
-    la = _launches(16, seed=2)
+    la = _launches(seed=2)  # 64 launches (one compiled program with the tests above); every 4th is checked
     key = jax.random.key(9)
     eps = _draws(key, la.index)
     for level in (1.0, 2.0):
         th = np.asarray(rals_jax.noisy_throws(key, la, rals_jax.paper(throw_var=level, **CLEAN)))
-        for i in range(16):
+        for i in range(0, 64, 4):
             ref = np_warp(*np_varied_template(eps[i], level), np.asarray(la.p0[i]), np.asarray(la.v0[i]))
             np.testing.assert_allclose(th[i, :, :3], ref[:, :3], rtol=0, atol=2e-5)  # m, float32 near x ~ 4 m
             np.testing.assert_allclose(th[i, :, 3:], ref[:, 3:], rtol=0, atol=1e-4)  # m/s
