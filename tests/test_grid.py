@@ -22,6 +22,8 @@ from rals_jax.engine.runner import TRACES
 
 DISCRETE = ("caught", "cause", "catch_step", "has_target")
 CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
+
+
 @pytest.fixture(scope="module")
 def trained():
     """Tiny Model 2 nets at two SNRs (quality is irrelevant here: only that each cell uses its own).
