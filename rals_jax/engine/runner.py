@@ -25,7 +25,7 @@ from jax.sharding import PartitionSpec as P
 
 from rals_jax.config import Params, StaticConfig
 from rals_jax.estimate.anticipation import Predictor, as_predictor
-from rals_jax.sim.episode import Cells, rollout_batch
+from rals_jax.sim.episode import rollout_batch
 from rals_jax.sim.methods import PAPER_WORLD, Program
 from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.world.flight import exit_time_of
@@ -87,23 +87,6 @@ def chunk_size(static: StaticConfig, devices=None, chunk: int | None = None) -> 
     return int(min(max(2 ** int(np.log2(fit)), static.chunk), MAX_AUTO_CHUNK))
 
 
-def rollout_core(prog: Program, key, p0, v0, t_ground, index, release_est, cells: Cells, params: Params, static):
-    """The batched rollout on per-episode arrays, the noise drawn per launch index (jit it).
-
-    Args:
-      prog: the static stages. key: noise key; index: (n,) stable launch indices.
-      p0, v0: (n, 3) true release state, m, m/s. t_ground: (n,) s.
-      release_est: (n, 6) release state used before the switch, m, m/s, or
-        (n, 12) with its variance (:func:`rals_jax.sim.episode.rollout_batch`).
-      cells: per-episode swept parameters.
-
-    Returns:
-      :class:`rals_jax.Outcome` (n,).
-    """
-    z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer, p0.dtype))(index)
-    return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
-
-
 class ChunkKernel(NamedTuple):
     """The two compiled programs of a chunk: the flight draws, then the rollout on them.
 
@@ -115,8 +98,8 @@ class ChunkKernel(NamedTuple):
     only on H, the noise kind, the observer's drop draws and the dtype:
     every method, world and catch rule of a configuration shares one
     compiled draws program, and each rollout compiles faster. Calling the
-    kernel runs both, the draws in the dtype of ``p0`` (its outcomes equal
-    :func:`rollout_core`'s; tests/test_golden.py).
+    kernel runs both, the draws in the dtype of ``p0`` (its outcomes are
+    bit for bit those of one program doing both; tests/test_golden.py).
     """
 
     devices: tuple
@@ -152,21 +135,14 @@ def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = No
 @functools.cache
 def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str):
     mesh = Mesh(np.asarray(devices), ("ep",))
-    observer = _DrawsOf(drops)
 
     def run(key_data, index):
         TRACES["draws"] += 1
         key = jax.random.wrap_key_data(key_data)
-        return jax.vmap(lambda i: flight_draws(key, i, static, observer, jnp.dtype(dtype)))(index)
+        return jax.vmap(lambda i: flight_draws(key, i, static, drops, jnp.dtype(dtype)))(index)
 
     ep, rep = P("ep"), P()
     return jax.jit(jax.shard_map(run, mesh=mesh, in_specs=(rep, ep), out_specs=ep, check_vma=False))
-
-
-class _DrawsOf(NamedTuple):
-    """What :func:`flight_draws` reads of an observer: how many drop draws it needs per sample."""
-
-    drops: int
 
 
 @functools.cache

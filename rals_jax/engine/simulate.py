@@ -172,7 +172,7 @@ def simulate(
 
 
 def _trace_kernel(prog, key, p0, v0, t_ground, index, est, cells, params, static):
-    z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer, p0.dtype))(index)
+    z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer.drops, p0.dtype))(index)
     return rollout_batch(prog, p0, v0, t_ground, z_b, est, cells, params, static, record=True)
 
 
@@ -244,7 +244,7 @@ def simulate_episode(
       p0, v0: (3,) true release state, m, m/s.
       t_ground: () landing time, s.
       z_b: (H, C) unit draws of the flight samples
-        (:func:`rals_jax.world.sensing.flight_draws` of ``world.observer``).
+        (:func:`rals_jax.world.sensing.flight_draws` with ``world.observer.drops``).
       release_est: (6,) release state used before the switch (rals/oracle),
         m, m/s, or (12,) with its variance per component (fused).
       anticipate: () bool, move from the L-th throw sample on release_est.

@@ -198,10 +198,13 @@ def drop_uniforms(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtyp
     return jax.random.uniform(k_i, (static.horizon_steps,), jnp.float32).astype(dtype)
 
 
-def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, observer: Observer, dtype=None):
-    """Every unit draw of one launch's flight samples, (H, 3 + observer.drops): the noise, then the drop draws."""
+def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, drops: int, dtype=None):
+    """Every unit draw of one launch's flight samples, (H, 3 + drops): the noise, then the drop draws.
+
+    ``drops``: the observer's drop draws per sample (:attr:`Observer.drops`, 0 or 1).
+    """
     z_b = unit_noise(key, index, static, dtype)[1]
-    if observer.drops:
+    if drops:
         z_b = jnp.concatenate([z_b, drop_uniforms(key, index, static, z_b.dtype)[:, None]], axis=-1)
     return z_b
 
