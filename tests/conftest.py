@@ -1,6 +1,7 @@
 import os
 import shutil
 import tempfile
+from types import SimpleNamespace
 
 import jax
 import pytest
@@ -70,3 +71,22 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def two_snr_models():
+    """Tiny Model 2 nets (H = 4, two seeds, 25 L-BFGS iterations) at 30 and 40 dB, and how they were trained.
+
+    Quality is irrelevant: the files that need *some* trained models share
+    this one training (built once per worker; its programs compile once for
+    all of them through the compilation cache). Two seeds, so that Model 2's
+    heads may pick different restarts. Attributes: ``trained``, and the
+    ``key``, ``snr_db`` and ``sizes`` it was trained with.
+    """
+    import rals_jax
+
+    spec = SimpleNamespace(key=jax.random.key(11), snr_db=[30.0, 40.0], sizes=(120, 80, 40))
+    spec.trained = rals_jax.train_models(
+        spec.key, rals_jax.paper(), snr_db=spec.snr_db, hidden=4, seeds=2, max_iter=25, sizes=spec.sizes
+    )
+    return spec

@@ -25,16 +25,9 @@ CONTINUOUS = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m"
 
 
 @pytest.fixture(scope="module")
-def trained():
-    """Tiny Model 2 nets at two SNRs (quality is irrelevant here: only that each cell uses its own).
-
-    The very training of tests/test_prior_variance.py: its programs compile once for both files (the
-    compilation cache), whichever runs first.
-    """
-    cfg = rals_jax.paper()
-    return rals_jax.train_models(
-        jax.random.key(11), cfg, snr_db=[30.0, 40.0], hidden=4, seeds=2, max_iter=25, sizes=(120, 80, 40)
-    )
+def trained(two_snr_models):
+    """Tiny Model 2 nets at two SNRs (quality is irrelevant here: only that each cell uses its own)."""
+    return two_snr_models.trained
 
 
 @pytest.fixture(scope="module")

@@ -21,15 +21,14 @@ from rals_jax.estimate.datasets import make_splits
 from rals_jax.estimate.model_io import load_models, save_models
 
 CFG = rals_jax.paper()
-SIZES = (120, 80, 40)
-KEY = jax.random.key(11)
 SNRS = [30.0, 40.0]
 
 
 @pytest.fixture(scope="module")
-def trained():
-    # Two seeds, so that Model 2's heads may pick different restarts.
-    return rals_jax.train_models(KEY, CFG, snr_db=SNRS, hidden=4, seeds=2, max_iter=25, sizes=SIZES)
+def trained(two_snr_models):
+    """tests/conftest.py's tiny models at 30 and 40 dB, trained with two seeds on the paper's configuration."""
+    assert two_snr_models.snr_db == SNRS
+    return two_snr_models.trained
 
 
 def _numpy_forward(trained, s, h, seed, x):
@@ -54,8 +53,9 @@ def _numpy_forward(trained, s, h, seed, x):
     return (ys + 1.0) / gain(sc["y_min"], sc["y_max"]) + sc["y_min"]
 
 
-def test_stored_mse_is_the_validation_mse_of_each_output(trained):
-    splits = make_splits(KEY, CFG, SNRS, SIZES)
+def test_stored_mse_is_the_validation_mse_of_each_output(trained, two_snr_models):
+    # The very splits the models were trained and validated on.
+    splits = make_splits(two_snr_models.key, CFG, SNRS, two_snr_models.sizes)
     mse = np.asarray(trained.metrics["val_component_mse"])
     assert mse.shape == (2, 1, 2, 6)
     for s, sp in enumerate(splits):
