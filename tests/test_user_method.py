@@ -86,11 +86,14 @@ def test_users_catch_rule_picks_the_earliest_reachable_candidate(launches):
 def test_users_methods_through_simulate_and_evaluate_grid(launches):
     key = jax.random.key(9)
     grid = Grid(axes={"method": ["classical", MINE, LATE], "vmax_deg_s": [90.0, 180.0]}, n_launches=N)
-    rollouts, draws = TRACES["grid"], TRACES["draws"]
+    shared = ("draws", "episodes", "finish")
+    rollouts, before = TRACES["grid"], {k: TRACES[k] for k in shared}
     ds = evaluate_grid(grid, CFG, 9, launches=launches)
-    # Two new methods (MINE and LATE are this file's): two new rollout programs, one flight-draws program
-    # at most (none if an earlier test drew this configuration's flight noise).
-    assert TRACES["grid"] - rollouts >= 2 and TRACES["draws"] - draws <= 1
+    # Two new methods (MINE and LATE are this file's): two new loop programs; the flight draws, the
+    # episode constants and the scoring at most one program each for the three methods (none if an
+    # earlier test ran this configuration's world).
+    assert TRACES["grid"] - rollouts >= 2
+    assert all(TRACES[k] - before[k] <= 1 for k in shared), {k: TRACES[k] - before[k] for k in shared}
     assert list(ds["method"].values) == ["classical", "classical_earliest", "late_switch"]
     noise = jax.random.fold_in(key, 1)
     for m in ("classical", MINE, LATE):

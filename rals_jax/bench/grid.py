@@ -38,11 +38,13 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
     not change the kernel).
 
     Returns:
-      dict: ``rollout_s`` (lower + compile of the rollout program), of which
-      ``rollout_lower_s`` (tracing and lowering) and ``rollout_xla_s``
-      (XLA's compile); ``draws_s`` (lower + compile of the flight-draws
-      program, one per H, noise kind, drop draws and dtype, shared by every
-      method; :class:`rals_jax.engine.runner.ChunkKernel`).
+      dict: ``rollout_s`` (lower + compile of the method's loop program), of
+      which ``rollout_lower_s`` (tracing and lowering) and ``rollout_xla_s``
+      (XLA's compile); ``draws_s`` (the flight-draws program, one per H,
+      noise kind, drop draws and dtype) and ``world_s`` (the episode-constants
+      and scoring programs, one pair per world), each shared by every method
+      (:class:`rals_jax.engine.runner.ChunkKernel`); ``chunk_s``, the sum: a
+      first call's compile of the whole chunk kernel.
     """
     from rals_jax.engine.grid import Grid, plan_grid
     from rals_jax.engine.runner import chunk_size, sharded_core
@@ -54,17 +56,31 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
     idx = np.resize(plan.order, size)
     p0, v0, t_ground, index, est, cells = jax.device_put(plan.inputs(idx), sharding)
     key_data = jax.numpy.asarray(plan.noise_key_data)
+    params = config.params
+
+    def timed(fn, *args):
+        t = time.perf_counter()
+        fn.lower(*args).compile()
+        return time.perf_counter() - t, fn(*args)
+
     draws = kernel.draws_program(p0.dtype)
+    t_draws, z_b = timed(draws, key_data, index)
+    t_eps, eps = timed(kernel.episodes, p0, v0, t_ground, est, cells, params)
     t = time.perf_counter()
-    draws.lower(key_data, index).compile()
-    t_draws = time.perf_counter() - t
-    z_b = draws(key_data, index)
-    t = time.perf_counter()
-    lowered = kernel.rollout.lower(p0, v0, t_ground, z_b, est, cells, config.params)
+    lowered = kernel.rollout.lower(eps, z_b, cells, params)
     t_lower = time.perf_counter() - t
     lowered.compile()
     t_all = time.perf_counter() - t
-    return {"rollout_s": t_all, "rollout_lower_s": t_lower, "rollout_xla_s": t_all - t_lower, "draws_s": t_draws}
+    carry, k = kernel.rollout(eps, z_b, cells, params)
+    t_finish, _ = timed(kernel.finish, eps, carry, k, cells, params)
+    return {
+        "rollout_s": t_all,
+        "rollout_lower_s": t_lower,
+        "rollout_xla_s": t_all - t_lower,
+        "draws_s": t_draws,
+        "world_s": t_eps + t_finish,
+        "chunk_s": t_all + t_draws + t_eps + t_finish,
+    }
 
 
 def compile_time(config, n_devices: int | None = None, method="classical", models=None) -> float:

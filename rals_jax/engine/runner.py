@@ -25,8 +25,8 @@ from jax.sharding import PartitionSpec as P
 
 from rals_jax.config import Params, StaticConfig
 from rals_jax.estimate.anticipation import Predictor, as_predictor
-from rals_jax.sim.episode import rollout_batch
-from rals_jax.sim.methods import PAPER_WORLD, Program
+from rals_jax.sim.episode import episode_constants, finish_batch, initial_carry, run_loop
+from rals_jax.sim.methods import PAPER_WORLD, Program, World
 from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.world.flight import exit_time_of
 from rals_jax.world.launches import Launches, working_dtype
@@ -88,24 +88,32 @@ def chunk_size(static: StaticConfig, devices=None, chunk: int | None = None) -> 
 
 
 class ChunkKernel(NamedTuple):
-    """The two compiled programs of a chunk: the flight draws, then the rollout on them.
+    """The four compiled programs of a chunk: the flight draws, the episode constants, the loop, the scoring.
 
-    ``draws_program(dtype)(key_data, index (m,)) -> z_b (m, H, 3 + drops)``
-    and ``rollout(p0, v0, t_ground, z_b, release_est, cells, params) ->
-    Outcome``, both jitted with the episode axis sharded over the devices.
-    They are two programs, not one, because the draws (threefry and the
-    normal transform: a fifth of what XLA compiles for the rollout) depend
-    only on H, the noise kind, the observer's drop draws and the dtype:
-    every method, world and catch rule of a configuration shares one
-    compiled draws program, and each rollout compiles faster. Calling the
-    kernel runs both, the draws in the dtype of ``p0`` (its outcomes are
-    bit for bit those of one program doing both; tests/test_golden.py).
+    - ``draws_program(dtype)(key_data, index (m,)) -> z_b (m, H, 3 + drops)``;
+    - ``episodes(p0, v0, t_ground, release_est, cells, params) -> eps``, the
+      per-episode constants (:func:`rals_jax.sim.episode.episode_constants`);
+    - ``rollout(eps, z_b, cells, params) -> (carry, k (m,))``, the control
+      loop (:func:`rals_jax.sim.episode.run_loop`);
+    - ``finish(eps, carry, k, cells, params) -> Outcome``
+      (:func:`rals_jax.sim.episode.finish_batch`);
+
+    all jitted with the episode axis sharded over the devices. Only the loop
+    depends on the method: the draws depend on H, the noise kind, the
+    observer's drop draws and the dtype, the constants and the scoring on
+    the world. So every method, catch rule and estimator of a configuration
+    shares three of the four compiled programs, and each method compiles
+    only its loop. Calling the kernel runs the four in order, the draws in
+    the dtype of ``p0``; its outcomes are bit for bit those of one program
+    doing all (tests/test_golden.py).
     """
 
     devices: tuple
     draws_static: StaticConfig
     drops: int
+    episodes: Callable
     rollout: Callable
+    finish: Callable
 
     def draws_program(self, dtype) -> Callable:
         """The jitted draws of this kernel in ``dtype``."""
@@ -113,7 +121,9 @@ class ChunkKernel(NamedTuple):
 
     def __call__(self, key_data, p0, v0, t_ground, index, release_est, cells, params):
         z_b = self.draws_program(p0.dtype)(key_data, index)
-        return self.rollout(p0, v0, t_ground, z_b, release_est, cells, params)
+        eps = self.episodes(p0, v0, t_ground, release_est, cells, params)
+        carry, k = self.rollout(eps, z_b, cells, params)
+        return self.finish(eps, carry, k, cells, params)
 
 
 def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = None):
@@ -129,7 +139,9 @@ def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = No
     prog = CLASSICAL.program(PAPER_WORLD) if prog is None else prog
     devices = tuple(devices)
     rollout, sharding = _sharded_rollout(devices, static, prog)
-    return ChunkKernel(devices, draws_static(static), prog.world.observer.drops, rollout), sharding
+    episodes, finish = _sharded_world(devices, static, prog.world)
+    kernel = ChunkKernel(devices, draws_static(static), prog.world.observer.drops, episodes, rollout, finish)
+    return kernel, sharding
 
 
 @functools.cache
@@ -146,15 +158,39 @@ def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str)
 
 
 @functools.cache
+def _sharded_world(devices: tuple, static: StaticConfig, world: World):
+    """The world's two programs of a chunk: (episode constants, scoring)."""
+    mesh = Mesh(np.asarray(devices), ("ep",))
+
+    def constants(p0, v0, t_ground, release_est, cells, params):
+        TRACES["episodes"] += 1
+        return episode_constants(world, p0, v0, t_ground, release_est, cells, params, static)
+
+    def finish(eps, carry, k, cells, params):
+        TRACES["finish"] += 1
+        return finish_batch(world, eps, carry, k, cells, params, static)
+
+    ep, rep = P("ep"), P()
+    kw = dict(mesh=mesh, out_specs=ep, check_vma=False)
+    return (
+        jax.jit(jax.shard_map(constants, in_specs=(ep, ep, ep, ep, ep, rep), **kw)),
+        jax.jit(jax.shard_map(finish, in_specs=(ep, ep, ep, ep, rep), **kw)),
+    )
+
+
+@functools.cache
 def _sharded_rollout(devices: tuple, static: StaticConfig, prog: Program):
     mesh = Mesh(np.asarray(devices), ("ep",))
 
-    def run(p0, v0, t_ground, z_b, release_est, cells, params):
+    def run(eps, z_b, cells, params):
         TRACES["grid"] += 1
-        return rollout_batch(prog, p0, v0, t_ground, z_b, release_est, cells, params, static)
+        init = initial_carry(prog, eps, cells, params, static, eps.t_ground.dtype)
+        c, k = run_loop(prog, eps, init, z_b, cells, params, static)
+        # Each shard stops at its own instant: as a per-episode value it is sharded like the rest.
+        return c.replace(est=None), jnp.broadcast_to(k, eps.t_ground.shape)
 
     ep, rep = P("ep"), P()
-    sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, ep, ep, ep, rep), out_specs=ep, check_vma=False)
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, rep), out_specs=ep, check_vma=False)
     return jax.jit(sharded), NamedSharding(mesh, ep)
 
 

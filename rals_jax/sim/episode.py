@@ -33,7 +33,7 @@ from rals_jax.config import Params, StaticConfig, get_path, replace_path
 from rals_jax.estimate.least_squares import Prior
 from rals_jax.robot.control import integrate
 from rals_jax.robot.kinematics import ArmKin, arm_kin
-from rals_jax.sim.methods import Program
+from rals_jax.sim.methods import Program, World
 from rals_jax.sim.outcome import BAD_PREDICTION, NO_TIME, NONE, Outcome
 
 _NEVER = -(10**6)
@@ -152,7 +152,7 @@ def _active(ep: _Episode, k, dt: float):
     return (k < 0) | (k.astype(ep.t_exit.dtype) * dt < ep.t_exit)
 
 
-def _check_pending(prog: Program, ep: _Episode, c: _Carry, k, params: Params, static: StaticConfig) -> _Carry:
+def _check_pending(world: World, ep: _Episode, c: _Carry, k, params: Params, static: StaticConfig) -> _Carry:
     """Step 1: the catch check of the period [(k-1) dt, k dt] left pending by instant k - 1.
 
     It runs at the start of instant k (and once after the loop) rather than
@@ -163,8 +163,8 @@ def _check_pending(prog: Program, ep: _Episode, c: _Carry, k, params: Params, st
     dt = static.dt
     kp = k - 1
     tp = kp.astype(ep.t_ground.dtype) * dt
-    ball, ball_v = prog.world.ball.at(ep.ball, kp, params, static)
-    dist, s = prog.world.ball.closest_approach(ball, ball_v, c.ee_prev, c.kin.ee, params, dt)
+    ball, ball_v = world.ball.at(ep.ball, kp, params, static)
+    dist, s = world.ball.closest_approach(ball, ball_v, c.ee_prev, c.kin.ee, params, dt)
     caught = c.pending & (dist < params.catch_radius)
     return c.replace(
         done=c.done | caught,
@@ -191,7 +191,7 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
       (new carry, (p_hat, v_hat, has_est) the estimate in use).
     """
     dt = static.dt
-    c = _check_pending(prog, ep, c, k, params, static)
+    c = _check_pending(prog.world, ep, c, k, params, static)
     t = k.astype(ep.t_ground.dtype) * dt
     observer = prog.world.observer
     if observer.delay is None:
@@ -282,8 +282,8 @@ def _init_carry(prog: Program, ep: _Episode, params: Params, static: StaticConfi
     )
 
 
-def _make_episode(prog: Program, p0, v0, t_ground, release_est, anticipate, params: Params, static: StaticConfig):
-    ball = prog.world.ball
+def _make_episode(world: World, p0, v0, t_ground, release_est, anticipate, params: Params, static: StaticConfig):
+    ball = world.ball
     flight = ball.init(p0, v0, t_ground, params, static)
     t_land = ball.landing_time(flight, params, static)
     # A release estimate without its variance (n, 6) is taken as exact.
@@ -293,7 +293,7 @@ def _make_episode(prog: Program, p0, v0, t_ground, release_est, anticipate, para
         release_v=(release_est[3], release_est[4], release_est[5]),
         release_var=tuple(var[i] for i in range(6)),
         ball=flight,
-        observer=prog.world.observer.init(ball, flight, t_land, params, static),
+        observer=world.observer.init(ball, flight, t_land, params, static),
         t_ground=t_land,
         t_exit=ball.exit_time(flight, t_land, params, static),
         anticipate=jnp.asarray(anticipate),
@@ -307,10 +307,10 @@ def _noise_at(z_b, k):
     return tuple(row[..., i] for i in range(z_b.shape[-1]))
 
 
-def _finish(prog: Program, ep: _Episode, c: _Carry, params: Params, static: StaticConfig) -> Outcome:
+def _finish(world: World, ep: _Episode, c: _Carry, params: Params, static: StaticConfig) -> Outcome:
     dt = static.dt
     target = jnp.stack(c.target)
-    err = prog.world.ball.distance_to_path(target, ep.ball, ep.t_ground, params, static)
+    err = world.ball.distance_to_path(target, ep.ball, ep.t_ground, params, static)
     bad = ~c.has_target | (err > params.catch_radius)
     cause = jnp.where(c.done, NONE, jnp.where(bad, BAD_PREDICTION, NO_TIME)).astype(jnp.int32)
     moved = c.start_step != _NEVER
@@ -326,20 +326,51 @@ def _finish(prog: Program, ep: _Episode, c: _Carry, params: Params, static: Stat
     )
 
 
+def episode_constants(world: World, p0, v0, t_ground, release_est, cells: Cells, params: Params, static: StaticConfig):
+    """The per-episode constants of a batch (an ``_Episode`` of (n,) leaves): the world's part of a rollout.
+
+    The ball model's state of each flight, its landing and exit times, the
+    observer's state and the release estimate as components. They depend on
+    the world, not on the method, so the chunk runner compiles them once for
+    every method of a configuration (:class:`rals_jax.engine.runner.ChunkKernel`).
+    Arguments as :func:`rollout_batch`.
+    """
+
+    def make(p, v, tg, r, cell):
+        return _make_episode(world, p, v, tg, r, cell.anticipate, cell.apply(params), static)
+
+    return jax.vmap(make)(p0, v0, t_ground, release_est, cells)
+
+
 def init_batch(prog: Program, p0, v0, t_ground, release_est, cells: Cells, params: Params, static: StaticConfig):
     """The per-episode constants and the initial state of a batch, (episodes, (n,) leaves each).
 
     Arguments as :func:`rollout_batch`. Returns ``(episodes, carry)``: what
     :func:`step` takes, vmapped (the benchmark times one such step).
     """
+    eps = episode_constants(prog.world, p0, v0, t_ground, release_est, cells, params, static)
+    return eps, initial_carry(prog, eps, cells, params, static, p0.dtype)
 
-    def make(p, v, tg, r, cell):
-        return _make_episode(prog, p, v, tg, r, cell.anticipate, cell.apply(params), static)
 
-    eps = jax.vmap(make)(p0, v0, t_ground, release_est, cells)
+def initial_carry(prog: Program, eps, cells: Cells, params: Params, static: StaticConfig, dtype):
+    """The loop state of every episode before its first instant ((n,) leaves)."""
     # The arm starts at q0 of the episode's own robot (a grid may sweep it).
-    carry = jax.vmap(lambda ep, cell: _init_carry(prog, ep, cell.apply(params), static, p0.dtype))(eps, cells)
-    return eps, carry
+    return jax.vmap(lambda ep, cell: _init_carry(prog, ep, cell.apply(params), static, dtype))(eps, cells)
+
+
+def finish_batch(world: World, eps, carry, k, cells: Cells, params: Params, static: StaticConfig) -> Outcome:
+    """The outcomes of a batch from its loop's final state: the catch check left pending, then the scoring.
+
+    ``k``: (n,) int32, the instant each episode's loop stopped at; ``carry``
+    the loop state (its ``est`` is not read). Like :func:`episode_constants`
+    it depends on the world alone: one compiled program for every method.
+    """
+
+    def one(ep, c, kk, cell):
+        p = cell.apply(params)
+        return _finish(world, ep, _check_pending(world, ep, c, kk, p, static), p, static)
+
+    return jax.vmap(one)(eps, carry, k, cells)
 
 
 def rollout_batch(
@@ -380,9 +411,31 @@ def rollout_batch(
     Returns:
       :class:`Outcome` (n,), and with ``record`` the :class:`Trace` (n, K).
     """
+    eps = episode_constants(prog.world, p0, v0, t_ground, release_est, cells, params, static)
+    init = initial_carry(prog, eps, cells, params, static, p0.dtype)
+    out = run_loop(prog, eps, init, z_b, cells, params, static, record)
+    c, k = out[0], out[1]
+    outcome = finish_batch(prog.world, eps, c, jnp.broadcast_to(k, (p0.shape[0],)), cells, params, static)
+    return (outcome, out[2]) if record else outcome
+
+
+def run_loop(prog: Program, eps, init, z_b, cells: Cells, params: Params, static: StaticConfig, record: bool = False):
+    """The control loop of a batch from its constants and initial state: :func:`step` at every instant.
+
+    The loop over control instants is outside the vmap, so the instant k is
+    one scalar for the batch (the search skip in :func:`step` stays a real
+    branch). Without ``record`` a ``while_loop`` stops as soon as every
+    episode is over; with it a ``scan`` runs every instant and records the
+    :class:`Trace`.
+
+    Returns:
+      ``(carry, k)``, the final loop state ((n,) leaves) and the () int32
+      instant it stopped at, and with ``record`` also the :class:`Trace` (n, K).
+    """
     dt = static.dt
-    n = p0.shape[0]
-    eps, init = init_batch(prog, p0, v0, t_ground, release_est, cells, params, static)
+    n = eps.t_ground.shape[0]
+    dtype = eps.t_ground.dtype
+
     one_step = jax.vmap(
         lambda ep, c, z, cell, k, need: step(prog, ep, c, k, z, cell.apply(params), static, need),
         in_axes=(0, 0, 0, 0, None, None),
@@ -404,7 +457,7 @@ def rollout_batch(
         def body(c, k):
             out, (p_hat, v_hat, has_est) = advance(k, c)
             row = Trace(
-                t=jnp.broadcast_to(k.astype(p0.dtype) * dt, (n,)),
+                t=jnp.broadcast_to(k.astype(dtype) * dt, (n,)),
                 q=jnp.stack(out.q, axis=-1),
                 target=jnp.stack(out.target, axis=-1),
                 has_target=out.has_target,
@@ -430,9 +483,19 @@ def rollout_batch(
             return k + 1, advance(k, c)[0]
 
         k, c = jax.lax.while_loop(cond, body, (jnp.array(static.first_step, jnp.int32), init))
-    final = jax.vmap(lambda ep, c, cell: _check_pending(prog, ep, c, k, cell.apply(params), static))(eps, c, cells)
-    outcome = jax.vmap(lambda ep, c, cell: _finish(prog, ep, c, cell.apply(params), static))(eps, final, cells)
-    return (outcome, trace) if record else outcome
+    return (c, k, trace) if record else (c, k)
 
 
-__all__ = ["BASE_PATHS", "Cells", "Trace", "init_batch", "rollout_batch", "step", "uniform_cells"]
+__all__ = [
+    "BASE_PATHS",
+    "Cells",
+    "Trace",
+    "episode_constants",
+    "finish_batch",
+    "init_batch",
+    "initial_carry",
+    "rollout_batch",
+    "run_loop",
+    "step",
+    "uniform_cells",
+]
