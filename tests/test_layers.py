@@ -2,7 +2,7 @@
 
 Layers, lowest first (a module may import its own layer and those below):
 
-    base         config, keys, ballistics, fileio, devices, distributed, version, testing (the numpy reference)
+    base         config, keys, prng, ballistics, fileio, devices, distributed, version, testing (the numpy reference)
     robot        kinematics, control, catch rules
     world        launches, throws, the ball's flight, the camera
     estimate     least squares, anticipation nets, datasets, training, model files
@@ -26,7 +26,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
 LAYERS = (
-    ("config", "keys", "ballistics", "fileio", "devices", "distributed", "version", "testing"),
+    ("config", "keys", "prng", "ballistics", "fileio", "devices", "distributed", "version", "testing"),
     ("robot",),
     ("world",),
     ("estimate",),

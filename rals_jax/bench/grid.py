@@ -64,14 +64,14 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
         return time.perf_counter() - t, fn(*args)
 
     draws = kernel.draws_program(p0.dtype)
-    t_draws, z_b = timed(draws, key_data, index)
+    t_draws, flat = timed(draws, key_data, index)
     t_eps, eps = timed(kernel.episodes, p0, v0, t_ground, est, cells, params)
     t = time.perf_counter()
-    lowered = kernel.rollout.lower(eps, z_b, cells, params)
+    lowered = kernel.rollout.lower(eps, flat, cells, params)
     t_lower = time.perf_counter() - t
     lowered.compile()
     t_all = time.perf_counter() - t
-    carry, k = kernel.rollout(eps, z_b, cells, params)
+    carry, k = kernel.rollout(eps, flat, cells, params)
     t_finish, _ = timed(kernel.finish, eps, carry, k, cells, params)
     return {
         "rollout_s": t_all,

@@ -30,7 +30,7 @@ from rals_jax.sim.methods import PAPER_WORLD, Program, World
 from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.world.flight import exit_time_of
 from rals_jax.world.launches import Launches, working_dtype
-from rals_jax.world.sensing import draws_static, flight_draws, noisy_throw
+from rals_jax.world.sensing import assemble_flight_draws, draws_static, flight_draws_flat, noisy_throw
 
 #: How often each sharded kernel has been traced (tests count compilations).
 TRACES: collections.Counter = collections.Counter()
@@ -90,11 +90,14 @@ def chunk_size(static: StaticConfig, devices=None, chunk: int | None = None) -> 
 class ChunkKernel(NamedTuple):
     """The four compiled programs of a chunk: the flight draws, the episode constants, the loop, the scoring.
 
-    - ``draws_program(dtype)(key_data, index (m,)) -> z_b (m, H, 3 + drops)``;
+    - ``draws_program(dtype)(key_data, index (m,)) -> draws``, the flight
+      draws as flat parts (:func:`rals_jax.world.sensing.flight_draws_flat`,
+      (m, 3 H) noise and (m, H) drop draws or None);
     - ``episodes(p0, v0, t_ground, release_est, cells, params) -> eps``, the
       per-episode constants (:func:`rals_jax.sim.episode.episode_constants`);
-    - ``rollout(eps, z_b, cells, params) -> (carry, k (m,))``, the control
-      loop (:func:`rals_jax.sim.episode.run_loop`);
+    - ``rollout(eps, draws, cells, params) -> (carry, k (m,))``, the control
+      loop (:func:`rals_jax.sim.episode.run_loop`) on the draws assembled
+      to (m, H, 3 + drops);
     - ``finish(eps, carry, k, cells, params) -> Outcome``
       (:func:`rals_jax.sim.episode.finish_batch`);
 
@@ -120,9 +123,9 @@ class ChunkKernel(NamedTuple):
         return _sharded_draws(self.devices, self.draws_static, self.drops, np.dtype(dtype).name)
 
     def __call__(self, key_data, p0, v0, t_ground, index, release_est, cells, params):
-        z_b = self.draws_program(p0.dtype)(key_data, index)
+        draws = self.draws_program(p0.dtype)(key_data, index)
         eps = self.episodes(p0, v0, t_ground, release_est, cells, params)
-        carry, k = self.rollout(eps, z_b, cells, params)
+        carry, k = self.rollout(eps, draws, cells, params)
         return self.finish(eps, carry, k, cells, params)
 
 
@@ -151,7 +154,7 @@ def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str)
     def run(key_data, index):
         TRACES["draws"] += 1
         key = jax.random.wrap_key_data(key_data)
-        return jax.vmap(lambda i: flight_draws(key, i, static, drops, jnp.dtype(dtype)))(index)
+        return jax.vmap(lambda i: flight_draws_flat(key, i, static, drops, jnp.dtype(dtype)))(index)
 
     ep, rep = P("ep"), P()
     return jax.jit(jax.shard_map(run, mesh=mesh, in_specs=(rep, ep), out_specs=ep, check_vma=False))
@@ -182,8 +185,9 @@ def _sharded_world(devices: tuple, static: StaticConfig, world: World):
 def _sharded_rollout(devices: tuple, static: StaticConfig, prog: Program):
     mesh = Mesh(np.asarray(devices), ("ep",))
 
-    def run(eps, z_b, cells, params):
+    def run(eps, draws, cells, params):
         TRACES["grid"] += 1
+        z_b = assemble_flight_draws(*draws)
         init = initial_carry(prog, eps, cells, params, static, eps.t_ground.dtype)
         c, k = run_loop(prog, eps, init, z_b, cells, params, static)
         # Each shard stops at its own instant: as a per-episode value it is sharded like the rest.
@@ -315,7 +319,7 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
     """
 
     def one(p, v, i):
-        return predictor(noisy_throw(key, p, v, i, params, static)[: static.memory])
+        return predictor(noisy_throw(key, p, v, i, params, static, static.memory))
 
     return jax.vmap(one)(p0, v0, index)
 

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
+from rals_jax.prng import normal, uniform
 from rals_jax.world.flight import PARABOLA
 from rals_jax.world.launches import Launches
 from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
@@ -36,9 +37,9 @@ def _unit(key, shape, static: StaticConfig, dtype):
     # Drawn in float32 whatever the working dtype, then cast: a float64 run
     # (jax.enable_x64) sees the same draws as a float32 one, so the two pair.
     if static.noise == "uniform":
-        z = jax.random.uniform(key, shape, jnp.float32, -_SQRT3, _SQRT3)
+        z = uniform(key, shape, -_SQRT3, _SQRT3)
     else:
-        z = jax.random.normal(key, shape, jnp.float32)
+        z = normal(key, shape)
     return z.astype(dtype)
 
 
@@ -195,7 +196,32 @@ def drop_uniforms(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtyp
     """The (H,) frame-drop draws u_j ~ U[0, 1) of one launch (row j - 1 for sample j), float32 cast to ``dtype``."""
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
     k_i = jax.random.fold_in(jax.random.fold_in(key, index), PHASE_DROPS)
-    return jax.random.uniform(k_i, (static.horizon_steps,), jnp.float32).astype(dtype)
+    return uniform(k_i, (static.horizon_steps,)).astype(dtype)
+
+
+def flight_draws_flat(key: jax.Array, index: jnp.ndarray, static: StaticConfig, drops: int, dtype=None):
+    """:func:`flight_draws` of one launch as its parts, flat: ``(noise (3 H,), drop draws (H,) or None)``.
+
+    ``noise[3 (k - 1) + c]`` is component c of flight sample k, the very
+    draw ``unit_noise(...)[1][k - 1, c]`` (element i of a draw has counter i
+    whatever its shape). The chunk kernel's draws program returns this and
+    the rollout program assembles the (H, 3 + drops) array
+    (:func:`assemble_flight_draws`): produced in that shape, the normal
+    transform runs over a trailing axis of 3, which XLA CPU vectorises
+    about five times worse.
+    """
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    k_b = jax.random.fold_in(jax.random.fold_in(key, index), PHASE_B)
+    noise = _unit(k_b, (3 * static.horizon_steps,), static, dtype)
+    return noise, (drop_uniforms(key, index, static, dtype) if drops else None)
+
+
+def assemble_flight_draws(noise, drop_u):
+    """The (..., H, 3 + drops) flight draws from :func:`flight_draws_flat`'s parts (leading axes kept)."""
+    z_b = noise.reshape(*noise.shape[:-1], noise.shape[-1] // 3, 3)
+    if drop_u is not None:
+        z_b = jnp.concatenate([z_b, drop_u[..., None].astype(z_b.dtype)], axis=-1)
+    return z_b
 
 
 def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, drops: int, dtype=None):
@@ -203,10 +229,7 @@ def flight_draws(key: jax.Array, index: jnp.ndarray, static: StaticConfig, drops
 
     ``drops``: the observer's drop draws per sample (:attr:`Observer.drops`, 0 or 1).
     """
-    z_b = unit_noise(key, index, static, dtype)[1]
-    if drops:
-        z_b = jnp.concatenate([z_b, drop_uniforms(key, index, static, z_b.dtype)[:, None]], axis=-1)
-    return z_b
+    return assemble_flight_draws(*flight_draws_flat(key, index, static, drops, dtype))
 
 
 def draws_static(static: StaticConfig) -> StaticConfig:
@@ -245,18 +268,26 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
 
 def throw_draws(key: jax.Array, index: jnp.ndarray) -> jnp.ndarray:
     """The (5,) unit normal draws of one launch's swing (docs/model.md §11.9), float32."""
-    return jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_THROW), (SHAPE_DRAWS,))
+    return normal(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_THROW), (SHAPE_DRAWS,))
 
 
-def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig) -> jnp.ndarray:
+def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, samples: int | None = None) -> jnp.ndarray:
     """One synthesized throw as the camera sees it, (T, 6); p0, v0 (3,), index () int.
 
     With ``params.throw_var`` > 0 the throw has its own swing, drawn from the
-    noise key and the launch index (:func:`throw_draws`).
+    noise key and the launch index (:func:`throw_draws`). ``samples``: only
+    the first ones, (samples, 6), bit for bit the first rows of the whole
+    (the noise level is still the whole throw's; draws are counter-based per
+    element, so the first rows of a shorter draw are those of the full one):
+    the predictor sees L of the T samples, and the throw noise is most of the
+    cost of a release estimate.
     """
     throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
-    z_a, _ = unit_noise(key, index, static, p0.dtype)
-    return observe_throw(throw, z_a, params, static)
+    rows = static.throw_samples if samples is None else samples
+    # The prefix property holds for JAX's partitionable threefry (the default); otherwise draw all, keep the first.
+    drawn = rows if jax.config.jax_threefry_partitionable else static.throw_samples
+    z_a = _unit(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_A), (drawn, 6), static, p0.dtype)[:rows]
+    return throw[:rows] + throw_sigma(throw, params, static)[None, :] * z_a
 
 
 _noisy_throws = jax.jit(jax.vmap(noisy_throw, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)

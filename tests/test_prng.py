@@ -1,0 +1,107 @@
+"""rals_jax.prng: jax.random's float32 normal and uniform, bit for bit, in fusable ops.
+
+The reference is ``jax.random`` itself, and the Threefry-2x32 hash is also
+checked against the published known-answer vectors of Salmon et al. (SC'11,
+Random123), computed here with plain Python integers.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rals_jax import prng
+from rals_jax.config import StaticConfig
+from rals_jax.world import sensing
+
+SHAPES = [(1,), (5,), (7, 3, 2), (36, 6), (20, 6), (150, 3), (1001,)]
+BOUNDS = [(0.0, 1.0), (-float(np.sqrt(3.0)), float(np.sqrt(3.0))), (-2.5, 0.25)]
+
+
+def _keys(n=400, seed=5):
+    k = jax.random.key(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(k, i))(jnp.arange(n))
+
+
+def _rotl(x, d):
+    return ((x << d) | (x >> (32 - d))) & 0xFFFFFFFF
+
+
+def _threefry_python(k1, k2, x0, x1):
+    """Threefry-2x32, 20 rounds, from the paper's description, on Python ints."""
+    rot = ((13, 15, 26, 6), (17, 29, 16, 24))
+    ks = (k1, k2, k1 ^ k2 ^ 0x1BD11BDA)
+    x0, x1 = (x0 + ks[0]) & 0xFFFFFFFF, (x1 + ks[1]) & 0xFFFFFFFF
+    for i in range(5):
+        for r in rot[i % 2]:
+            x0 = (x0 + x1) & 0xFFFFFFFF
+            x1 = x0 ^ _rotl(x1, r)
+        x0 = (x0 + ks[(i + 1) % 3]) & 0xFFFFFFFF
+        x1 = (x1 + ks[(i + 2) % 3] + i + 1) & 0xFFFFFFFF
+    return x0, x1
+
+
+def test_threefry_known_answers():
+    # Random123's kat_vectors for threefry2x32_20.
+    cases = [
+        ((0, 0), (0, 0), (0x6B200159, 0x99BA4EFE)),
+        ((0xFFFFFFFF, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF), (0x1CB996FC, 0xBB002BE7)),
+        ((0x13198A2E, 0x03707344), (0x243F6A88, 0x85A308D3), (0xC4923A9C, 0x483DF7A0)),
+    ]
+    u = np.uint32
+    for (k1, k2), (x0, x1), want in cases:
+        assert _threefry_python(k1, k2, x0, x1) == want
+        got = prng.threefry2x32(u(k1), u(k2), jnp.asarray([x0], jnp.uint32), jnp.asarray([x1], jnp.uint32))
+        assert (int(got[0][0]), int(got[1][0])) == want
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=str)
+def test_bits_normal_uniform_equal_jax_random_under_vmap_and_jit(shape):
+    keys = _keys()
+    want = jax.jit(jax.vmap(lambda k: jax.random.bits(k, shape, jnp.uint32)))(keys)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(lambda k: prng.bits32(k, shape)))(keys), want)
+    want = jax.jit(jax.vmap(lambda k: jax.random.normal(k, shape, jnp.float32)))(keys)
+    np.testing.assert_array_equal(jax.jit(jax.vmap(lambda k: prng.normal(k, shape)))(keys), want)
+    for lo, hi in BOUNDS:
+        want = jax.jit(jax.vmap(lambda k, lo=lo, hi=hi: jax.random.uniform(k, shape, jnp.float32, lo, hi)))(keys)
+        got = jax.jit(jax.vmap(lambda k, lo=lo, hi=hi: prng.uniform(k, shape, lo, hi)))(keys)
+        np.testing.assert_array_equal(got, want)
+
+
+def test_one_key_eagerly_and_what_follows_in_the_same_fusion():
+    k = jax.random.fold_in(jax.random.key(3), 12)
+    for lo, hi in BOUNDS:
+        np.testing.assert_array_equal(
+            prng.uniform(k, (36, 6), lo, hi), jax.random.uniform(k, (36, 6), jnp.float32, lo, hi)
+        )
+    np.testing.assert_array_equal(prng.normal(k, (150, 3)), jax.random.normal(k, (150, 3), jnp.float32))
+    # XLA rewrites arithmetic that follows a draw in the same fusion (constants
+    # folded, multiply-adds contracted): the ops must be the same for those to match too.
+    keys = _keys(300, 8)
+    scale = jnp.linspace(0.1, 2.0, 6, dtype=jnp.float32)
+    want = jax.jit(jax.vmap(lambda k: 1.5 + scale[None, :] * (0.3 * jax.random.normal(k, (20, 6), jnp.float32))))(keys)
+    got = jax.jit(jax.vmap(lambda k: 1.5 + scale[None, :] * (0.3 * prng.normal(k, (20, 6)))))(keys)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_the_non_partitionable_threefry_falls_back_to_jax_random():
+    keys = _keys(50)
+    with jax.threefry_partitionable(False):
+        want = jax.jit(jax.vmap(lambda k: jax.random.normal(k, (150, 3), jnp.float32)))(keys)
+        got = jax.jit(jax.vmap(lambda k: prng.normal(k, (150, 3))))(keys)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_flat_flight_draws_are_the_unit_noise_and_drop_draws():
+    cfg_static = StaticConfig()
+    key = jax.random.key(4)
+    idx = jnp.arange(64)
+    z_b = jax.vmap(lambda i: sensing.unit_noise(key, i, cfg_static)[1])(idx)
+    noise, drop_u = jax.vmap(lambda i: sensing.flight_draws_flat(key, i, cfg_static, 1))(idx)
+    np.testing.assert_array_equal(noise.reshape(z_b.shape), z_b)
+    np.testing.assert_array_equal(drop_u, jax.vmap(lambda i: sensing.drop_uniforms(key, i, cfg_static))(idx))
+    both = sensing.assemble_flight_draws(noise, drop_u)
+    assert both.shape == (64, cfg_static.horizon_steps, 4)
+    np.testing.assert_array_equal(both[..., :3], z_b)
+    np.testing.assert_array_equal(both[..., 3], drop_u)
+    assert sensing.flight_draws_flat(key, 3, cfg_static, 0)[1] is None
