@@ -23,6 +23,7 @@ from jax.sharding import PartitionSpec as P
 from rals_jax.ballistics import ball_position, ground_time
 from rals_jax.config import Config, LaunchBox, Params, StaticConfig
 from rals_jax.keys import EVAL_STREAM
+from rals_jax.prng import uniform
 from rals_jax.robot.kinematics import is_reachable, reach_window
 
 LAUNCH_CLASSES = ("valid", "too_high", "out_of_reach", "too_short", "too_long")
@@ -214,7 +215,7 @@ def _draw_one(key, box: LaunchBox, g, dtype=None):
     float32 one: the same unit draws, float64 arithmetic from there on.
     """
     dtype = working_dtype() if dtype is None else dtype
-    u = jax.random.uniform(key, (6,), jnp.float32).astype(dtype)
+    u = uniform(key, (6,)).astype(dtype)
     rl, rh = jnp.asarray(box.release_lo, dtype), jnp.asarray(box.release_hi, dtype)
     ll, lh = jnp.asarray(box.landing_lo, dtype), jnp.asarray(box.landing_hi, dtype)
     p_i = rl + u[:3] * (rh - rl)
