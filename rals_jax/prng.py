@@ -57,6 +57,15 @@ def _fast(key) -> bool:
     return jax.config.jax_threefry_partitionable and str(jax.random.key_impl(key)) in ("threefry2x32", "fry")
 
 
+def prefix_exact(key) -> bool:
+    """Whether a draw of n elements from ``key`` is the first n elements of any longer draw (row-major).
+
+    True for the partitionable threefry, whose element i depends only on
+    the key and i; then drawing only the rows one uses is exact.
+    """
+    return _fast(key)
+
+
 def bits32(key, shape: tuple) -> jax.Array:
     """``jax.random.bits(key, shape)`` (uint32) of one typed threefry key, as fusable ops."""
     if not _fast(key) or math.prod(shape) >= 2**32:
@@ -89,4 +98,4 @@ def normal(key, shape: tuple) -> jax.Array:
     return np.float32(np.sqrt(2)) * jax.lax.erf_inv(u)
 
 
-__all__ = ["bits32", "normal", "threefry2x32", "uniform"]
+__all__ = ["bits32", "normal", "prefix_exact", "threefry2x32", "uniform"]

@@ -105,3 +105,21 @@ def test_flat_flight_draws_are_the_unit_noise_and_drop_draws():
     np.testing.assert_array_equal(both[..., :3], z_b)
     np.testing.assert_array_equal(both[..., 3], drop_u)
     assert sensing.flight_draws_flat(key, 3, cfg_static, 0)[1] is None
+
+
+def test_a_throw_drawn_to_its_first_rows_is_the_whole_throws_first_rows():
+    import rals_jax
+
+    cfg = rals_jax.paper(throw_var=1.0)
+    la = rals_jax.sample_launches(jax.random.key(2), 32, cfg)
+    key = jax.random.key(6)
+
+    def both(p, v, i):
+        whole = sensing.noisy_throw(key, p, v, i, cfg.params, cfg.static)
+        return whole[: cfg.static.memory], sensing.noisy_throw(key, p, v, i, cfg.params, cfg.static, cfg.static.memory)
+
+    whole, first = jax.jit(jax.vmap(both))(la.p0, la.v0, la.index)
+    assert first.shape == (32, cfg.static.memory, 6)
+    np.testing.assert_array_equal(first, whole)
+    assert prng.prefix_exact(key)
+    assert not prng.prefix_exact(jax.random.key(6, impl="rbg"))

@@ -411,12 +411,10 @@ def rollout_batch(
     Returns:
       :class:`Outcome` (n,), and with ``record`` the :class:`Trace` (n, K).
     """
-    eps = episode_constants(prog.world, p0, v0, t_ground, release_est, cells, params, static)
-    init = initial_carry(prog, eps, cells, params, static, p0.dtype)
-    out = run_loop(prog, eps, init, z_b, cells, params, static, record)
-    c, k = out[0], out[1]
+    eps, init = init_batch(prog, p0, v0, t_ground, release_est, cells, params, static)
+    c, k, *trace = run_loop(prog, eps, init, z_b, cells, params, static, record)
     outcome = finish_batch(prog.world, eps, c, jnp.broadcast_to(k, (p0.shape[0],)), cells, params, static)
-    return (outcome, out[2]) if record else outcome
+    return (outcome, *trace) if record else outcome
 
 
 def run_loop(prog: Program, eps, init, z_b, cells: Cells, params: Params, static: StaticConfig, record: bool = False):

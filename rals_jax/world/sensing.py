@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from rals_jax.config import Config, Params, StaticConfig
 from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
-from rals_jax.prng import normal, uniform
+from rals_jax.prng import normal, prefix_exact, uniform
 from rals_jax.world.flight import PARABOLA
 from rals_jax.world.launches import Launches
 from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
@@ -57,10 +57,14 @@ def unit_noise(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtype=N
       (z_a (T, 6), z_b (H, 3)); flight sample k (1..H) uses z_b[k - 1].
     """
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
-    k_i = jax.random.fold_in(key, index)
-    z_a = _unit(jax.random.fold_in(k_i, PHASE_A), (static.throw_samples, 6), static, dtype)
-    z_b = _unit(jax.random.fold_in(k_i, PHASE_B), (static.horizon_steps, 3), static, dtype)
+    z_a = _unit(_phase_key(key, index, PHASE_A), (static.throw_samples, 6), static, dtype)
+    z_b = _unit(_phase_key(key, index, PHASE_B), (static.horizon_steps, 3), static, dtype)
     return z_a, z_b
+
+
+def _phase_key(key: jax.Array, index, phase: int) -> jax.Array:
+    """The key of one launch's draws of one phase (rals_jax/keys.py): key -> launch index -> phase."""
+    return jax.random.fold_in(jax.random.fold_in(key, index), phase)
 
 
 def _rms(x, mask=None, axis=0):
@@ -195,8 +199,7 @@ def observer_for(observer: Observer, lossy: bool) -> Observer:
 def drop_uniforms(key: jax.Array, index: jnp.ndarray, static: StaticConfig, dtype=None):
     """The (H,) frame-drop draws u_j ~ U[0, 1) of one launch (row j - 1 for sample j), float32 cast to ``dtype``."""
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
-    k_i = jax.random.fold_in(jax.random.fold_in(key, index), PHASE_DROPS)
-    return uniform(k_i, (static.horizon_steps,)).astype(dtype)
+    return uniform(_phase_key(key, index, PHASE_DROPS), (static.horizon_steps,)).astype(dtype)
 
 
 def flight_draws_flat(key: jax.Array, index: jnp.ndarray, static: StaticConfig, drops: int, dtype=None):
@@ -211,8 +214,7 @@ def flight_draws_flat(key: jax.Array, index: jnp.ndarray, static: StaticConfig, 
     about five times worse.
     """
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
-    k_b = jax.random.fold_in(jax.random.fold_in(key, index), PHASE_B)
-    noise = _unit(k_b, (3 * static.horizon_steps,), static, dtype)
+    noise = _unit(_phase_key(key, index, PHASE_B), (3 * static.horizon_steps,), static, dtype)
     return noise, (drop_uniforms(key, index, static, dtype) if drops else None)
 
 
@@ -247,8 +249,11 @@ def draws_static(static: StaticConfig) -> StaticConfig:
 
 
 def observe_throw(throw, z_a, params: Params, static: StaticConfig) -> jnp.ndarray:
-    """Noisy phase-A observation (T, 6) of one throw from its unit draws."""
-    return throw + throw_sigma(throw, params, static)[None, :] * z_a
+    """Noisy phase-A observation of one throw (T, 6) from its unit draws z_a (R, 6): its first R <= T rows.
+
+    The noise level is always the whole throw's (:func:`throw_sigma`).
+    """
+    return throw[: z_a.shape[0]] + throw_sigma(throw, params, static)[None, :] * z_a
 
 
 def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None) -> jnp.ndarray:
@@ -268,7 +273,7 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
 
 def throw_draws(key: jax.Array, index: jnp.ndarray) -> jnp.ndarray:
     """The (5,) unit normal draws of one launch's swing (docs/model.md §11.9), float32."""
-    return normal(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_THROW), (SHAPE_DRAWS,))
+    return normal(_phase_key(key, index, PHASE_THROW), (SHAPE_DRAWS,))
 
 
 def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, samples: int | None = None) -> jnp.ndarray:
@@ -284,10 +289,9 @@ def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, sample
     """
     throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
     rows = static.throw_samples if samples is None else samples
-    # The prefix property holds for JAX's partitionable threefry (the default); otherwise draw all, keep the first.
-    drawn = rows if jax.config.jax_threefry_partitionable else static.throw_samples
-    z_a = _unit(jax.random.fold_in(jax.random.fold_in(key, index), PHASE_A), (drawn, 6), static, p0.dtype)[:rows]
-    return throw[:rows] + throw_sigma(throw, params, static)[None, :] * z_a
+    k_a = _phase_key(key, index, PHASE_A)
+    drawn = rows if prefix_exact(k_a) else static.throw_samples
+    return observe_throw(throw, _unit(k_a, (drawn, 6), static, p0.dtype)[:rows], params, static)
 
 
 _noisy_throws = jax.jit(jax.vmap(noisy_throw, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)
