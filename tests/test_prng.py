@@ -55,17 +55,33 @@ def test_threefry_known_answers():
         assert (int(got[0][0]), int(got[1][0])) == want
 
 
+def _all_draws(module_bits, module_normal, module_uniform, shape):
+    """Bits, normal and the three uniforms of one key: one program per shape (compiling is this file's cost)."""
+
+    def draws(k):
+        return (
+            module_bits(k, shape),
+            module_normal(k, shape),
+            *(module_uniform(k, shape, lo, hi) for lo, hi in BOUNDS),
+        )
+
+    return jax.jit(jax.vmap(draws))
+
+
 @pytest.mark.parametrize("shape", SHAPES, ids=str)
 def test_bits_normal_uniform_equal_jax_random_under_vmap_and_jit(shape):
     keys = _keys()
-    want = jax.jit(jax.vmap(lambda k: jax.random.bits(k, shape, jnp.uint32)))(keys)
-    np.testing.assert_array_equal(jax.jit(jax.vmap(lambda k: prng.bits32(k, shape)))(keys), want)
-    want = jax.jit(jax.vmap(lambda k: jax.random.normal(k, shape, jnp.float32)))(keys)
-    np.testing.assert_array_equal(jax.jit(jax.vmap(lambda k: prng.normal(k, shape)))(keys), want)
-    for lo, hi in BOUNDS:
-        want = jax.jit(jax.vmap(lambda k, lo=lo, hi=hi: jax.random.uniform(k, shape, jnp.float32, lo, hi)))(keys)
-        got = jax.jit(jax.vmap(lambda k, lo=lo, hi=hi: prng.uniform(k, shape, lo, hi)))(keys)
-        np.testing.assert_array_equal(got, want)
+    want = _all_draws(
+        lambda k, s: jax.random.bits(k, s, jnp.uint32),
+        lambda k, s: jax.random.normal(k, s, jnp.float32),
+        lambda k, s, lo, hi: jax.random.uniform(k, s, jnp.float32, lo, hi),
+        shape,
+    )(keys)
+    got = _all_draws(prng.bits32, prng.normal, prng.uniform, shape)(keys)
+    names = ["bits", "normal", *(f"uniform{b}" for b in BOUNDS)]
+    for name, g, w in zip(names, got, want, strict=True):
+        assert g.shape == (len(keys), *shape) and g.dtype == w.dtype, name
+        np.testing.assert_array_equal(g, w, err_msg=name)
 
 
 def test_one_key_eagerly_and_what_follows_in_the_same_fusion():
