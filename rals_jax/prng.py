@@ -89,11 +89,11 @@ def uniform(key, shape: tuple, minval: float = 0.0, maxval: float = 1.0) -> jax.
     return jnp.maximum(lo, floats * (hi - lo) + lo)
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def normal(key, shape: tuple) -> jax.Array:
-    """``jax.random.normal(key, shape, jnp.float32)``, bit for bit."""
-    if not _fast(key):
-        return jax.random.normal(key, shape, jnp.float32)
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def normal(key, shape: tuple, dtype=jnp.float32) -> jax.Array:
+    """``jax.random.normal(key, shape, dtype)``, bit for bit (fusable ops for float32; other dtypes call it)."""
+    if not _fast(key) or jnp.dtype(dtype) != jnp.float32:
+        return jax.random.normal(key, shape, dtype)
     u = uniform(key, shape, float(np.nextafter(np.float32(-1.0), np.float32(0.0))), 1.0)
     return np.float32(np.sqrt(2)) * jax.lax.erf_inv(u)
 

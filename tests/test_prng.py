@@ -139,3 +139,12 @@ def test_a_throw_drawn_to_its_first_rows_is_the_whole_throws_first_rows():
     np.testing.assert_array_equal(first, whole)
     assert prng.prefix_exact(key)
     assert not prng.prefix_exact(jax.random.key(6, impl="rbg"))
+
+
+def test_other_dtypes_are_jax_randoms_own_draws():
+    keys = _keys(20)
+    with jax.enable_x64(True):
+        want = jax.jit(jax.vmap(lambda k: jax.random.normal(k, (6,), jnp.float64)))(keys)
+        got = jax.jit(jax.vmap(lambda k: prng.normal(k, (6,), jnp.float64)))(keys)
+    assert got.dtype == jnp.float64
+    np.testing.assert_array_equal(got, want)
