@@ -34,9 +34,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax import prng
 from rals_jax.config import Config
 from rals_jax.estimate.datasets import features
+from rals_jax.prng import normal as prng_normal
 
 #: Output columns of each head, per model kind.
 HEADS: dict[str, tuple[tuple[int, int], ...]] = {
@@ -91,10 +91,10 @@ def init_mlp(key: jax.Array, n_in: int, h_max: int, n_out: int, hidden, dtype=No
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
     k_h, k_o = jax.random.split(key)
     units = jnp.arange(h_max)
-    # prng.normal is jax.random.normal bit for bit; in float32 it compiles in a
+    # rals_jax.prng.normal is jax.random.normal bit for bit; in float32 it compiles in a
     # quarter of the time (XLA CPU's rolled threefry loop costs ~1 s per draw).
-    w1 = jax.vmap(lambda j: prng.normal(jax.random.fold_in(k_h, j), (n_in,), dtype))(units).T
-    w2 = jax.vmap(lambda j: prng.normal(jax.random.fold_in(k_o, j), (n_out,), dtype))(units)
+    w1 = jax.vmap(lambda j: prng_normal(jax.random.fold_in(k_h, j), (n_in,), dtype))(units).T
+    w2 = jax.vmap(lambda j: prng_normal(jax.random.fold_in(k_o, j), (n_out,), dtype))(units)
     mask = hidden_mask(hidden, h_max, dtype)
     h = jnp.maximum(jnp.asarray(hidden, dtype), 1.0)
     return {
