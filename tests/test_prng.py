@@ -55,14 +55,14 @@ def test_threefry_known_answers():
         assert (int(got[0][0]), int(got[1][0])) == want
 
 
-def _all_draws(module_bits, module_normal, module_uniform, shape):
+def _all_draws(draw_bits, draw_normal, draw_uniform, shape):
     """Bits, normal and the three uniforms of one key: one program per shape (compiling is this file's cost)."""
 
     def draws(k):
         return (
-            module_bits(k, shape),
-            module_normal(k, shape),
-            *(module_uniform(k, shape, lo, hi) for lo, hi in BOUNDS),
+            draw_bits(k, shape),
+            draw_normal(k, shape),
+            *(draw_uniform(k, shape, lo, hi) for lo, hi in BOUNDS),
         )
 
     return jax.jit(jax.vmap(draws))
