@@ -4,7 +4,10 @@ One interpreter started with 2 host devices runs every 2-device check
 (``simulate`` and ``evaluate_grid``; the device count is fixed when JAX
 starts, so this needs a fresh process, and starting one and compiling the
 rollout in it is most of the cost); this process, with one device, recomputes
-the same outcomes and compares.
+the same outcomes and compares. About 20 s on 2 cores, so it runs with
+``--runslow`` (``.ci/run`` runs that tier after the default one); by default
+tests/test_rollout.py and tests/test_grid.py check that chunking and the
+batch size change nothing.
 """
 
 import json
@@ -50,6 +53,7 @@ def two_devices():
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # one interpreter with 2 host devices (20 s); chunking invariance is checked in-process by default
 def test_two_devices_give_the_same_outcomes(two_devices):
     two = two_devices["simulate"]
     cfg = rals_jax.paper(chunk=128)
@@ -60,6 +64,7 @@ def test_two_devices_give_the_same_outcomes(two_devices):
     np.testing.assert_allclose(np.asarray(one.min_distance_m), np.asarray(two["min_distance_m"]), atol=1e-5)
 
 
+@pytest.mark.slow  # one interpreter with 2 host devices (20 s); chunking invariance is checked in-process by default
 def test_two_devices_give_the_same_grid(two_devices):
     r = two_devices["grid"]
     for v in ("caught", "cause", "catch_step"):

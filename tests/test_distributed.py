@@ -66,6 +66,7 @@ def _run_together(argvs: list[list[str]], timeout: float = 600) -> list[tuple[in
     return [(r.returncode, out) for r, out in zip(runs, outs, strict=True)]
 
 
+@pytest.mark.slow  # two interpreters that each compile the grid (20 s); a missing process is refused by default
 def test_two_processes_equal_one(tmp_path):
     out_dir = tmp_path / "sweep"
     # One process starts the sweep and is interrupted after two chunks.
@@ -181,6 +182,7 @@ def test_one_process_run_keeps_its_chunk_names(tmp_path):
     ],
     ids=["different counts", "different jobs"],
 )
+@pytest.mark.slow  # two interpreters that must meet before they refuse (8 s); one alone is refused by default above
 def test_processes_started_for_different_runs_both_fail_clearly(tmp_path, args, says):
     script = tmp_path / "join.py"
     script.write_text(JOIN)
@@ -190,7 +192,7 @@ def test_processes_started_for_different_runs_both_fail_clearly(tmp_path, args, 
         assert says in out, out[-2000:]
 
 
-@pytest.mark.slow  # the same property through the CLI; test_two_processes_equal_one checks it by default
+@pytest.mark.slow  # the same property through the CLI (test_two_processes_equal_one: the Python API)
 def test_cli_sweep_over_two_processes(tmp_path):
     """``rals-jax sweep --coordinator ... --num-processes 2 --process-id I``: the README's commands, run."""
     sweep = tmp_path / "s.toml"

@@ -13,8 +13,10 @@ Each ``notebooks/*.ipynb`` is picked up automatically (one test per file).
   error fails the test; every PNG / JSON the notebook declares in its metadata
   (``{"rals": {"figures": [...png], "data": [...json]}}``) must be written,
   and the committed notebook must be left byte for byte as it was.
-* The first notebook runs through ``run.py``'s ``run_notebook`` in a kernel of
-  its own; the others share one kernel (starting a kernel, importing jax and
+* The default run executes ``FIRST``, the quickest; ``--runslow`` executes
+  every one (about 100 s more on 2 cores; ``.ci/run`` runs that tier after
+  the default one). ``FIRST`` runs through ``run.py``'s ``run_notebook`` in a
+  kernel of its own; the others share one kernel (starting a kernel, importing jax and
   tracing the same programs again is most of a tiny run's cost), and each
   starts in a namespace emptied with ``%reset -f``, in its own directory, with
   its own ``RALS_NB_OUT``, so a notebook cannot use a name another defined.
@@ -35,6 +37,8 @@ nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
+#: The notebook the default run executes, through run.py in a kernel of its own: the quickest one.
+FIRST = NOTEBOOK_DIR / "fig04_launch_validity.ipynb"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: Largest committed notebook, bytes (PNG outputs at 120 dpi: a few hundred kB each notebook).
 MAX_BYTES = 1_500_000
@@ -181,7 +185,12 @@ def test_notebook_is_committed_with_its_figures(path):
     assert path.stat().st_size < MAX_BYTES, f"{path.name} is {path.stat().st_size} bytes (limit {MAX_BYTES})"
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+#: The default run executes FIRST (through run.py end to end); the others, 100 s of kernel time on 2 cores
+#: together, run with --runslow (as .ci/run does after the default run).
+EXECUTED = [pytest.param(p, id=p.name, marks=() if p == FIRST else pytest.mark.slow) for p in NOTEBOOKS]
+
+
+@pytest.mark.parametrize("path", EXECUTED)
 def test_notebook_executes_at_tiny_size_on_a_copy(path, tmp_path, monkeypatch, request):
     """Run a copy at the tiny size; the committed notebook is never rewritten."""
     committed = _sha256(path)
@@ -191,7 +200,7 @@ def test_notebook_executes_at_tiny_size_on_a_copy(path, tmp_path, monkeypatch, r
     out = tmp_path / "out"
     started = time.time()
     run = _runner()
-    if path == NOTEBOOKS[0]:  # run.py end to end, in a kernel of its own
+    if path == FIRST:  # run.py end to end, in a kernel of its own
         monkeypatch.setenv("RALS_NB_OUT", str(out))
         for name, value in _tiny_env().items():
             monkeypatch.setenv(name, value)

@@ -104,6 +104,7 @@ def flat64(splits40, cfg):
         return sp, train_models(jax.random.key(5), cfg, SNRS, splits=sp, loop="flat", **SHARED)
 
 
+@pytest.mark.slow  # float64 trainings (55 s of compiles for the three checks)
 def test_vmapped_grid_equals_runs_alone(flat64, cfg):
     """A grid cell and the same training run alone give the same weights.
 
@@ -141,6 +142,7 @@ def test_vmapped_grid_equals_runs_alone(flat64, cfg):
     assert np.any(w1[:, 1, :, :, :, 2:] != 0.0), "the H = 4 nets use their units 3 and 4"
 
 
+@pytest.mark.slow  # float64 trainings (55 s of compiles for the three checks)
 def test_flat_loop_equals_optax_lbfgs(flat64, cfg):
     """The "flat" loop (one loss evaluation per tick) is optax.lbfgs + zoom linesearch.
 
@@ -155,6 +157,7 @@ def test_flat_loop_equals_optax_lbfgs(flat64, cfg):
     assert np.all(flat.curves["stop_iter"] > 5), "the comparison must cover several linesearches"
 
 
+@pytest.mark.slow  # float64 trainings (55 s of compiles for the three checks)
 def test_segmented_run_with_compaction_equals_one_call(flat64, cfg, monkeypatch):
     """Segments of 6 iterations, stopped trainings dropped in between == one call."""
     from rals_jax.estimate import training

@@ -9,8 +9,8 @@ calibration launches, the test measures it again with the reference's own
 throw synthesis and noise, and hands that to the reference.
 
 The default run checks one world with every knob on (tennis-ball drag,
-30 ms latency, 20 % frame drops) for classical, oracle and fused_time on a
-few launches; ``--runslow`` checks all six methods on more launches, and
+30 ms latency, 20 % frame drops) for fused_time (every new stage at once) on
+a few launches; ``--runslow`` checks all six methods on more launches, and
 the paper's world for the new methods.
 """
 
@@ -97,6 +97,8 @@ def _episodes(world: str, n: int, methods=METHODS):
             )
             args = (p0[i], v0[i], m, z_b[i], u[i], SNR, np.deg2rad(VMAX_DEG), S)
             jobs.append((m, i, (args, kw)))
+    if len(jobs) <= 40:  # starting two interpreters costs more than a few episodes
+        return jax_out, jobs, [_ref_episode(j[2]) for j in jobs]
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
         ref_out = list(pool.map(_ref_episode, [j[2] for j in jobs], chunksize=4))
     return jax_out, jobs, ref_out
@@ -129,13 +131,13 @@ def _check(jax_out, jobs, ref_out, min_agree=0.95):
     return agree
 
 
-#: The default run: least squares and the paper's target rule (classical, oracle share one program), and
-#: the fused filter with the time-aware rule and the calibrated prior; two compiles.
-DEFAULT_METHODS = ("classical", "oracle", "fused_time")
+#: The default run: the method that uses every new stage (the fused filter with the calibrated prior, the
+#: time-aware rule) in the world with every knob on; one compile (``--runslow``: all six methods).
+DEFAULT_METHODS = ("fused_time",)
 
 
 def test_a_world_with_every_knob_agrees_with_the_reference():
-    jax_out, jobs, ref_out = _episodes("all_knobs", 8, DEFAULT_METHODS)
+    jax_out, jobs, ref_out = _episodes("all_knobs", 12, DEFAULT_METHODS)
     _check(jax_out, jobs, ref_out)
     # Not vacuous: the episodes catch and miss.
     caught = np.concatenate([jax_out[m].caught for m in DEFAULT_METHODS])
