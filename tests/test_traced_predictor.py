@@ -11,6 +11,7 @@ program per shape), so "no compile" means nothing new at all.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 import jax
 import numpy as np
@@ -24,7 +25,6 @@ from rals_jax.world.sensing import noisy_throws
 
 LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
 CFG = rals_jax.paper(chunk=128)  # small chunks (the size most test files use): the batch sizes below straddle them
-TINY = dict(snr_db=40.0, hidden=5, max_iter=20, patience=5, sizes=(60, 40, 20))  # plumbing, not accuracy
 
 
 @contextlib.contextmanager
@@ -48,10 +48,31 @@ def _host(launches: rals_jax.Launches) -> rals_jax.Launches:
     return jax.tree_util.tree_map(np.asarray, launches)
 
 
+def _alone_at_40db(trained: rals_jax.TrainedModels, i: int) -> rals_jax.TrainedModels:
+    """The nets trained at ``trained.snr_db[i]`` as a model of their own, labelled 40 dB."""
+
+    def take(a):
+        return np.asarray(a)[i : i + 1]
+
+    return dataclasses.replace(
+        trained,
+        snr_db=np.array([40.0]),
+        weights=jax.tree.map(take, trained.weights),
+        scaler=jax.tree.map(take, trained.scaler),
+        metrics={k: take(v) for k, v in trained.metrics.items()},
+        curves={k: take(v) for k, v in trained.curves.items()},
+    )
+
+
 @pytest.fixture(scope="module")
-def models():
-    """Two tiny Model 2 nets of the same architecture (L = 20, H = 5), trained from different keys."""
-    return [rals_jax.train_models(jax.random.key(k), CFG, **TINY) for k in (0, 1)]
+def models(two_snr_models):
+    """Two tiny Model 2 models of one architecture (L = 20, H = 4, 2 seeds) with different weights.
+
+    They are the suite's shared training (tests/conftest.py), its 40 dB and its
+    30 dB nets, each alone and labelled 40 dB: what matters here is only that
+    their weights differ while their shapes do not.
+    """
+    return [_alone_at_40db(two_snr_models.trained, i) for i in range(2)]
 
 
 @pytest.fixture(scope="module")

@@ -56,6 +56,7 @@ def launches():
     return rals_jax.sample_launches(jax.random.key(21), N, CFG)
 
 
+@pytest.mark.slow  # 10 s: a recorded rollout of its own; the user's method runs by default in the next test
 def test_users_catch_rule_picks_the_earliest_reachable_candidate(launches):
     """The traced targets equal a numpy search (float64 parabola, the reference's reachability)."""
     key = jax.random.key(4)

@@ -90,6 +90,7 @@ def test_drag_makes_the_ball_land_short_and_earlier(launches):
     assert np.all((short > 0.03) & (short < 0.4)), short
 
 
+@pytest.mark.slow  # 10 s: the RK4 world's programs; by default test_zero_drag_integrates_the_parabola checks its flight
 def test_near_zero_drag_gives_the_parabola_outcomes(launches):
     """drag_k = 1e-9 runs the RK4 model; its outcomes equal the closed-form parabola's."""
     key = jax.random.key(4)
