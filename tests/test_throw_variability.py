@@ -29,8 +29,14 @@ def _launches(n=64, seed=0):
     return rals_jax.sample_launches(jax.random.key(seed), n, CFG)
 
 
+#: One program per shape, not one small program per primitive (an unjitted vmap runs op by op).
+_draws_jit = jax.jit(jax.vmap(throw_draws, in_axes=(None, 0)))
+#: synthesize_throw over a batch: (n, 3), (n, 3), static, (n, 5), level -> (n, T, 6).
+_synth = jax.jit(jax.vmap(rals_jax.synthesize_throw, in_axes=(0, 0, None, 0, None)), static_argnums=2)
+
+
 def _draws(key, index):
-    return np.asarray(jax.vmap(lambda i: throw_draws(key, i))(jnp.asarray(index)))
+    return np.asarray(_draws_jit(key, jnp.asarray(index)))
 
 
 # ---------------------------------------------------------------------------
@@ -159,7 +165,8 @@ def test_every_throw_ends_exactly_in_its_release_state(level):
     with jax.enable_x64(True):
         p0, v0 = jnp.asarray(la.p0, jnp.float64), jnp.asarray(la.v0, jnp.float64)
         eps = jnp.asarray(_draws(key, la.index), jnp.float64)
-        th = np.asarray(jax.vmap(lambda p, v, e: rals_jax.synthesize_throw(p, v, ST, e, level))(p0, v0, eps))
+        th = np.asarray(_synth(p0, v0, ST, eps, level))
+    eps, p0, v0 = (np.asarray(a, np.float64) for a in (eps, p0, v0))  # the reference is numpy's alone
     for i in range(8):
         pos_t, vel_t = np_varied_template(eps[i], level)
         ref = np_warp(pos_t, vel_t, p0[i], v0[i])
@@ -185,8 +192,12 @@ def test_velocity_is_the_time_derivative_of_position(level):
     eps = _draws(jax.random.key(5), la.index)
     with jax.enable_x64(True):
         th = np.asarray(
-            jax.vmap(lambda p, v, e: rals_jax.synthesize_throw(p, v, DENSE, e, level))(
-                jnp.asarray(la.p0, jnp.float64), jnp.asarray(la.v0, jnp.float64), jnp.asarray(eps, jnp.float64)
+            _synth(
+                jnp.asarray(la.p0, jnp.float64),
+                jnp.asarray(la.v0, jnp.float64),
+                DENSE,
+                jnp.asarray(eps, jnp.float64),
+                level,
             )
         )
     dt = DENSE.dt

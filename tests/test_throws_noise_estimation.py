@@ -26,7 +26,7 @@ def test_throws_end_exactly_in_release_state():
     # The formulas themselves end there too (not only the final overwrite).
     with jax.enable_x64(True):
         p0, v0 = jnp.asarray(la.p0[:5], jnp.float64), jnp.asarray(la.v0[:5], jnp.float64)
-        th64 = jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, ST))(p0, v0)
+        th64 = jax.jit(jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, ST)))(p0, v0)
         np.testing.assert_allclose(np.asarray(th64[:, -2, :3]), np.asarray(p0 - v0 * 0.01), atol=0.01)
 
 
@@ -35,7 +35,7 @@ def test_throw_velocity_is_the_derivative_and_smooth():
     with jax.enable_x64(True):
         fine = ST.__class__(dt=0.0005, throw_samples=701, memory=20)  # same throw, 0.5 ms samples
         th = np.asarray(
-            jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, fine))(
+            jax.jit(jax.vmap(lambda p, v: rals_jax.synthesize_throw(p, v, fine)))(
                 jnp.asarray(la.p0, jnp.float64), jnp.asarray(la.v0, jnp.float64)
             )
         )
@@ -73,15 +73,17 @@ def test_measured_snr_within_half_db():
     key = jax.random.key(3)
     for snr in (30.0, 40.0, 55.0):
         params = CFG.params.replace(snr_db=snr)
-        z_a = jax.vmap(lambda i: rals_jax.unit_noise(key, i, ST)[0])(la.index)
-        obs = jax.vmap(lambda t, z, pr=params: observe_throw(t, z, pr, ST))(th, z_a)
+        z_a = jax.jit(jax.vmap(lambda i: rals_jax.unit_noise(key, i, ST)[0]))(la.index)
+        obs = jax.jit(jax.vmap(lambda t, z, pr: observe_throw(t, z, pr, ST), in_axes=(0, 0, None)))(th, z_a, params)
         # Pooled over episodes, per channel: signal power over noise power.
         sig_pow = jnp.sum(th**2, axis=(0, 1))
         noise_pow = jnp.sum((obs - th) ** 2, axis=(0, 1))
         measured = 10 * np.log10(np.asarray(sig_pow / noise_pow))
         assert np.all(np.abs(measured - snr) < 0.5), f"phase A SNR {measured} for requested {snr} dB"
         # Phase B: against the reference's sigma (rms over the flight samples).
-        sig_b = jax.vmap(lambda p, v, tg, pr=params: flight_sigma(p, v, tg, pr, ST))(la.p0, la.v0, la.t_ground)
+        sig_b = jax.jit(jax.vmap(lambda p, v, tg, pr: flight_sigma(p, v, tg, pr, ST), in_axes=(0, 0, 0, None)))(
+            la.p0, la.v0, la.t_ground, params
+        )
         for i in range(0, 500, 97):
             _, rs = ref.noise_sigmas(np.asarray(la.p0[i], np.float64), np.asarray(la.v0[i], np.float64), snr)
             np.testing.assert_allclose(np.asarray(sig_b[i]), rs, rtol=2e-3)
@@ -98,7 +100,7 @@ def test_snr_sweep_reuses_unit_draws():
 
 def test_uniform_noise_same_variance():
     cfg_u = rals_jax.paper(noise="uniform")
-    z = jax.vmap(lambda i: rals_jax.unit_noise(jax.random.key(0), i, cfg_u.static)[1])(jnp.arange(2000))
+    z = jax.jit(jax.vmap(lambda i: rals_jax.unit_noise(jax.random.key(0), i, cfg_u.static)[1]))(jnp.arange(2000))
     z = np.asarray(z)
     assert abs(z.var() - 1) < 0.01 and np.abs(z).max() <= np.sqrt(3) + 1e-6
 
@@ -135,7 +137,7 @@ def test_noisy_ls_is_unbiased_and_matches_lstsq():
     t = np.arange(1, n + 1) * 0.01
     clean = p0 + v0 * t[:, None] - 0.5 * 9.81 * np.outer(t**2, [0, 0, 1])
     noisy = clean[None] + 0.02 * rng.standard_normal((trials, n, 3))
-    p_hat, v_hat = jax.vmap(rals_jax.fit_parabola)(jnp.asarray(noisy, jnp.float32))
+    p_hat, v_hat = jax.jit(jax.vmap(rals_jax.fit_parabola))(jnp.asarray(noisy, jnp.float32))
     v_hat = np.asarray(v_hat)
     se = v_hat.std(0) / np.sqrt(trials)
     assert np.all(np.abs(v_hat.mean(0) - v0) < 4 * se), "LS velocity is biased"
