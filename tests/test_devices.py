@@ -22,6 +22,9 @@ import pytest
 import rals_jax
 from rals_jax.engine.grid import Grid, evaluate_grid
 
+#: Every check here needs the 2-device interpreter (about 20 s): the whole file runs with --runslow.
+pytestmark = pytest.mark.slow
+
 SCRIPT = """
 import json, jax, numpy as np, rals_jax
 from rals_jax.engine.grid import Grid, evaluate_grid
@@ -53,7 +56,6 @@ def two_devices():
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.slow  # one interpreter with 2 host devices (20 s); chunking invariance is checked in-process by default
 def test_two_devices_give_the_same_outcomes(two_devices):
     two = two_devices["simulate"]
     cfg = rals_jax.paper(chunk=128)
@@ -64,7 +66,6 @@ def test_two_devices_give_the_same_outcomes(two_devices):
     np.testing.assert_allclose(np.asarray(one.min_distance_m), np.asarray(two["min_distance_m"]), atol=1e-5)
 
 
-@pytest.mark.slow  # one interpreter with 2 host devices (20 s); chunking invariance is checked in-process by default
 def test_two_devices_give_the_same_grid(two_devices):
     r = two_devices["grid"]
     for v in ("caught", "cause", "catch_step"):

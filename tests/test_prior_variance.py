@@ -139,23 +139,28 @@ def test_models_without_it_load_and_say_they_measure(trained):
         plan_grid(Grid(axes={"method": ["rals"], "snr_db": [40.0]}, n_launches=16), CFG, 3, models=old)
 
 
-def test_simulate_takes_trained_models_and_their_stored_prior(trained):
+@pytest.fixture(scope="module")
+def fused_run(trained):
+    """12 launches, a noise key and ``simulate``'s fused outcomes with the trained models (their 40 dB model)."""
     launches = rals_jax.sample_launches(jax.random.key(1), 12, CFG)
     key = jax.random.key(3)
-    one = trained  # its 40 dB model: the configuration's SNR
-    out = rals_jax.simulate(key, launches, CFG, "fused", predictor=one)
+    return launches, key, rals_jax.simulate(key, launches, CFG, "fused", predictor=trained)
+
+
+def test_simulate_takes_trained_models_and_their_stored_prior(trained, fused_run):
+    launches, key, out = fused_run
     assert out.caught.shape == (12,) and np.all(np.isfinite(np.asarray(out.min_distance_m)))
-    plan = _plan(one, axes={"snr_db": [40.0]})
-    np.testing.assert_allclose(plan.release_var[plan.cell_row[0]], one.residual_variance()[1], rtol=1e-6)
+    plan = _plan(trained, axes={"snr_db": [40.0]})
+    np.testing.assert_allclose(plan.release_var[plan.cell_row[0]], trained.residual_variance()[1], rtol=1e-6)
     with pytest.raises(ValueError, match="no model trained at"):
-        rals_jax.simulate(key, launches, CFG.replace(params=CFG.params.replace(snr_db=20.0)), "fused", predictor=one)
+        rals_jax.simulate(
+            key, launches, CFG.replace(params=CFG.params.replace(snr_db=20.0)), "fused", predictor=trained
+        )
 
 
 @pytest.mark.slow  # 4 s: the recorded rollout compiles for its own batch
-def test_trace_episodes_takes_the_same_stored_prior_as_simulate(trained):
-    launches = rals_jax.sample_launches(jax.random.key(1), 12, CFG)
-    key = jax.random.key(3)
-    out = rals_jax.simulate(key, launches, CFG, "fused", predictor=trained)
+def test_trace_episodes_takes_the_same_stored_prior_as_simulate(trained, fused_run):
+    launches, key, out = fused_run
     traced, _ = rals_jax.trace_episodes(key, launches, CFG, "fused", predictor=trained)
     # Both paths take the same prior: the same outcomes, episode by episode.
     for f in ("caught", "cause", "catch_step"):

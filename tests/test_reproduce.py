@@ -4,9 +4,9 @@ The tiny run (about 50 s of one interpreter on 2 cores: its four checks run
 with ``--runslow``, as ``.ci/run`` does after the default run) goes through
 the ``reproduce`` sub-command parser in a fresh interpreter, so it can use
 ``--xla_backend_optimization_level=0`` (at this size compiling is nearly all
-the time; the flag must be set before JAX starts). Its numbers are then recomputed here with numpy from the saved
-result files and compared with the records of ``claims.json`` (and the
-Fig. 15 table of ``summary.md``).
+the time; the flag must be set before JAX starts). Its numbers are then
+recomputed here with numpy from the saved result files and compared with the
+records of ``claims.json`` (and the Fig. 15 table of ``summary.md``).
 """
 
 import argparse

@@ -71,19 +71,19 @@ def test_measured_snr_within_half_db():
     la = _launches(500)
     th = rals_jax.synthesize_throws(la.p0, la.v0, CFG)
     key = jax.random.key(3)
+    z_a = jax.jit(jax.vmap(lambda i: rals_jax.unit_noise(key, i, ST)[0]))(la.index)  # unit draws: any SNR
+    observe = jax.jit(jax.vmap(lambda t, z, pr: observe_throw(t, z, pr, ST), in_axes=(0, 0, None)))
+    sigma_b = jax.jit(jax.vmap(lambda p, v, tg, pr: flight_sigma(p, v, tg, pr, ST), in_axes=(0, 0, 0, None)))
     for snr in (30.0, 40.0, 55.0):
         params = CFG.params.replace(snr_db=snr)
-        z_a = jax.jit(jax.vmap(lambda i: rals_jax.unit_noise(key, i, ST)[0]))(la.index)
-        obs = jax.jit(jax.vmap(lambda t, z, pr: observe_throw(t, z, pr, ST), in_axes=(0, 0, None)))(th, z_a, params)
+        obs = observe(th, z_a, params)
         # Pooled over episodes, per channel: signal power over noise power.
         sig_pow = jnp.sum(th**2, axis=(0, 1))
         noise_pow = jnp.sum((obs - th) ** 2, axis=(0, 1))
         measured = 10 * np.log10(np.asarray(sig_pow / noise_pow))
         assert np.all(np.abs(measured - snr) < 0.5), f"phase A SNR {measured} for requested {snr} dB"
         # Phase B: against the reference's sigma (rms over the flight samples).
-        sig_b = jax.jit(jax.vmap(lambda p, v, tg, pr: flight_sigma(p, v, tg, pr, ST), in_axes=(0, 0, 0, None)))(
-            la.p0, la.v0, la.t_ground, params
-        )
+        sig_b = sigma_b(la.p0, la.v0, la.t_ground, params)
         for i in range(0, 500, 97):
             _, rs = ref.noise_sigmas(np.asarray(la.p0[i], np.float64), np.asarray(la.v0[i], np.float64), snr)
             np.testing.assert_allclose(np.asarray(sig_b[i]), rs, rtol=2e-3)

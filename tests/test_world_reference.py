@@ -97,11 +97,11 @@ def _episodes(world: str, n: int, methods=METHODS):
             )
             args = (p0[i], v0[i], m, z_b[i], u[i], SNR, np.deg2rad(VMAX_DEG), S)
             jobs.append((m, i, (args, kw)))
+    args = [j[2] for j in jobs]
     if len(jobs) <= 40:  # starting two interpreters costs more than a few episodes
-        return jax_out, jobs, [_ref_episode(j[2]) for j in jobs]
+        return jax_out, jobs, [_ref_episode(a) for a in args]
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
-        ref_out = list(pool.map(_ref_episode, [j[2] for j in jobs], chunksize=4))
-    return jax_out, jobs, ref_out
+        return jax_out, jobs, list(pool.map(_ref_episode, args, chunksize=4))
 
 
 def _check(jax_out, jobs, ref_out, min_agree=0.95):
