@@ -153,3 +153,26 @@ def test_issue_batch_sizes_at_the_default_chunk():
             assert out.caught.shape == (n,)
     assert lowered == [], f"a new batch size compiled {lowered}"
     assert dict(rollout.TRACES) == traces
+
+
+def test_a_first_call_compiles_the_four_programs_once_each_and_concurrently():
+    """ChunkKernel.compile builds exactly what the calls run: the chunk that follows compiles nothing."""
+    from rals_jax.engine.grid import plan_grid
+
+    cfg = rals_jax.paper(chunk=136)  # a chunk shape no other test compiles: the kernel is new here
+    devices = tuple(jax.local_devices())
+    plan = plan_grid(Grid(method=("classical",), n_launches=8), cfg, 0)
+    kernel, sharding = rollout.sharded_core(devices, cfg.static, plan.programs[0])
+    size = rollout.chunk_size(cfg.static, devices) * len(devices)
+    args = jax.device_put(plan.inputs(np.resize(plan.order, size)), sharding)
+    key_data = jax.numpy.asarray(plan.noise_key_data)
+    # Lowerings, not XLA compiles: a program found in the persistent compilation cache is lowered
+    # but not compiled, and a call that misses the jit cache lowers its program again.
+    with lowerings() as lowered:
+        kernel.compile(key_data, *args, cfg.params)
+    assert sorted(lowered) == ["jit(constants)", "jit(finish)", "jit(run)", "jit(run)"], lowered
+    with lowerings() as lowered:
+        kernel.compile(key_data, *args, cfg.params)  # compiled before: a no-op
+        out = jax.block_until_ready(kernel(key_data, *args, cfg.params))
+    assert lowered == [], f"the call lowered {lowered} again: ChunkKernel.compile missed the jit cache"
+    assert out.caught.shape == (size,)

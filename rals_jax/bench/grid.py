@@ -38,13 +38,15 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
     not change the kernel).
 
     Returns:
-      dict: ``rollout_s`` (lower + compile of the method's loop program), of
-      which ``rollout_lower_s`` (tracing and lowering) and ``rollout_xla_s``
-      (XLA's compile); ``draws_s`` (the flight-draws program, one per H,
-      noise kind, drop draws and dtype) and ``world_s`` (the episode-constants
-      and scoring programs, one pair per world), each shared by every method
-      (:class:`rals_jax.engine.runner.ChunkKernel`); ``chunk_s``, the sum: a
-      first call's compile of the whole chunk kernel.
+      dict: ``chunk_s``, what a first call pays: the four programs of the
+      chunk kernel compiled concurrently (:meth:`rals_jax.engine.runner.ChunkKernel.compile`);
+      then, after ``jax.clear_caches()``, each program alone from scratch:
+      ``rollout_s`` (lower + compile of the method's loop program), of which
+      ``rollout_lower_s`` (tracing and lowering) and ``rollout_xla_s`` (XLA's
+      compile); ``draws_s`` (the flight-draws program, one per H, noise kind,
+      drop draws and dtype) and ``world_s`` (the episode-constants and
+      scoring programs, one pair per world), each shared by every method;
+      ``serial_s``, their sum (the first call's compile done one program after another).
     """
     from rals_jax.engine.grid import Grid, plan_grid
     from rals_jax.engine.runner import chunk_size, sharded_core
@@ -57,6 +59,11 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
     p0, v0, t_ground, index, est, cells = jax.device_put(plan.inputs(idx), sharding)
     key_data = jax.numpy.asarray(plan.noise_key_data)
     params = config.params
+
+    t = time.perf_counter()
+    kernel.compile(key_data, p0, v0, t_ground, index, est, cells, params)
+    t_chunk = time.perf_counter() - t
+    jax.clear_caches()
 
     def timed(fn, *args):
         t = time.perf_counter()
@@ -79,7 +86,8 @@ def compile_times(config, n_devices: int | None = None, method="classical", mode
         "rollout_xla_s": t_all - t_lower,
         "draws_s": t_draws,
         "world_s": t_eps + t_finish,
-        "chunk_s": t_all + t_draws + t_eps + t_finish,
+        "serial_s": t_all + t_draws + t_eps + t_finish,
+        "chunk_s": t_chunk,
     }
 
 

@@ -173,7 +173,8 @@ def run_bench(
         f"rollout (the method's loop program) compile, serves every batch size: {times['rollout_s']:.2f} s "
         f"(lower {times['rollout_lower_s']:.2f} s, XLA {times['rollout_xla_s']:.2f} s); shared by every "
         f"method: flight draws {times['draws_s']:.2f} s, episode constants + scoring {times['world_s']:.2f} s; "
-        f"whole chunk kernel {times['chunk_s']:.2f} s"
+        f"whole chunk kernel {times['serial_s']:.2f} s one program after another, {times['chunk_s']:.2f} s "
+        "compiled concurrently (a first call)"
     )
     print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
     rss0 = peak_rss_mib()

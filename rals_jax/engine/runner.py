@@ -13,6 +13,7 @@ count change it.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import functools
 from collections.abc import Callable
 from typing import NamedTuple
@@ -30,7 +31,7 @@ from rals_jax.sim.methods import PAPER_WORLD, Program, World
 from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.world.flight import exit_time_of
 from rals_jax.world.launches import Launches, working_dtype
-from rals_jax.world.sensing import assemble_flight_draws, draws_static, flight_draws_flat, noisy_throw
+from rals_jax.world.sensing import assemble_flight_draws, draws_static, flight_draws_flat, noisy_first_samples
 
 #: How often each sharded kernel has been traced (tests count compilations).
 TRACES: collections.Counter = collections.Counter()
@@ -122,11 +123,67 @@ class ChunkKernel(NamedTuple):
         """The jitted draws of this kernel in ``dtype``."""
         return _sharded_draws(self.devices, self.draws_static, self.drops, np.dtype(dtype).name)
 
+    def compile(self, key_data, p0, v0, t_ground, index, release_est, cells, params) -> None:
+        """Compile the four programs for these inputs concurrently, so a first call finds them compiled.
+
+        Arguments as :meth:`__call__` (arrays, or ``jax.ShapeDtypeStruct``
+        with their shardings). Tracing and lowering hold the interpreter, but
+        XLA's compile of each program runs in a thread of its own without it:
+        the draws and the constants compile while the loop program, by far the
+        longest, is lowered, and the scoring compiles beside the loop. What is
+        compiled is exactly what the calls compile (they then hit the jit
+        cache; tests/test_traced_predictor.py counts XLA's compiles), so no
+        outcome changes. On the 2-core machine a first call's compile takes
+        2.8-3.0 s instead of 3.4-3.9 s one program after another
+        (docs/performance.md). A no-op for inputs compiled before (after
+        ``jax.clear_caches()`` the calls compile lazily again, one by one).
+        """
+        sig = (self, _signature((key_data, p0, v0, t_ground, index, release_est, cells, params)))
+        if sig in _COMPILED:
+            return
+        draws = self.draws_program(p0.dtype)
+        # Abstract outputs (a trace each, no compile) give the loop program its inputs first; every
+        # output of the four is an episode-sharded array (their jits fix out_shardings to it).
+        sharded = _episode_sharded(self.devices)
+        flat = sharded(jax.eval_shape(draws, key_data, index))
+        eps = sharded(jax.eval_shape(self.episodes, p0, v0, t_ground, release_est, cells, params))
+        with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
+            jobs = [
+                pool.submit(draws.lower(key_data, index).compile),
+                pool.submit(self.episodes.lower(p0, v0, t_ground, release_est, cells, params).compile),
+            ]
+            loop = self.rollout.lower(eps, flat, cells, params)
+            jobs.append(pool.submit(loop.compile))
+            carry, k = sharded(loop.out_info)
+            jobs.append(pool.submit(self.finish.lower(eps, carry, k, cells, params).compile))
+            for job in jobs:
+                job.result()
+        _COMPILED.add(sig)
+
     def __call__(self, key_data, p0, v0, t_ground, index, release_est, cells, params):
         draws = self.draws_program(p0.dtype)(key_data, index)
         eps = self.episodes(p0, v0, t_ground, release_est, cells, params)
         carry, k = self.rollout(eps, draws, cells, params)
         return self.finish(eps, carry, k, cells, params)
+
+
+#: Chunk kernels and input signatures :meth:`ChunkKernel.compile` has compiled.
+_COMPILED: set = set()
+
+
+def _episode_sharded(devices: tuple) -> Callable:
+    """``fn(tree of ShapeDtypeStruct) -> the same with the episode axis sharded over devices``."""
+    sharding = NamedSharding(Mesh(np.asarray(devices), ("ep",)), P("ep"))
+    return lambda tree: jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding), tree)
+
+
+def _signature(args) -> tuple:
+    """What a jitted call's cache tells inputs apart by: the tree, and each leaf's shape, dtype and sharding."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    # A Python scalar is a weakly typed input: its value recompiles nothing, its type may.
+    return tree, tuple(
+        (tuple(a.shape), str(a.dtype), getattr(a, "sharding", None)) if hasattr(a, "shape") else type(a) for a in leaves
+    )
 
 
 def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = None):
@@ -157,7 +214,8 @@ def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str)
         return jax.vmap(lambda i: flight_draws_flat(key, i, static, drops, jnp.dtype(dtype)))(index)
 
     ep, rep = P("ep"), P()
-    return jax.jit(jax.shard_map(run, mesh=mesh, in_specs=(rep, ep), out_specs=ep, check_vma=False))
+    sharded = jax.shard_map(run, mesh=mesh, in_specs=(rep, ep), out_specs=ep, check_vma=False)
+    return jax.jit(sharded, out_shardings=NamedSharding(mesh, ep))
 
 
 @functools.cache
@@ -175,9 +233,10 @@ def _sharded_world(devices: tuple, static: StaticConfig, world: World):
 
     ep, rep = P("ep"), P()
     kw = dict(mesh=mesh, out_specs=ep, check_vma=False)
+    out = NamedSharding(mesh, ep)
     return (
-        jax.jit(jax.shard_map(constants, in_specs=(ep, ep, ep, ep, ep, rep), **kw)),
-        jax.jit(jax.shard_map(finish, in_specs=(ep, ep, ep, ep, rep), **kw)),
+        jax.jit(jax.shard_map(constants, in_specs=(ep, ep, ep, ep, ep, rep), **kw), out_shardings=out),
+        jax.jit(jax.shard_map(finish, in_specs=(ep, ep, ep, ep, rep), **kw), out_shardings=out),
     )
 
 
@@ -195,7 +254,7 @@ def _sharded_rollout(devices: tuple, static: StaticConfig, prog: Program):
 
     ep, rep = P("ep"), P()
     sharded = jax.shard_map(run, mesh=mesh, in_specs=(ep, ep, ep, rep), out_specs=ep, check_vma=False)
-    return jax.jit(sharded), NamedSharding(mesh, ep)
+    return jax.jit(sharded, out_shardings=NamedSharding(mesh, ep)), NamedSharding(mesh, ep)
 
 
 def run_chunks(
@@ -238,6 +297,8 @@ def run_chunks(
         m = idx.size
         padded = np.concatenate([idx, np.full(size - m, idx[-1])]) if m < size else idx
         args = jax.device_put(make_inputs(padded), sharding)
+        if start == 0:
+            kernel.compile(key_data, *args, params)
         inflight.append((idx, m, kernel(key_data, *args, params)))
         if len(inflight) > 1:
             yield fetch()
@@ -319,7 +380,7 @@ def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, 
     """
 
     def one(p, v, i):
-        return predictor(noisy_throw(key, p, v, i, params, static, static.memory))
+        return predictor(noisy_first_samples(key, p, v, i, params, static, static.memory))
 
     return jax.vmap(one)(p0, v0, index)
 

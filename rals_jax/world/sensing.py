@@ -294,4 +294,26 @@ def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, sample
     return observe_throw(throw, _unit(k_a, (drawn, 6), static, p0.dtype)[:rows], params, static)
 
 
+def noisy_first_samples(key, p0, v0, index, params: Params, static: StaticConfig, rows: int) -> jnp.ndarray:
+    """The first ``rows`` samples of one noisy throw, (rows, 6): the predictor's input, formed flat.
+
+    The same throw, draws and noise level as ``noisy_throw(..., samples=rows)``;
+    the observation ``throw + sigma z`` is formed on flat (6 rows,) arrays and
+    reshaped at the end. Why: formed as (rows, 6) inside a larger program, the
+    normal transform is vectorised over the trailing axis of 6, which XLA CPU
+    does about five times worse (0.38 against 0.22 s for 1e5 release states,
+    most of a release estimate's cost). The two forms agree to float32
+    rounding: on the paper's throws, 1.4 % of the elements differ by one ulp,
+    where XLA contracts the fused (rows, 6) form's arithmetic differently
+    (tests/test_prng.py checks both against float64 numpy on the same draws).
+    """
+    k_a = _phase_key(key, index, PHASE_A)
+    if not prefix_exact(k_a):
+        return noisy_throw(key, p0, v0, index, params, static, rows)
+    throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
+    z = _unit(k_a, (6 * rows,), static, p0.dtype)
+    sigma = throw_sigma(throw, params, static)
+    return (throw[:rows].reshape(-1) + jnp.tile(sigma, rows) * z).reshape(rows, 6)
+
+
 _noisy_throws = jax.jit(jax.vmap(noisy_throw, in_axes=(None, 0, 0, 0, None, None)), static_argnums=5)
