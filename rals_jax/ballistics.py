@@ -9,7 +9,6 @@ tuples, which keep the episode axis the only array axis under ``vmap`` (see
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 
@@ -99,10 +98,13 @@ def _squared_distance(t, point, p0, v0, g):
     return jnp.sum((ball_position(p0, v0, t, g) - point) ** 2)
 
 
-@jax.jit
 def _newton_step(t, point, p0, v0, t_ground, g):
-    # Jitted so that a trace of the rollout traces the two derivatives once,
-    # not once per iteration (XLA inlines it: the program is the same).
-    df = jax.grad(_squared_distance)
-    h = jax.grad(df)(t, point, p0, v0, g)
-    return jnp.clip(t - df(t, point, p0, v0, g) / jnp.where(h > 0, h, 1.0), 0.0, t_ground)
+    # Newton on f(t) = |b(t) - point|^2 / 2 in closed form: f' = r . b' and
+    # f'' = |b'|^2 + r . b'' with b'' = -g z (r = b(t) - point). Written out
+    # rather than by jax.grad: the same step, and half the scoring program's
+    # compile (autodiff's second derivative is a long expression XLA keeps).
+    r = tuple(b - q for b, q in zip(position_xyz(p0, v0, t, g), point, strict=True))
+    bv = velocity_xyz(v0, t, g)
+    df = r[0] * bv[0] + r[1] * bv[1] + r[2] * bv[2]
+    h = bv[0] * bv[0] + bv[1] * bv[1] + bv[2] * bv[2] - g * r[2]
+    return jnp.clip(t - df / jnp.where(h > 0, h, 1.0), 0.0, t_ground)
