@@ -124,59 +124,48 @@ def test_flat_flight_draws_are_the_unit_noise_and_drop_draws():
 
 
 def test_a_throw_drawn_to_its_first_rows_is_the_whole_throws_first_rows():
-    import rals_jax
+    """noisy_throw's first rows, and noisy_first_samples (the release states' input) to float32 rounding.
 
-    cfg = rals_jax.paper(throw_var=1.0)
-    la = rals_jax.sample_launches(jax.random.key(2), 32, cfg)
-    key = jax.random.key(6)
-
-    def both(p, v, i):
-        whole = sensing.noisy_throw(key, p, v, i, cfg.params, cfg.static)
-        return whole[: cfg.static.memory], sensing.noisy_throw(key, p, v, i, cfg.params, cfg.static, cfg.static.memory)
-
-    whole, first = jax.jit(jax.vmap(both))(la.p0, la.v0, la.index)
-    assert first.shape == (32, cfg.static.memory, 6)
-    np.testing.assert_array_equal(first, whole)
-    assert prng.prefix_exact(key)
-    assert not prng.prefix_exact(jax.random.key(6, impl="rbg"))
-
-
-def test_the_predictors_input_is_the_throw_plus_jax_randoms_noise_to_float32_rounding():
-    """noisy_first_samples (the release states' input) against float64 numpy on the same throw and draws."""
+    The latter is checked against float64 numpy on the same throw and on draws
+    from ``jax.random`` itself, under the documented key path.
+    """
     import rals_jax
     from rals_jax.keys import PHASE_A
     from rals_jax.world.throws import synthesize_throw
 
     cfg = rals_jax.paper(throw_var=1.0)
     params, static, L = cfg.params, cfg.static, cfg.static.memory
-    la = rals_jax.sample_launches(jax.random.key(2), 64, cfg)
+    la = rals_jax.sample_launches(jax.random.key(2), 32, cfg)
     key = jax.random.key(6)
-    got = jax.jit(jax.vmap(lambda p, v, i: sensing.noisy_first_samples(key, p, v, i, params, static, L)))(
-        la.p0, la.v0, la.index
-    )
-    synth = jax.jit(
-        jax.vmap(lambda p, v, i: synthesize_throw(p, v, static, sensing.throw_draws(key, i), params.throw_var))
-    )
-    throw = synth(la.p0, la.v0, la.index)
+
+    def parts(p, v, i):
+        whole = sensing.noisy_throw(key, p, v, i, params, static)
+        return (
+            whole[:L],
+            sensing.noisy_throw(key, p, v, i, params, static, L),
+            sensing.noisy_first_samples(key, p, v, i, params, static, L),
+            synthesize_throw(p, v, static, sensing.throw_draws(key, i), params.throw_var),
+            jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, i), PHASE_A), (L, 6)),
+        )
+
+    whole, first, flat, throw, z = jax.jit(jax.vmap(parts))(la.p0, la.v0, la.index)
+    assert first.shape == flat.shape == (32, L, 6) and flat.dtype == np.float32
+    np.testing.assert_array_equal(first, whole)
+    assert prng.prefix_exact(key)
+    assert not prng.prefix_exact(jax.random.key(6, impl="rbg"))
+
     throw = np.asarray(throw, np.float64)
     # Phase-A noise std from its definition: each channel's rms over the whole throw, times 10^(-SNR/20).
     sigma = np.sqrt(np.mean(throw**2, axis=1)) * 10.0 ** (-float(params.snr_db) / 20.0)
-    # The draws from jax.random itself, under the documented key path: key -> launch index -> phase A.
-    draws = jax.jit(
-        jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, i), PHASE_A), (L, 6)))
-    )
-    z = draws(la.index)
     noise = sigma[:, None, :] * np.asarray(z, np.float64)
-    want = throw[:, :L] + noise  # float64
-    assert got.shape == want.shape == (64, L, 6) and got.dtype == np.float32
-    # A few float32 roundings of each channel's size (the throw synthesized in another program rounds
-    # its own way: a hand velocity near 0 comes out of terms of the channel's size).
+    want = throw[:, :L] + noise
+    # A few float32 roundings of each channel's size (a hand velocity near 0 comes out of terms of
+    # the channel's size, rounded differently in each program).
     ulp = np.finfo(np.float32).eps * (np.abs(throw).max(axis=1, keepdims=True) + np.abs(noise))
-    assert np.all(np.abs(got - want) <= 4 * ulp), np.max(np.abs(got - want) / ulp)
-    assert np.abs(got - throw[:, :L]).max() > 1e-4, "no noise was added"
-    # The whole throw's first rows, formed (rows, 6) in one fused program, agree to the same rounding.
-    whole = jax.jit(jax.vmap(lambda p, v, i: sensing.noisy_throw(key, p, v, i, params, static)))(la.p0, la.v0, la.index)
-    assert np.all(np.abs(np.asarray(whole)[:, :L] - got) <= 4 * ulp)
+    assert np.all(np.abs(flat - want) <= 4 * ulp), np.max(np.abs(flat - want) / ulp)
+    assert np.abs(flat - throw[:, :L]).max() > 1e-4, "no noise was added"
+    # The (rows, 6) form of noisy_throw, fused differently, agrees to the same rounding.
+    assert np.all(np.abs(np.asarray(whole) - flat) <= 4 * ulp)
 
 
 def test_other_dtypes_are_jax_randoms_own_draws():
