@@ -109,7 +109,8 @@ class ChunkKernel(NamedTuple):
     shares three of the four compiled programs, and each method compiles
     only its loop. Calling the kernel runs the four in order, the draws in
     the dtype of ``p0``; its outcomes are bit for bit those of one program
-    doing all (tests/test_golden.py).
+    doing all (tests/test_golden.py). :meth:`compile` compiles the four
+    concurrently beforehand (:func:`run_chunks` does, before its first chunk).
     """
 
     devices: tuple
@@ -132,11 +133,11 @@ class ChunkKernel(NamedTuple):
         the draws and the constants compile while the loop program, by far the
         longest, is lowered, and the scoring compiles beside the loop. What is
         compiled is exactly what the calls compile (they then hit the jit
-        cache; tests/test_traced_predictor.py counts XLA's compiles), so no
+        cache; tests/test_traced_predictor.py counts the lowerings), so no
         outcome changes. On the 2-core machine a first call's compile takes
-        2.8-3.0 s instead of 3.4-3.9 s one program after another
-        (docs/performance.md). A no-op for inputs compiled before (after
-        ``jax.clear_caches()`` the calls compile lazily again, one by one).
+        2.7-3.2 s (median 2.9 s) instead of 3.3-3.5 s one program after
+        another (docs/performance.md). A no-op for inputs compiled before
+        (after ``jax.clear_caches()`` the calls compile lazily again, one by one).
         """
         sig = (self, _signature((key_data, p0, v0, t_ground, index, release_est, cells, params)))
         if sig in _COMPILED:
