@@ -155,7 +155,7 @@ def test_issue_batch_sizes_at_the_default_chunk():
     assert dict(rollout.TRACES) == traces
 
 
-def test_a_first_call_compiles_the_four_programs_once_each_and_concurrently():
+def test_chunk_kernel_compile_lowers_the_four_programs_once_and_the_calls_hit_the_jit_cache():
     """ChunkKernel.compile builds exactly what the calls run: the chunk that follows compiles nothing."""
     from rals_jax.engine.grid import plan_grid
 

@@ -276,6 +276,12 @@ def throw_draws(key: jax.Array, index: jnp.ndarray) -> jnp.ndarray:
     return normal(_phase_key(key, index, PHASE_THROW), (SHAPE_DRAWS,))
 
 
+def _throw_and_key(key, p0, v0, index, params: Params, static: StaticConfig):
+    """One launch's true hand path (T, 6) and the key of its phase-A unit draws."""
+    throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
+    return throw, _phase_key(key, index, PHASE_A)
+
+
 def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, samples: int | None = None) -> jnp.ndarray:
     """One synthesized throw as the camera sees it, (T, 6); p0, v0 (3,), index () int.
 
@@ -287,9 +293,8 @@ def noisy_throw(key, p0, v0, index, params: Params, static: StaticConfig, sample
     the predictor sees L of the T samples, and the throw noise is most of the
     cost of a release estimate.
     """
-    throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
+    throw, k_a = _throw_and_key(key, p0, v0, index, params, static)
     rows = static.throw_samples if samples is None else samples
-    k_a = _phase_key(key, index, PHASE_A)
     drawn = rows if prefix_exact(k_a) else static.throw_samples
     return observe_throw(throw, _unit(k_a, (drawn, 6), static, p0.dtype)[:rows], params, static)
 
@@ -307,10 +312,9 @@ def noisy_first_samples(key, p0, v0, index, params: Params, static: StaticConfig
     where XLA contracts the fused (rows, 6) form's arithmetic differently
     (tests/test_prng.py checks both against float64 numpy on the same draws).
     """
-    k_a = _phase_key(key, index, PHASE_A)
+    throw, k_a = _throw_and_key(key, p0, v0, index, params, static)
     if not prefix_exact(k_a):
-        return noisy_throw(key, p0, v0, index, params, static, rows)
-    throw = synthesize_throw(p0, v0, static, throw_draws(key, index), params.throw_var)
+        return observe_throw(throw, _unit(k_a, (static.throw_samples, 6), static, p0.dtype)[:rows], params, static)
     z = _unit(k_a, (6 * rows,), static, p0.dtype)
     sigma = throw_sigma(throw, params, static)
     return (throw[:rows].reshape(-1) + jnp.tile(sigma, rows) * z).reshape(rows, 6)
