@@ -149,6 +149,12 @@ def _choice(name: str, v: Any, choices: tuple[str, ...]) -> str:
     return v
 
 
+def check_real(name: str, value: Any, lo: float, hi: float, lo_open: bool = False, unit: str = "") -> float:
+    """``value`` as a float in [lo, hi] (``(lo, hi]`` with ``lo_open``): a bool, text or None is a
+    :class:`ConfigTypeError`, NaN, inf or out of range a ValueError naming ``name`` and the range."""
+    return _real(name, value, lo, hi, lo_open, unit)
+
+
 def check_value(name: str, value: Any) -> float:
     """Check one traced scalar of :data:`TRACED_RANGES` (paper units, e.g. a grid's ``snr_db``); returns it as float."""
     unit, lo, hi, lo_open = TRACED_RANGES[name]

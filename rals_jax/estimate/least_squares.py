@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax.config import Params, StaticConfig
+from rals_jax.config import DT_RANGE, Params, StaticConfig, check_real, check_value
 
 
 @struct.dataclass
@@ -175,7 +175,16 @@ def fit_parabola(positions: jnp.ndarray, dt: float = 0.01, g: float = 9.81, rece
 
     Returns:
       p0 (3,) m and v0 (3,) m/s at t = 0.
+
+    Raises:
+      ValueError: positions not (n >= 2, 3); dt outside [1e-4, 1] s or g
+        outside (0, 100] m/s^2 (the ranges of :func:`rals_jax.paper`: a zero
+        dt divides by zero, a negative one fits garbage, a NaN is NaN);
+        ``received`` not (n,) bool with two samples.
+      TypeError: dt or g not a real number (a bool or text).
     """
+    dt = check_real("dt", dt, *DT_RANGE, unit="s")
+    g = check_value("g", g)
     positions = jnp.asarray(positions)
     if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
         raise ValueError(f"positions must have shape (n >= 2, 3), got {positions.shape}")

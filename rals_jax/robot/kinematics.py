@@ -4,6 +4,11 @@ q1 turns about the vertical axis; in the arm's plane the radial reach is
 ``r = l2 sin q2 + l3 sin(q2 + q3)`` and the drop below the shoulder is
 ``d = l2 cos q2 + l3 cos(q2 + q3)``; ``p = base + (r cos q1, r sin q1, -(l1 + d))``.
 Every function broadcasts over leading axes and defaults to the paper's arm.
+The array functions (:func:`forward_kinematics`, :func:`jacobian`,
+:func:`inverse_kinematics`, :func:`is_reachable`) refuse, before tracing, an
+input whose last axis is not 3 (ValueError: JAX would clamp the index and
+reuse a component), a non-real one and a ``robot`` that is not a
+:class:`~rals_jax.config.RobotParams` (TypeError).
 """
 
 from __future__ import annotations
@@ -15,7 +20,36 @@ from rals_jax.config import Params, RobotParams, paper_robot
 
 
 def _robot(robot: RobotParams | None) -> RobotParams:
-    return paper_robot() if robot is None else robot
+    if robot is None:
+        return paper_robot()
+    if not isinstance(robot, RobotParams):
+        raise TypeError(
+            f"robot must be a rals_jax.RobotParams (rals_jax.make_robot) or None (the paper's arm), "
+            f"got {type(robot).__name__} {robot!r}"
+        )
+    return robot
+
+
+def _triples(x, name: str, unit: str) -> jnp.ndarray:
+    """``x`` as a (..., 3) real array, else a TypeError / ValueError naming ``name``.
+
+    The functions index the last axis as (x, y, z) or (q1, q2, q3); JAX clamps
+    an out-of-range index, so a (..., 2) input would silently reuse its last
+    component and a (..., 4) one drop its fourth: the shape is checked here.
+    """
+    what = f"{name} must be a (..., 3) array of real numbers ({unit})"
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{what}, got {type(x).__name__} {x!r}")
+    try:
+        a = jnp.asarray(x)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{what}, got {type(x).__name__} ({e})") from None
+    if a.dtype == jnp.bool_ or not (jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer)):
+        raise TypeError(f"{what}, got dtype {a.dtype}")
+    if a.ndim == 0 or a.shape[-1] != 3:
+        raise ValueError(f"{what}, got shape {tuple(a.shape)}")
+    # Integers as JAX's default float: inverse_kinematics casts the arm's geometry to the input's dtype.
+    return a if jnp.issubdtype(a.dtype, jnp.floating) else a.astype(jnp.zeros(()).dtype)
 
 
 def components(a: jnp.ndarray) -> tuple:
@@ -88,7 +122,8 @@ def forward_kinematics(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.
     >>> np.round(np.asarray(forward_kinematics(jnp.deg2rad(jnp.array([0.0, 45.0, 90.0])))), 3)
     array([0.424, 0.   , 1.6  ], dtype=float32)
     """
-    return jnp.stack(arm_kin(components(jnp.asarray(q)), _robot(robot)).ee, axis=-1)
+    q = _triples(q, "q", "joint angles, rad")
+    return jnp.stack(arm_kin(components(q), _robot(robot)).ee, axis=-1)
 
 
 def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
@@ -100,8 +135,9 @@ def jacobian(q: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarray:
     Returns:
       (..., 3, 3) with J[..., i, j] = d p_i / d q_j, m/rad.
     """
+    q = _triples(q, "q", "joint angles, rad")
     robot = _robot(robot)
-    rows = jacobian_xyz(arm_kin(components(jnp.asarray(q)), robot), robot)
+    rows = jacobian_xyz(arm_kin(components(q), robot), robot)
     return jnp.stack([jnp.stack(row, axis=-1) for row in rows], axis=-2)
 
 
@@ -125,8 +161,8 @@ def inverse_kinematics(p: jnp.ndarray, robot: RobotParams | None = None) -> tupl
       valid: (..., 2) bool, the solution exists and lies strictly inside
         the joint limits.
     """
+    p = _triples(p, "p", "target positions, m")
     robot = _robot(robot)
-    p = jnp.asarray(p)
     l2, l3 = robot.links[1], robot.links[2]
     rel = p - jnp.asarray(robot.shoulder, p.dtype).reshape((1,) * (p.ndim - 1) + (3,))
     rho = jnp.hypot(rel[..., 0], rel[..., 1])
@@ -200,7 +236,7 @@ def is_reachable(p: jnp.ndarray, robot: RobotParams | None = None) -> jnp.ndarra
     Returns:
       (...) bool.
     """
-    return reach_xyz(*components(jnp.asarray(p)), _robot(robot))
+    return reach_xyz(*components(_triples(p, "p", "positions, m")), _robot(robot))
 
 
 def _slab(c0, vc, lo, hi):

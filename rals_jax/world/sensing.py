@@ -23,11 +23,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from rals_jax.config import Config, Params, StaticConfig
+from rals_jax.config import Config, Params, StaticConfig, check_value
 from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
 from rals_jax.prng import normal, prefix_exact, uniform
 from rals_jax.world.flight import PARABOLA
-from rals_jax.world.launches import Launches
+from rals_jax.world.launches import Launches, check_key
 from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
 
 _SQRT3 = math.sqrt(3.0)
@@ -266,7 +266,21 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
 
     Returns:
       (n, T, 6) noisy hand positions (m) and velocities (m/s).
+
+    Raises:
+      TypeError, ValueError: before anything compiles, key not one PRNG key,
+        launches not a :class:`~rals_jax.Launches`, config not a
+        :class:`~rals_jax.Config`, or ``snr_db`` not a number of dB in
+        :func:`rals_jax.paper`'s range [-100, 300] (NaN or -1000 dB would
+        give NaN or infinite throws).
     """
+    check_key(key)
+    if not isinstance(launches, Launches):
+        raise TypeError(f"launches must be a rals_jax.Launches (from sample_launches), got {type(launches).__name__}")
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()), got {type(config).__name__}")
+    if snr_db is not None and not isinstance(snr_db, jax.core.Tracer):
+        check_value("snr_db", snr_db)  # the value itself is kept: its type fixes the traced dtype
     params = config.params if snr_db is None else config.params.replace(snr_db=snr_db)
     return _noisy_throws(key, launches.p0, launches.v0, launches.index, params, config.static)
 

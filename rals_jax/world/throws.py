@@ -126,6 +126,9 @@ def synthesize_throw(
       (T, 6): rows at t = (a - T + 1) dt, columns position xyz (m) then
       velocity xyz (m/s); the last row is (p0, v0).
     """
+    if jnp.shape(p0) != (3,) or jnp.shape(v0) != (3,):
+        # JAX would clamp the indices of a shorter state and broadcast a wrong one.
+        raise ValueError(f"p0 and v0 must both have shape (3,) (m, m/s); got {jnp.shape(p0)} and {jnp.shape(v0)}")
     pos_t, vel_t = template(static, p0.dtype)
     if eps is not None:
         pos_v, vel_v = varied_template(static, eps, level, p0.dtype)
@@ -152,9 +155,39 @@ def synthesize_throw(
     return jnp.concatenate([pos, vel], axis=-1)
 
 
+def _release_arrays(p0, v0) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """p0, v0 as (n, 3) real arrays of one shape (integers as JAX's default float); else TypeError / ValueError."""
+    out = []
+    for name, a, unit in (("p0", p0, "m"), ("v0", v0, "m/s")):
+        what = f"{name} must be an (n, 3) array of release {'positions' if name == 'p0' else 'velocities'}, {unit}"
+        if isinstance(a, (str, bytes)) or a is None:
+            raise TypeError(f"{what}; got {type(a).__name__} {a!r}")
+        try:
+            a = jnp.asarray(a)
+        except (TypeError, ValueError) as e:
+            raise TypeError(f"{what}; got {type(a).__name__} ({e})") from None
+        if a.dtype == jnp.bool_ or not (jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer)):
+            raise TypeError(f"{what} (real numbers); got dtype {a.dtype}")
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise ValueError(f"{what}; got shape {tuple(a.shape)}")
+        # Integers as JAX's default float: the throw is computed in the release state's dtype.
+        out.append(a if jnp.issubdtype(a.dtype, jnp.floating) else a.astype(jnp.zeros(()).dtype))
+    if out[0].shape != out[1].shape:
+        raise ValueError(f"p0 and v0 must have the same shape (n, 3); got {out[0].shape} and {out[1].shape}")
+    return out[0], out[1]
+
+
 def synthesize_throws(p0: jnp.ndarray, v0: jnp.ndarray, config: Config) -> jnp.ndarray:
-    """Batched :func:`synthesize_throw`: (n, 3), (n, 3) -> (n, T, 6)."""
-    return _synth_batch(jnp.asarray(p0), jnp.asarray(v0), config.static)
+    """Batched :func:`synthesize_throw`: (n, 3) m, (n, 3) m/s -> (n, T, 6) [p m, v m/s].
+
+    Raises:
+      TypeError, ValueError: config not a :class:`~rals_jax.Config`, or p0, v0
+        not (n, 3) real arrays of one shape (before anything compiles).
+    """
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()), got {type(config).__name__}")
+    p0, v0 = _release_arrays(p0, v0)
+    return _synth_batch(p0, v0, config.static)
 
 
 _synth_batch = jax.jit(jax.vmap(synthesize_throw, in_axes=(0, 0, None)), static_argnums=2)
