@@ -20,7 +20,7 @@ from rals_jax.engine.results import wilson_interval
 from rals_jax.experiments import claims as C
 from rals_jax.experiments.claims import Claim, Verdict
 
-DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+DIMS = ("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch")
 N = 100  # launches per cell
 
 
@@ -44,7 +44,7 @@ def grid_ds(methods, snr, vmax, S, k, n=N, seed=0):
     data |= {"p0": (("launch", "xyz"), rng.uniform(size=(n, 3)).astype(np.float32))}
     data |= {"v0": (("launch", "xyz"), rng.uniform(size=(n, 3)).astype(np.float32))}
     data |= {"t_ground": (("launch",), np.ones(n, np.float32))}
-    coords = {"method": list(methods), "snr_db": [float(x) for x in snr], "vmax_deg_s": [float(x) for x in vmax]}
+    coords = {"method_name": list(methods), "snr_db": [float(x) for x in snr], "vmax_deg_s": [float(x) for x in vmax]}
     coords |= {"switch_samples": [int(x) for x in S], "launch": np.arange(n), "xyz": ["x", "y", "z"]}
     return xr.Dataset(data, coords=coords, attrs={"seed": seed, "models": "synthetic"})
 

@@ -58,7 +58,7 @@ def test_every_cell_equals_its_own_simulation(grid_ds, trained):
             cfg = rals_jax.paper(snr_db=snr, vmax_deg_s=vmax, switch_samples=s)
             pred = rals_jax.make_predictor(trained, snr_index=trained.snr_index(snr)) if method == "rals" else None
             ref = rals_jax.simulate(k_noise, launches, cfg, method, predictor=pred)
-            cell = _cell(grid_ds, method=method, snr_db=snr, vmax_deg_s=vmax, switch_samples=s)
+            cell = _cell(grid_ds, method_name=method, snr_db=snr, vmax_deg_s=vmax, switch_samples=s)
             for v in DISCRETE:
                 np.testing.assert_array_equal(cell[v].values, np.asarray(getattr(ref, v)), err_msg=f"{method} {v}")
             for v in CONTINUOUS:
@@ -67,10 +67,10 @@ def test_every_cell_equals_its_own_simulation(grid_ds, trained):
     assert checked == 9
     # The cells really differ (the swept values reach the rollout) ...
     c = grid_ds["caught"]
-    assert c.sel({"method": "oracle"}).sum() > c.sel({"method": "classical"}).sum()
+    assert c.sel(method_name="oracle").sum() > c.sel(method_name="classical").sum()
     assert c.sel({"vmax_deg_s": 180.0}).sum() > c.sel({"vmax_deg_s": 90.0}).sum()
     # ... and each rals cell used the model of its own SNR, not one fixed model.
-    r = grid_ds["target_error_m"].sel({"method": "rals", "switch_samples": 20, "vmax_deg_s": 90.0})
+    r = grid_ds["target_error_m"].sel({"method_name": "rals", "switch_samples": 20, "vmax_deg_s": 90.0})
     assert not np.array_equal(r.sel(snr_db=40.0).values, r.sel(snr_db=30.0).values)
 
 
@@ -129,8 +129,8 @@ def test_reductions_match_plain_numpy(grid_ds):
         roots = np.sort(np.roots([1 + z * z / n, -(2 * ph + z * z / n), ph * ph]).real)
         np.testing.assert_allclose([lo, hi], roots, atol=1e-9)
     sp = paired_split(grid_ds, "rals", "classical")
-    ra = caught[list(grid_ds["method"].values).index("rals")]
-    cl = caught[list(grid_ds["method"].values).index("classical")]
+    ra = caught[list(grid_ds["method_name"].values).index("rals")]
+    cl = caught[list(grid_ds["method_name"].values).index("classical")]
     np.testing.assert_array_equal(sp["only_rals"].values, (ra & ~cl).sum(-1))
     np.testing.assert_array_equal(sp["only_classical"].values, (~ra & cl).sum(-1))
     np.testing.assert_array_equal(sp["both"].values, (ra & cl).sum(-1))
@@ -156,7 +156,7 @@ def test_save_load_round_trip_and_atomic(grid_ds, tmp_path, monkeypatch):
     for v in (*DISCRETE, *CONTINUOUS, "p0", "v0", "t_ground"):
         np.testing.assert_array_equal(back[v].values, grid_ds[v].values, err_msg=v)
     assert back["caught"].dtype == bool
-    assert list(back["method"].values) == list(grid_ds["method"].values)
+    assert list(back["method_name"].values) == list(grid_ds["method_name"].values)
     assert json.loads(back.attrs["grid"])["n_launches"] == 120
     assert back.attrs["rals_jax_version"] == rals_jax.__version__
     assert json.loads(back.attrs["config"])["static"]["memory"] == 20
@@ -177,6 +177,22 @@ def test_save_load_round_trip_and_atomic(grid_ds, tmp_path, monkeypatch):
     (tmp_path / "bad.nc").write_bytes(b"not netcdf")
     with pytest.raises(ValueError, match="not a readable netCDF"):
         load_results(tmp_path / "bad.nc")
+
+
+def test_method_dim_is_method_name_and_old_files_still_load(grid_ds, tmp_path):
+    # ``sel(method=...)`` is xarray's inexact-selection keyword: with the dim called ``method`` the obvious
+    # selection returned every method without a word.
+    assert "method" not in grid_ds.dims and grid_ds.sizes["method_name"] == 3
+    one = grid_ds["caught"].sel(method_name="rals")
+    assert "method_name" not in one.dims and one.shape == grid_ds["caught"].shape[1:]
+    # A file written before the rename (its dim is ``method``, no checksum) reads back with the new dim.
+    old = grid_ds.isel(launch=slice(0, 4)).rename({"method_name": "method"})
+    old.attrs |= {"format": "rals_jax.grid", "format_version": 1}
+    old.to_netcdf(tmp_path / "old.nc", engine="netcdf4")
+    back = load_results(tmp_path / "old.nc")
+    assert "method" not in back.dims and list(back["method_name"].values) == ["classical", "rals", "oracle"]
+    np.testing.assert_array_equal(back["cause"].values, grid_ds["cause"].isel(launch=slice(0, 4)).values)
+    assert paired_split(back)["n"] == 4
 
 
 def test_float64_grid():

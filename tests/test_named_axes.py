@@ -40,7 +40,7 @@ def radius_vmax():
 
 def test_catch_radius_by_vmax_equals_per_cell_simulate(radius_vmax):
     ds = radius_vmax
-    assert ds["caught"].dims == ("method", "catch_radius", "vmax_deg_s", "launch")
+    assert ds["caught"].dims == ("method_name", "catch_radius", "vmax_deg_s", "launch")
     assert ds["catch_radius"].attrs["units"] == "m" and ds["vmax_deg_s"].attrs["units"] == "deg/s"
     launches = rals_jax.sample_launches(jax.random.fold_in(jax.random.key(7), 0), N, CFG)
     for method in ("classical", "oracle"):
@@ -48,7 +48,7 @@ def test_catch_radius_by_vmax_equals_per_cell_simulate(radius_vmax):
             for vm in (90.0, 180.0):
                 cfg = rals_jax.paper(chunk=128, catch_radius_m=r, vmax_deg_s=vm)
                 out = rals_jax.simulate(_noise_key(7), launches, cfg, method)
-                _same(ds.sel({"method": method, "catch_radius": r, "vmax_deg_s": vm}), out)
+                _same(ds.sel({"method_name": method, "catch_radius": r, "vmax_deg_s": vm}), out)
     # The axis does something: a larger radius catches at least as often, launch by launch is not
     # guaranteed (the arm moves the same way), but in total it must catch more here.
     rate = ds["caught"].mean("launch")
@@ -59,14 +59,14 @@ def test_vector_axis_robot_links_round_trips(tmp_path):
     links = [(0.10, 0.30, 0.30), (0.10, 0.36, 0.34)]
     grid = Grid(axes={"method": ["oracle"], "robot.links": links}, n_launches=N)
     ds = evaluate_grid(grid, CFG, 3)
-    assert ds["caught"].dims == ("method", "robot.links", "launch")
+    assert ds["caught"].dims == ("method_name", "robot.links", "launch")
     np.testing.assert_allclose(ds["robot.links_value"].values, np.asarray(links))
     assert ds["robot.links_value"].attrs["units"] == "m"
     launches = rals_jax.sample_launches(jax.random.fold_in(jax.random.key(3), 0), N, CFG)
     for i, lk in enumerate(links):
         cfg = rals_jax.paper(chunk=128, robot=make_robot(links=lk))
         _same(
-            ds.isel({"robot.links": i}).sel({"method": "oracle"}),
+            ds.isel({"robot.links": i}).sel({"method_name": "oracle"}),
             rals_jax.simulate(_noise_key(3), launches, cfg, "oracle"),
         )
     path = tmp_path / "links.nc"
@@ -84,15 +84,15 @@ def test_axes_form_of_the_paper_axes_equals_the_paper_form():
     )
     a = evaluate_grid(paper_form, CFG, 11)
     b = evaluate_grid(axes_form, CFG, 11)
-    assert b["caught"].dims == ("switch_samples", "method", "snr_db", "launch")
+    assert b["caught"].dims == ("switch_samples", "method_name", "snr_db", "launch")
     for v in (*DISCRETE, *CONTINUOUS):
         np.testing.assert_array_equal(
-            a[v].isel({"vmax_deg_s": 0}).transpose("switch_samples", "method", "snr_db", "launch").values,
+            a[v].isel({"vmax_deg_s": 0}).transpose("switch_samples", "method_name", "snr_db", "launch").values,
             b[v].values,
             err_msg=v,
         )
     s = summarize(b)
-    assert set(s["success_rate"].dims) == {"switch_samples", "method", "snr_db"}
+    assert set(s["success_rate"].dims) == {"switch_samples", "method_name", "snr_db"}
 
 
 def test_unknown_and_unsweepable_axes_are_refused_with_the_valid_names():
@@ -241,7 +241,7 @@ def test_launch_box_and_gravity_axes_draw_one_launch_set_per_value():
             for m in ("classical", "oracle"):
                 # g traced per episode instead of a constant: the target error's Newton search on the
                 # path rounds differently in float32 (measured: 1.3e-6 m once, on a 2 mm distance).
-                _same(ds.sel(at | {"method": m}), rals_jax.simulate(_noise_key(4), la, cfg, m), atol=1e-5)
+                _same(ds.sel(at | {"method_name": m}), rals_jax.simulate(_noise_key(4), la, cfg, m), atol=1e-5)
     # The sets differ (another box, another gravity).
     a, b = ({"launch.tf_hi": t, "g": 9.81} for t in (1.0, 1.5))
     assert not np.array_equal(ds["p0"].sel(a).values, ds["p0"].sel(b).values)

@@ -168,7 +168,7 @@ def test_summary_numbers_come_from_the_saved_data(tiny_run):
     out, _, _ = tiny_run
     text = (out / "summary.md").read_text()
     ds = load_results(out / "fig15" / "results.nc")
-    methods = list(ds["method"].values)
+    methods = list(ds["method_name"].values)
     caught = np.asarray(ds["caught"].values, bool)  # (method, snr, vmax, S, launch)
     iv = int(np.flatnonzero(np.isclose(ds["vmax_deg_s"].values, 135.0))[0])
     rals = caught[methods.index("rals"), 0, iv, 0]
@@ -190,7 +190,7 @@ def test_summary_numbers_come_from_the_saved_data(tiny_run):
     assert f"{rec.ours:.1f} % [{rec.low:.1f}, {rec.high:.1f}]" == _rate_text(int(classical.sum()), N_TINY)
     ds13 = load_results(out / "fig13_14" / "results.nc")
     c13 = np.asarray(ds13["caught"].values, bool)
-    m13 = list(ds13["method"].values)
+    m13 = list(ds13["method_name"].values)
     gain = (c13[m13.index("rals")].mean(-1) - c13[m13.index("classical")].mean(-1)).mean()
     rec = claims["gain_overall"]
     assert rec.ours == pytest.approx(100 * gain) and rec.evidence["n_cells"] == c13[0].size // N_TINY
@@ -238,8 +238,8 @@ def _synthetic(rng):
     shape = (2, 1, 3, 4, 50)
     caught = rng.random(shape) < np.linspace(0.2, 0.9, 4)[:, None]  # one rate per S
     cause = np.where(caught, 0, rng.integers(1, 3, shape)).astype(np.int8)
-    dims = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
-    coords = {"method": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [90.0, 135.0, 180.0]}
+    dims = ("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+    coords = {"method_name": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [90.0, 135.0, 180.0]}
     coords |= {"switch_samples": [1, 10, 20, 40]}
     return xr.Dataset({"caught": (dims, caught), "cause": (dims, cause)}, coords=coords)
 

@@ -46,6 +46,10 @@ from rals_jax.sim.methods import METHODS, PRESETS, Method
 
 #: The paper's four axes: the dims of a grid made the classic way, ``Grid(method, snr_db, vmax_deg_s, S, n)``.
 GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
+#: The result Dataset's dimension of the ``method`` axis. Not ``method``: that is also the keyword of
+#: xarray's inexact selection, so ``ds.sel(method="rals")`` would silently select nothing and return
+#: every method; ``ds.sel(method_name="rals")`` selects one.
+METHOD_DIM = "method_name"
 #: Axes whose values are given in other units than their field: name -> (field path, factor to SI, unit).
 ALIASES = {"vmax_deg_s": ("vmax", math.pi / 180.0, "deg/s")}
 #: Units of the fields (SI), for the result's coordinate attributes.
@@ -128,6 +132,11 @@ def axis_unit(name: str) -> str:
     if name == "method":
         return ""
     return ALIASES[name][2] if name in ALIASES else UNITS.get(name, "")
+
+
+def dim_name(name: str) -> str:
+    """The result Dataset's dimension of grid axis ``name``: :data:`METHOD_DIM` for ``method``, else the name."""
+    return METHOD_DIM if name == "method" else name
 
 
 def to_si(name: str, value):
@@ -438,6 +447,7 @@ def cell_value(name: str, value, dtype):
 __all__ = [
     "ALIASES",
     "GRID_AXES",
+    "METHOD_DIM",
     "UNITS",
     "Grid",
     "axis_names",
@@ -445,6 +455,7 @@ __all__ = [
     "cell_value",
     "check_axis_name",
     "check_axis_value",
+    "dim_name",
     "field_of",
     "with_value",
 ]

@@ -38,7 +38,17 @@ import numpy as np
 
 from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.distributed import sync
-from rals_jax.engine.axes import GRID_AXES, Grid, axis_unit, cell_value, field_of, launch_axes, with_value
+from rals_jax.engine.axes import (
+    GRID_AXES,
+    METHOD_DIM,
+    Grid,
+    axis_unit,
+    cell_value,
+    dim_name,
+    field_of,
+    launch_axes,
+    with_value,
+)
 from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
@@ -620,7 +630,7 @@ def _coords(grid: Grid) -> tuple[dict, dict]:
     extra: dict = {}
     for name, values in grid.axes:
         if name == "method":
-            coords["method"] = np.asarray([m.name for m in values], dtype=object)
+            coords[METHOD_DIM] = np.asarray([m.name for m in values], dtype=object)
             continue
         unit = axis_unit(name)
         attrs = {"units": unit} if unit else {}
@@ -641,7 +651,7 @@ def _dataset(plan: Plan, flat: dict, models_note: str):
 
     g = plan.grid
     shape = (*g.shape, g.n_launches)
-    dims = (*g.names, "launch")
+    dims = (*(dim_name(n) for n in g.names), "launch")
     data = {v: (dims, flat[v].reshape(shape), netcdf_attrs(v)) for v in OUTCOME_VARS}
     L = plan.launches
     drawn = launch_axes(g)
@@ -741,7 +751,9 @@ def evaluate_grid(
 
     Returns:
       ``xarray.Dataset`` with one dim per grid axis (named by it, units in
-      its attributes), then ``launch``: per-episode :data:`OUTCOME_VARS`,
+      its attributes; the ``method`` axis is the dim ``method_name``, since
+      ``sel(method=...)`` is xarray's inexact-selection keyword: select with
+      ``ds.sel(method_name="rals")``), then ``launch``: per-episode :data:`OUTCOME_VARS`,
       launch variables p0, v0 (m, m/s), t_ground (s), and the grid, methods,
       configuration, key and package version as attributes. Reduce it with
       :func:`rals_jax.engine.results.summarize` and :func:`rals_jax.engine.results.paired_split`.

@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from rals_jax.engine.axes import METHOD_DIM
 from rals_jax.fileio import atomic_write
 from rals_jax.sim.outcome import BAD_PREDICTION, NO_TIME
 
@@ -80,19 +81,20 @@ def summarize(ds, z: float = 1.96):
 def paired_split(ds, a: str = "rals", b: str = "classical"):
     """Launch-by-launch comparison of methods ``a`` and ``b`` (paper Fig. 15b).
 
+    ``ds`` is a grid result with the ``method_name`` dim (:data:`METHOD_DIM`).
+
     Returns:
       Dataset over the other cell dims with counts ``only_<a>``, ``only_<b>``,
       ``both``, ``neither`` (they sum to the launches per cell) and ``n``.
     """
-    methods = list(ds["method"].values)
+    methods = list(ds[METHOD_DIM].values)
     for m in (a, b):
         if m not in methods:
             raise ValueError(f"method {m!r} is not in the result (methods: {methods})")
     if a == b:
         raise ValueError("compare two different methods")
-    # A dict, not keywords: ``sel(method=...)`` is xarray's fill-method argument.
-    ca = ds["caught"].sel({"method": a}).astype(bool)
-    cb = ds["caught"].sel({"method": b}).astype(bool)
+    ca = ds["caught"].sel({METHOD_DIM: a}).astype(bool)
+    cb = ds["caught"].sel({METHOD_DIM: b}).astype(bool)
     out = (ca & ~cb).sum("launch").to_dataset(name=f"only_{a}")
     out[f"only_{b}"] = (~ca & cb).sum("launch")
     out["both"] = (ca & cb).sum("launch")
@@ -121,6 +123,9 @@ def save_results(ds, path: str | os.PathLike) -> None:
 def load_results(path: str | os.PathLike):
     """Read a file written by :func:`save_results` (fully loaded, file closed).
 
+    A file written before the methods' dim was renamed ``method_name``
+    (its dim is ``method``) is read with the dim renamed.
+
     Raises:
       ValueError: not a rals_jax grid result, or an unreadable or truncated
         file (the message names it).
@@ -146,6 +151,9 @@ def load_results(path: str | os.PathLike):
     missing = [v for v in OUTCOME_VARS if v not in ds.data_vars]
     if missing:
         raise ValueError(f"{path!r} is not a complete grid result: variable(s) {missing} missing")
+    if "method" in ds.dims and METHOD_DIM not in ds.dims:
+        # Files written before the dimension was renamed (``method`` is xarray's selection keyword).
+        ds = ds.rename({"method": METHOD_DIM})
     for v in ("caught", "has_target"):
         ds[v] = ds[v].astype(bool)
     return ds
@@ -159,7 +167,7 @@ def format_summary(ds, max_rows: int = 60) -> str:
     """
     s = summarize(ds)
     n_cells = int(np.prod([s.sizes[d] for d in s["successes"].dims]))
-    if set(s["successes"].dims) != {"method", "snr_db", "vmax_deg_s", "switch_samples"}:
+    if set(s["successes"].dims) != {METHOD_DIM, "snr_db", "vmax_deg_s", "switch_samples"}:
         return _format_cells(s, n_cells, max_rows)
     header = f"{'method':>9} {'SNR dB':>7} {'vmax deg/s':>10} {'S':>4}  {'success':>7} {'95% CI':>15} "
     header += f"{'bad pred':>8} {'no time':>8}"
@@ -167,11 +175,11 @@ def format_summary(ds, max_rows: int = 60) -> str:
     if n_cells <= max_rows:
         lines.append(f"{int(s['n'])} launches per cell")
         lines.append(header)
-        for m in s["method"].values:
+        for m in s[METHOD_DIM].values:
             for snr in s["snr_db"].values:
                 for vm in s["vmax_deg_s"].values:
                     for S in s["switch_samples"].values:
-                        c = s.sel({"method": m, "snr_db": snr, "vmax_deg_s": vm, "switch_samples": S})
+                        c = s.sel({METHOD_DIM: m, "snr_db": snr, "vmax_deg_s": vm, "switch_samples": S})
                         lines.append(
                             f"{m:>9} {snr:7.1f} {vm:10.1f} {int(S):4d}  {float(c.success_rate):7.1%} "
                             f"[{float(c.success_low):5.1%}, {float(c.success_high):5.1%}] "
@@ -181,9 +189,9 @@ def format_summary(ds, max_rows: int = 60) -> str:
     mean = s.mean(("snr_db", "switch_samples"))
     lines.append(f"{n_cells} cells, {int(s['n'])} launches each: success averaged over SNR and S")
     lines.append(f"{'method':>9} {'vmax deg/s':>10}  {'success':>7} {'bad pred':>8} {'no time':>8}")
-    for m in mean["method"].values:
+    for m in mean[METHOD_DIM].values:
         for vm in mean["vmax_deg_s"].values:
-            c = mean.sel({"method": m, "vmax_deg_s": vm})
+            c = mean.sel({METHOD_DIM: m, "vmax_deg_s": vm})
             lines.append(
                 f"{m:>9} {vm:10.1f}  {float(c.success_rate):7.1%} "
                 f"{float(c.bad_prediction_rate):8.1%} {float(c.no_time_rate):8.1%}"

@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from rals_jax.config import Config, paper
-from rals_jax.engine.axes import Grid
+from rals_jax.engine.axes import METHOD_DIM, Grid
 from rals_jax.engine.results import paired_split, summarize, wilson_interval
 from rals_jax.experiments import figures
 
@@ -308,7 +308,7 @@ def ceiling_rates(ds, config: Config, vmax_deg_s: Sequence[float] = STUDY_VMAX) 
 
 
 def _cell(s, method: str, axis: str, value: float, vmax: float):
-    sel = s.sel({"method": method, "vmax_deg_s": vmax}).sel({axis: value}, method="nearest")
+    sel = s.sel({METHOD_DIM: method, "vmax_deg_s": vmax}).sel({axis: value}, method="nearest")
     return sel.squeeze()
 
 
@@ -335,7 +335,7 @@ def _levels(ds, axis: str) -> list[float]:
 
 
 def _methods(results: Mapping) -> list[str]:
-    return [str(m) for m in next(iter(results.values()))["method"].values]
+    return [str(m) for m in next(iter(results.values()))[METHOD_DIM].values]
 
 
 def results_table(results: Mapping, vmax_deg_s: float = TABLE_VMAX) -> str:
@@ -465,9 +465,9 @@ def plot_knob(ds, axis: str, ceiling: Mapping | None = None, *, path: str | os.P
     vms = [float(v) for v in s["vmax_deg_s"].values]
     fig, axes = _figure(len(vms), height=4.6)
     for j, (ax, vm) in enumerate(zip(axes[0], vms, strict=True)):
-        for m in [str(v) for v in s["method"].values]:
+        for m in [str(v) for v in s[METHOD_DIM].values]:
             color, marker, label = METHOD_STYLE.get(m, ("tab:gray", "o", m))
-            c = s.sel({"method": m, "vmax_deg_s": vm})
+            c = s.sel({METHOD_DIM: m, "vmax_deg_s": vm})
             ls = "--" if m == "oracle" else "-"
             ax.fill_between(x, 100 * c.success_low.values, 100 * c.success_high.values, color=color, alpha=0.15, lw=0)
             ax.plot(x, 100 * c.success_rate.values, ls=ls, color=color, marker=marker, ms=4, lw=1.5, label=label)
@@ -512,9 +512,9 @@ def plot_causes(results: Mapping, vmax_deg_s: float = TABLE_VMAX, *, path: str |
         x = np.asarray(s[axis].values, np.float64) * k.scale
         for i, (var, what) in enumerate((("bad_prediction_rate", "bad prediction"), ("no_time_rate", "no time"))):
             ax = axes[i][j]
-            for m in [str(v) for v in s["method"].values]:
+            for m in [str(v) for v in s[METHOD_DIM].values]:
                 color, marker, label = METHOD_STYLE.get(m, ("tab:gray", "o", m))
-                r = np.asarray(s.sel({"method": m})[var].values, np.float64)
+                r = np.asarray(s.sel({METHOD_DIM: m})[var].values, np.float64)
                 lo, hi = wilson_interval(np.rint(r * n), n)
                 ax.fill_between(x, 100 * lo, 100 * hi, color=color, alpha=0.15, lw=0)
                 ax.plot(x, 100 * r, color=color, marker=marker, ms=4, lw=1.3, ls="--" if m == "oracle" else "-",

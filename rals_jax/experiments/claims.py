@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rals_jax.engine.axes import METHOD_DIM
 from rals_jax.engine.results import wilson_interval
 from rals_jax.estimate.anticipation import HEADS
 from rals_jax.fileio import write_json
@@ -243,7 +244,7 @@ def _plain(value: Any) -> Any:
 
 def cell_counts(ds: xr.Dataset, method: str, **at: float) -> tuple[int, int]:
     """(successes, launches) of one cell; ``at`` selects axis values (other axes must have one value)."""
-    c = ds["caught"].sel({"method": method} | at)
+    c = ds["caught"].sel({METHOD_DIM: method} | at)
     c = c.squeeze([d for d in c.dims if d != "launch"])
     if c.ndim != 1:
         raise ValueError(f"cell {method} {at} is not a single cell (dims {c.dims})")
@@ -287,8 +288,8 @@ def cell_gains(ds: xr.Dataset, slice_name: str | None = None) -> list[dict]:
     """RALS - classical per cell of a result: axis values, ``gain``, ``low``, ``high`` (points), rates, ``n``."""
     out = []
     rest = [d for d in ("snr_db", "vmax_deg_s", "switch_samples") if d in ds.dims]
-    ra = ds["caught"].sel({"method": "rals"}).transpose(*rest, "launch")
-    cl = ds["caught"].sel({"method": "classical"}).transpose(*rest, "launch")
+    ra = ds["caught"].sel({METHOD_DIM: "rals"}).transpose(*rest, "launch")
+    cl = ds["caught"].sel({METHOD_DIM: "classical"}).transpose(*rest, "launch")
     for idx in np.ndindex(*[ds.sizes[d] for d in rest]):
         a, b = np.asarray(ra.values[idx], bool), np.asarray(cl.values[idx], bool)
         g, lo, hi = paired_gain(a, b)

@@ -38,6 +38,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from rals_jax.config import Config, paper
+from rals_jax.engine.axes import METHOD_DIM
 from rals_jax.engine.grid import Grid, evaluate_grid
 from rals_jax.engine.results import load_results, paired_split, wilson_interval
 from rals_jax.estimate.anticipation import TrainedModels
@@ -295,7 +296,7 @@ def build_summary(
         vm = c["vmax_deg_s"]
         sp = split.sel({"vmax_deg_s": vm})
         bad = {
-            m: np.asarray(ds15["cause"].sel({"method": m, "vmax_deg_s": vm}).values == bad_code)
+            m: np.asarray(ds15["cause"].sel({METHOD_DIM: m, "vmax_deg_s": vm}).values == bad_code)
             for m in ("classical", "rals")
         }
         row = (
@@ -626,7 +627,7 @@ def reproduce(
 
         ds15 = xr.concat(
             [results["fig15"], results["fig15_oracle"]],
-            dim="method",
+            dim=METHOD_DIM,
             data_vars="minimal",
             coords="minimal",
             compat="override",

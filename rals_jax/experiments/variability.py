@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Config, paper
-from rals_jax.engine.axes import Grid
+from rals_jax.engine.axes import METHOD_DIM, Grid
 from rals_jax.engine.grid import evaluate_grid
 from rals_jax.engine.results import paired_split, summarize
 from rals_jax.estimate.anticipation import TrainedModels, predict_release
@@ -182,7 +182,7 @@ def evaluate_level(
         cell_ds = ds.sel({"vmax_deg_s": v})
         success, bad = {}, {}
         for m in METHODS:
-            cell = summ.sel({"method": m, "vmax_deg_s": v}).squeeze()
+            cell = summ.sel({METHOD_DIM: m, "vmax_deg_s": v}).squeeze()
             success[m] = (float(cell["success_low"]), float(cell["success_rate"]), float(cell["success_high"]))
             bad[m] = float(cell["bad_prediction_rate"])
         out = {"success": success, "bad_prediction": bad}
