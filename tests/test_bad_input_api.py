@@ -85,3 +85,74 @@ def test_low_level_functions_accept_what_they_document():
     assert rals_jax.inverse_kinematics([0, 0, 1])[0].dtype == jnp.zeros(()).dtype
     p, v = rals_jax.fit_parabola(_POS, dt=np.float64(0.01), g=np.float32(9.81))
     assert p.shape == v.shape == (3,)
+
+
+# --------------------------------------------------------------------------- model files
+
+
+def _model_file(tmp_path, version=None):
+    """A valid model file (random weights, the paper's configuration), optionally with another format version."""
+    from test_bad_input_files import fake_trained  # the file tests' fake models
+
+    from rals_jax.estimate.model_io import save_models
+
+    path = tmp_path / "m.msgpack"
+    save_models(path, fake_trained())
+    if version is not None:
+        from flax import serialization
+
+        outer = serialization.msgpack_restore(path.read_bytes())
+        path.write_bytes(serialization.msgpack_serialize(outer | {"version": version}))
+    return path
+
+
+def _unwritable(tmp_path, monkeypatch):
+    """save_models into a folder where no file can be created (as when it is read-only; root ignores chmod)."""
+    import rals_jax.fileio as fileio
+
+    def refuse(prefix="", suffix="", dir=None):
+        raise PermissionError(13, "Permission denied", f"{dir}/{prefix}abc{suffix}")
+
+    monkeypatch.setattr(fileio.tempfile, "mkstemp", refuse)
+    from test_bad_input_files import fake_trained
+
+    rals_jax.save_models(tmp_path / "ro" / "m.msgpack", fake_trained())
+
+
+BAD_MODEL_FILES = [
+    (
+        lambda p, m: rals_jax.load_models(_model_file(p), memory="20"),
+        TypeError,
+        r"memory must be an integer in \[1, 999\]",
+    ),
+    (lambda p, m: rals_jax.load_models(_model_file(p), memory=20.0), TypeError, "memory must be an integer"),
+    (lambda p, m: rals_jax.load_models(_model_file(p), memory=True), TypeError, "memory must be an integer"),
+    (lambda p, m: rals_jax.load_models(_model_file(p), memory=0), ValueError, r"memory must be an integer in \[1"),
+    (
+        lambda p, m: rals_jax.load_models(_model_file(p), memory=10),
+        ValueError,
+        "trained for memory L = 20, expected L = 10",
+    ),
+    (
+        lambda p, m: rals_jax.load_models(_model_file(p), config={"memory": 20}),
+        TypeError,
+        "config must be a rals_jax.Config",
+    ),
+    (lambda p, m: rals_jax.load_models(None), TypeError, "path must be a file name"),
+    (lambda p, m: rals_jax.load_models(_model_file(p, version=True)), ValueError, "format version True"),
+    (lambda p, m: rals_jax.load_models(_model_file(p, version=2)), ValueError, "format version 2"),
+    (lambda p, m: rals_jax.save_models(p / "m.msgpack", None), TypeError, "trained must be a rals_jax.TrainedModels"),
+    (lambda p, m: rals_jax.save_models(None, None), TypeError, "path must be a file name"),
+    (_unwritable, ValueError, r"cannot write model file '[^']*ro/m\.msgpack': Permission denied$"),
+]
+
+
+@pytest.mark.parametrize("call, exc, match", BAD_MODEL_FILES, ids=[str(i) for i in range(len(BAD_MODEL_FILES))])
+def test_model_files_refuse_bad_arguments(tmp_path, monkeypatch, call, exc, match):
+    with pytest.raises(exc, match=match):
+        call(tmp_path, monkeypatch)
+
+
+def test_model_files_accept_numpy_integer_memory(tmp_path):
+    t = rals_jax.load_models(_model_file(tmp_path), config=CFG, memory=np.int64(20))
+    assert t.memory == 20

@@ -43,7 +43,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from rals_jax.config import Config, make_launch_box, make_robot, paper
+from rals_jax.config import MAX_THROW_SAMPLES, Config, check_int, make_launch_box, make_robot, paper
 from rals_jax.estimate.anticipation import HEADS, Scaler, TrainedModels
 from rals_jax.fileio import atomic_write
 
@@ -122,10 +122,17 @@ def save_models(path: str | os.PathLike, trained: TrainedModels) -> None:
     """Write ``trained`` to ``path`` atomically (msgpack; see the module docstring).
 
     Raises:
-      ValueError: ``path`` is a directory, or ``trained`` fails :func:`check_trained`
-        (a file :func:`load_models` would refuse is never written).
+      TypeError: ``path`` not a file name (str or os.PathLike), ``trained`` not a
+        :class:`rals_jax.TrainedModels`.
+      ValueError: ``path`` is a directory or cannot be written (the message
+        names ``path``, not the temporary file), or ``trained`` fails
+        :func:`check_trained` (a file :func:`load_models` would refuse is never written).
     """
-    path = os.fspath(path)
+    path = _path(path)
+    if not isinstance(trained, TrainedModels):
+        raise TypeError(
+            f"trained must be a rals_jax.TrainedModels (from train_models or load_models), got {type(trained).__name__}"
+        )
     if os.path.isdir(path):
         raise ValueError(f"model file {path!r} is a directory; give a file name (e.g. models.msgpack)")
     check_trained(trained, f"models for {path!r}")
@@ -157,7 +164,18 @@ def save_models(path: str | os.PathLike, trained: TrainedModels) -> None:
         with open(tmp, "wb") as f:
             f.write(blob)
 
-    atomic_write(path, write, ".msgpack")
+    try:
+        atomic_write(path, write, ".msgpack")
+    except OSError as e:
+        # atomic_write's error names its temporary file in the folder; name the path the caller gave.
+        raise ValueError(f"cannot write model file {path!r}: {e.strerror or e}") from None
+
+
+def _path(path) -> str:
+    """A model file's path as str; a TypeError naming ``path`` for anything but str or os.PathLike."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a file name (str or os.PathLike), got {type(path).__name__} {path!r}")
+    return os.fspath(path)
 
 
 def _restore(data: bytes, what: str) -> Any:
@@ -193,15 +211,25 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
       the :class:`rals_jax.estimate.anticipation.TrainedModels`, with the configuration stored in the file.
 
     Raises:
-      ValueError: unreadable, not a model file, unsupported version,
-        truncated/corrupt file, a missing or malformed field, or a file made
-        for another configuration / L.
+      TypeError: ``path`` not a str or os.PathLike, ``config`` not a
+        :class:`rals_jax.Config`, ``memory`` not an integer (``"20"``, 20.0
+        and True are refused), before the file is read.
+      ValueError: unreadable, not a model file, unsupported version (an
+        integer; a boolean ``true`` is refused), truncated/corrupt file, a
+        missing or malformed field, a file made for another configuration /
+        L, or ``memory`` outside [1, 999].
     """
-    path = os.fspath(path)
+    path = _path(path)
+    if config is not None and not isinstance(config, Config):
+        raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()) or None, got {type(config).__name__}")
+    if memory is not None:
+        memory = check_int("memory", memory, 1, MAX_THROW_SAMPLES - 1, "samples (L)")
     outer = _restore(_read_file(path), f"model file {path!r}")
     if not isinstance(outer, dict) or outer.get("format") != FORMAT:
         raise ValueError(f"{path!r} is not a rals_jax anticipation model file")
-    if outer.get("version") != VERSION:
+    version = outer.get("version")
+    # True == 1 in Python: a boolean is no version number.
+    if isinstance(version, bool) or version != VERSION:
         raise ValueError(f"{path!r} has format version {outer.get('version')!r}; this rals_jax reads version {VERSION}")
     body_bytes = outer.get("body")
     if not isinstance(body_bytes, bytes) or hashlib.sha256(body_bytes).hexdigest() != outer.get("sha256"):
