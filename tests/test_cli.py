@@ -15,7 +15,7 @@ def test_demo_writes_a_png(tmp_path, capsys):
 
 def test_bad_arguments_give_a_clear_error(capsys):
     assert main(["demo", "--launches", "0"]) == 2
-    assert "n must be a positive integer" in capsys.readouterr().err
+    assert "argument --launches: must be an integer in [1, 10,000,000], got '0'" in capsys.readouterr().err
 
 
 def test_wilson_interval_against_closed_form():

@@ -221,7 +221,7 @@ def test_cli_sweep_over_two_processes(tmp_path):
     for v in DISCRETE:
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
     bad = subprocess.run([*cmd, "--num-processes", "2"], env=_env(), capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "need --coordinator" in bad.stderr
+    assert bad.returncode == 2 and "--num-processes needs a coordinator" in bad.stderr
 
 
 DYING = """

@@ -77,7 +77,7 @@ def test_cli_sweep_end_to_end(tmp_path, capsys):
     for r in rows:
         sel = ds["caught"].sel(
             {
-                "method": r["method"],
+                "method_name": r["method_name"],
                 "snr_db": float(r["snr_db"]),
                 "vmax_deg_s": float(r["vmax_deg_s"]),
                 "switch_samples": int(r["switch_samples"]),

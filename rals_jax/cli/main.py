@@ -2,9 +2,11 @@
 
 Bad arguments end in one line ``rals-jax: error: ...`` on stderr and exit
 status 2, before any work: argparse's own errors (numbers are parsed by
-:func:`int_arg`, :func:`real_arg`, :func:`seed_arg`, which state the allowed
-range) and every ValueError / TypeError the library raises for bad input.
-Other exceptions are bugs and keep their traceback.
+:func:`int_arg`, :func:`real_arg`, :func:`traced_arg`, :func:`seed_arg`,
+which state the allowed range), every ValueError / TypeError the library
+raises for bad input, and an OSError (a file system that refuses a file).
+Output locations are checked before any work, so a run never ends in an
+unwritable ``--out``. Other exceptions are bugs and keep their traceback.
 """
 
 from __future__ import annotations
@@ -18,9 +20,35 @@ import time
 
 import numpy as np
 
+#: What ``rals-jax -h`` says about the commands.
+DESCRIPTION = (
+    "Robot ball catching with anticipation (RALS): Monte-Carlo evaluation of the paper's methods. "
+    "Run `rals-jax COMMAND -h` for a command's options."
+)
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default, unless the help already says it.
+
+    A flag (``store_true``) is off unless given and an option without a
+    default states in its help what happens without it (tests/test_bad_input_cli.py
+    checks both), so neither gets a "(default: None)" / "(default: False)".
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.required or action.nargs == 0 or action.default in (None, argparse.SUPPRESS):
+            return text
+        return f"{text} (default: %(default)s)"
+
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (no usage block), as the library's are."""
+    """An ArgumentParser whose errors are one line (no usage block), as the library's are; help shows defaults."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        # Sub-parsers are made with the parent's class, so every command (reproduce's too) gets the formatter.
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"rals-jax: error: {message} (see {self.prog} -h)\n")
@@ -47,21 +75,46 @@ def int_arg(lo: int, hi: int):
 BENCH_METHODS = ("classical", "rals", "oracle", "kalman", "fused", "fused_time")
 
 
-def real_arg(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False):
-    """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``)."""
-    span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+def real_arg(
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    lo_open: bool = False,
+    *,
+    hi_open: bool = False,
+    unit: str = "",
+    example: float | None = None,
+):
+    """argparse type: a finite number in [lo, hi] (ends open as asked), in ``unit``.
+
+    The error states the range, the unit and ``example`` (a typical value),
+    and tells text that is no number ("40dB") from a number out of range.
+    """
+    span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}" + (f" {unit}" if unit else "")
+    hint = "" if example is None else f" (e.g. {example:g})"
 
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            v = math.nan
-        if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo):
-            raise argparse.ArgumentTypeError(f"must be a finite number in {span}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected a number in {span}{hint}, got {text!r}") from None
+        inside = (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
+        if not (math.isfinite(v) and inside):
+            raise argparse.ArgumentTypeError(f"must be a finite number in {span}{hint}, got {text!r}")
         return v
 
     parse.__name__ = "number"
     return parse
+
+
+def traced_arg(name: str, example: float):
+    """argparse type of a :func:`rals_jax.paper` number: its range and unit from :data:`rals_jax.config.TRACED_RANGES`.
+
+    So ``--snr nan`` is refused by the parser with the range ``paper(snr_db=...)`` enforces.
+    """
+    from rals_jax.config import HI_OPEN, TRACED_RANGES
+
+    unit, lo, hi, lo_open = TRACED_RANGES[name]
+    return real_arg(lo, hi, lo_open, hi_open=name in HI_OPEN, unit=unit, example=example)
 
 
 #: argparse type of a PRNG seed: jax.random.key keeps 32 bits, so 2**32 would be seed 0 again.
@@ -83,20 +136,26 @@ def _out_path(out: str, default_name: str) -> str:
     formats = Figure().canvas.get_supported_filetypes()
     if ext[1:].lower() not in formats:
         raise ValueError(f"--out {out!r}: unknown image format {ext!r}; use one of {sorted(formats)}")
-    folder = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(folder):
-        raise ValueError(f"--out {out!r}: the folder {folder!r} does not exist")
+    check_out_file("--out", out)
     return out
 
 
-def _check_json_out(path: str | None) -> None:
-    if path is None:
-        return
+def check_out_file(flag: str, path: str) -> None:
+    """Refuse, before any work, an output file ``path`` that could not be written at the end of the run.
+
+    Refused: a directory, a folder that does not exist, is not a directory
+    or is not writable (checked by creating and removing a test file there).
+    """
+    from rals_jax.experiments.sweep import check_writable_folder
+
     if os.path.isdir(path):
-        raise ValueError(f"--json {path!r} is a directory; give a file name")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise ValueError(f"--json {path!r}: the folder {folder!r} does not exist")
+        raise ValueError(f"{flag} {path!r} is a directory; give a file name")
+    check_writable_folder(os.path.dirname(os.path.abspath(path)), f"{flag} {path!r}")
+
+
+def _check_json_out(path: str | None) -> None:
+    if path is not None:
+        check_out_file("--json", path)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -117,8 +176,6 @@ def _demo(args: argparse.Namespace) -> int:
     from rals_jax.sim.outcome import CAUSES
 
     out_path = _out_path(args.out, "demo_episode.png")
-    if args.launches > MAX_LAUNCHES:
-        raise ValueError(f"--launches must be an integer in [1, {MAX_LAUNCHES:,}], got {args.launches}")
     cfg = rals_jax.paper(snr_db=args.snr, vmax_deg_s=args.vmax, switch_samples=args.switch)
     t0 = time.perf_counter()
     launches = rals_jax.sample_launches(jax.random.key(args.seed), args.launches, cfg)
@@ -201,16 +258,37 @@ def _join_run(args: argparse.Namespace) -> bool:
 
     env = env_defaults()
     coordinator = args.coordinator or env.get("coordinator")
+    # Each of the run's numbers by where it came from: a flag wins over its environment variable.
+    given = {}
+    for name, flag, var in (
+        ("num_processes", "--num-processes", "JAX_NUM_PROCESSES"),
+        ("process_id", "--process-id", "JAX_PROCESS_ID"),
+    ):
+        if getattr(args, name) is not None:
+            given[name] = (getattr(args, name), flag)
+        elif name in env:
+            given[name] = (env[name], var)
     if coordinator is None:
-        if args.num_processes is not None or args.process_id is not None:
-            raise ValueError("--num-processes and --process-id need --coordinator HOST:PORT")
+        if given:
+            # The same rule for the flags and the variables: a process count or id alone is a mistake (a
+            # job script that lost its coordinator), not a request for a one-process run.
+            sources = " and ".join(src for _, src in given.values())
+            raise ValueError(
+                f"{sources} need{'s' if len(given) == 1 else ''} a coordinator: --coordinator HOST:PORT "
+                "(or JAX_COORDINATOR_ADDRESS)"
+            )
         return False
-    n = args.num_processes if args.num_processes is not None else env.get("num_processes")
-    pid = args.process_id if args.process_id is not None else env.get("process_id")
+    n = given["num_processes"][0] if "num_processes" in given else None
+    pid = given["process_id"][0] if "process_id" in given else None
     if n is None or pid is None:
         raise ValueError(
             "a multi-process sweep needs --num-processes and --process-id (or JAX_NUM_PROCESSES, JAX_PROCESS_ID)"
         )
+    from rals_jax.config import check_int
+
+    # The flags' ranges for the variables too, named as the user set them.
+    n = check_int(given["num_processes"][1], n, 1, 65_536)
+    pid = check_int(given["process_id"][1], pid, 0, n - 1)
     import hashlib
 
     # Every process must run the same sweep: the file and the options that change the work.
@@ -224,9 +302,11 @@ def _sweep(args: argparse.Namespace) -> int:
     import jax
 
     from rals_jax.engine.results import format_summary
-    from rals_jax.experiments.sweep import load_sweep, model_snrs, run_sweep
+    from rals_jax.experiments.sweep import check_writable_folder, load_sweep, model_snrs, run_sweep
 
     sweep = load_sweep(args.sweep_file)  # checked before joining: a bad file fails alone, at once
+    if not os.path.isfile(args.out):  # (a file is refused by run_sweep, which says what it is)
+        check_writable_folder(args.out, f"--out {args.out!r}", create=True)
     try:
         _join_run(args)
     except RuntimeError as e:
@@ -269,62 +349,159 @@ def _use_every_core() -> None:
         use_all_cores()
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``rals-jax`` console script."""
-    _use_every_core()
-    parser = _Parser(prog="rals-jax", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="classical vs oracle on the paper's defaults, plus one episode as a PNG")
-    d.add_argument("--launches", type=int, default=1000)
-    d.add_argument("--snr", type=real_arg(), default=40.0, help="dB")
-    d.add_argument("--vmax", type=real_arg(0.0, lo_open=True), default=135.0, help="deg/s")
-    d.add_argument("--switch", type=int, default=20, help="S, flight samples")
+def _command(sub, name: str, summary: str) -> argparse.ArgumentParser:
+    """A sub-command whose ``-h`` starts with the line ``rals-jax -h`` lists for it."""
+    return sub.add_parser(name, help=summary, description=summary[0].upper() + summary[1:] + ".")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``rals-jax`` argument parser, every sub-command included (nothing runs)."""
+    from rals_jax.config import StaticConfig
+
+    horizon = StaticConfig().horizon_steps
+    parser = _Parser(prog="rals-jax", description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    d = _command(sub, "demo", "classical vs oracle on the paper's defaults, plus one episode as a PNG")
+    d.add_argument(
+        "--launches", type=int_arg(1, MAX_LAUNCHES), default=1000, metavar="N", help="valid launches to simulate"
+    )
+    d.add_argument("--snr", type=traced_arg("snr_db", 40), default=40.0, metavar="DB", help="signal-to-noise ratio, dB")
+    d.add_argument(
+        "--vmax",
+        type=real_arg(0.0, lo_open=True, unit="deg/s", example=135),
+        default=135.0,
+        metavar="DEG_S",
+        help="joint-velocity limit, deg/s",
+    )
+    d.add_argument(
+        "--switch",
+        type=int_arg(1, horizon),
+        default=20,
+        metavar="S",
+        help=f"switching time S, flight samples (1 .. {horizon})",
+    )
     d.add_argument("--seed", type=seed_arg, default=0, help="PRNG seed, 0 .. 2**32 - 1")
     d.add_argument(
         "--out",
         default="demo_episode.png",
+        metavar="FILE",
         help="image file (.png added if there is no extension; a directory: demo_episode.png in it)",
     )
     d.set_defaults(func=_demo)
-    b = sub.add_parser("bench", help="episodes/s of the JAX rollout vs the numpy reference")
-    b.add_argument("--sizes", type=int_arg(1, MAX_LAUNCHES), nargs="+", default=[1000, 10_000, 100_000])
-    b.add_argument("--method", default="classical", choices=BENCH_METHODS)
-    b.add_argument("--drag-k", type=float, default=None, help="quadratic drag k, 1/m (tennis ball 0.0198)")
-    b.add_argument("--latency-s", type=float, default=None, help="sensing latency, s")
-    b.add_argument("--drop-p", type=float, default=None, help="frame-drop probability in [0, 1)")
-    b.add_argument("--repeats", type=int_arg(1, MAX_REPEATS), default=3)
+    b = _command(sub, "bench", "episodes/s of the JAX rollout vs the numpy reference")
+    b.add_argument(
+        "--sizes",
+        type=int_arg(1, MAX_LAUNCHES),
+        nargs="+",
+        default=[1000, 10_000, 100_000],
+        metavar="N",
+        help="batch sizes to time, episodes",
+    )
+    b.add_argument("--method", default="classical", choices=BENCH_METHODS, help="the method to time")
+    b.add_argument(
+        "--drag-k",
+        type=traced_arg("drag_k", 0.0198),
+        default=None,
+        metavar="K",
+        help="quadratic drag k, 1/m (tennis ball 0.0198; default 0, no drag)",
+    )
+    b.add_argument(
+        "--latency-s",
+        type=traced_arg("latency_s", 0.05),
+        default=None,
+        metavar="S",
+        help="sensing latency, s (default 0)",
+    )
+    b.add_argument(
+        "--drop-p",
+        type=traced_arg("drop_p", 0.1),
+        default=None,
+        metavar="P",
+        help="frame-drop probability in [0, 1) (default 0)",
+    )
+    b.add_argument(
+        "--repeats", type=int_arg(1, MAX_REPEATS), default=3, metavar="N", help="timed runs per size (the best is kept)"
+    )
     # The reference runs on the benchmark's 1000 sampled launches.
-    b.add_argument("--ref-episodes", type=int_arg(1, 1000), default=10)
-    b.add_argument("--json", default=None, help="also write the results as JSON")
+    b.add_argument(
+        "--ref-episodes",
+        type=int_arg(1, 1000),
+        default=10,
+        metavar="N",
+        help="episodes of the numpy reference to time, 1 .. 1000",
+    )
+    b.add_argument("--json", default=None, metavar="FILE", help="also write the results as JSON (default: do not)")
     b.add_argument("--grid", action="store_true", help="time the paper's figure slices through the grid engine")
     b.add_argument("--full", action="store_true", help="with --grid: also run the full Cartesian grid once")
     b.add_argument(
-        "--launches", type=int_arg(1, 1_000_000), default=None, help="with --grid: launches per cell (default 1000)"
+        "--launches",
+        type=int_arg(1, 1_000_000),
+        default=None,
+        metavar="N",
+        help="with --grid: launches per cell (default 1000)",
     )
-    b.add_argument("--models", default=None, help="with --grid: model file (default: train them first)")
+    b.add_argument("--models", default=None, metavar="FILE", help="with --grid: model file (default: train them first)")
     b.set_defaults(func=_bench)
-    w = sub.add_parser("sweep", help="evaluate a sweep file's grid into a (resumable) results directory")
-    w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/)")
-    w.add_argument("--out", required=True, help="results directory (rerun to resume)")
-    w.add_argument("--launches", type=int_arg(1, 10**9), default=None, help="override the launches per cell")
-    w.add_argument("--models", default=None, help="model file to load instead of training")
+    w = _command(sub, "sweep", "evaluate a sweep file's grid into a (resumable) results directory")
+    w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/README.md)")
+    w.add_argument("--out", required=True, metavar="DIR", help="results directory (rerun to resume)")
+    w.add_argument(
+        "--launches",
+        type=int_arg(1, 10**9),
+        default=None,
+        metavar="N",
+        help="launches per cell (default: the file's n_launches)",
+    )
+    w.add_argument(
+        "--models",
+        default=None,
+        metavar="FILE",
+        help="model file to load instead of training (default: the file's [model] file, else train them, "
+        "cached in --out)",
+    )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.add_argument(
         "--coordinator",
         default=None,
+        metavar="HOST:PORT",
         help="HOST:PORT of process 0, to split the sweep over several processes (default $JAX_COORDINATOR_ADDRESS)",
     )
-    w.add_argument("--num-processes", type=int_arg(1, 65_536), default=None, help="processes in the run")
-    w.add_argument("--process-id", type=int_arg(0, 65_535), default=None, help="this process, 0 .. N - 1")
     w.add_argument(
-        "--join-timeout", type=int_arg(1, 3600), default=60, help="seconds to wait for every process (default 60)"
+        "--num-processes",
+        type=int_arg(1, 65_536),
+        default=None,
+        metavar="N",
+        help="processes in the run, with --coordinator (default $JAX_NUM_PROCESSES)",
+    )
+    w.add_argument(
+        "--process-id",
+        type=int_arg(0, 65_535),
+        default=None,
+        metavar="I",
+        help="this process, 0 .. N - 1, with --coordinator (default $JAX_PROCESS_ID)",
+    )
+    w.add_argument(
+        "--join-timeout",
+        type=int_arg(1, 3600),
+        default=60,
+        metavar="S",
+        help="seconds to wait for every process",
     )
     w.set_defaults(func=_sweep)
     from rals_jax.cli.train import add_train_parser
     from rals_jax.experiments.reproduce import add_reproduce_parser
 
-    add_train_parser(sub)
-    add_reproduce_parser(sub)
+    for p in (add_train_parser(sub), add_reproduce_parser(sub)):
+        if p.description is None:  # made by other modules: the summary line they gave, as _command does
+            summary = next(a.help for a in sub._choices_actions if a.dest == p.prog.split()[-1])
+            p.description = summary[0].upper() + summary[1:] + "."
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``rals-jax`` console script; returns the exit status (2: bad input, said on stderr)."""
+    _use_every_core()
+    parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # -h, or a bad argument (already reported in one line): an exit status, in-process too
@@ -335,6 +512,10 @@ def main(argv: list[str] | None = None) -> int:
         # Bad input, refused by the library before any work; other exceptions are bugs and keep their traceback.
         msg = " ".join(str(err).split())
         print(f"rals-jax: error: {msg}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        # The file system refused a file (permissions, a full disk): the user's to fix, not a bug.
+        print(f"rals-jax: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
 
 

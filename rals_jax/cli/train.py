@@ -23,8 +23,8 @@ import time
 import jax
 import numpy as np
 
-from rals_jax.cli.main import int_arg, real_arg, seed_arg
-from rals_jax.config import paper
+from rals_jax.cli.main import _Parser, check_out_file, int_arg, seed_arg, traced_arg
+from rals_jax.config import StaticConfig, paper
 from rals_jax.estimate.anticipation import MODELS
 from rals_jax.estimate.datasets import PAPER_SPLITS, make_splits
 from rals_jax.estimate.model_io import save_models
@@ -34,27 +34,68 @@ from rals_jax.fileio import atomic_write
 
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``train`` sub-command to an argparse ``subparsers`` object."""
-    p = subparsers.add_parser("train", help="train the anticipation model(s) (docs/model.md §6)")
-    p.add_argument("--snr", type=real_arg(), action="append", help="training SNR in dB (repeatable; default 40)")
-    p.add_argument("--hidden", type=int_arg(1, 1000), action="append", help="hidden units H (repeatable; default 5)")
-    p.add_argument("--memory", type=int, default=20, help="input memory L, samples (default 20)")
-    p.add_argument("--seeds", type=int_arg(1, 1000), default=1, help="restarts per cell (default 1)")
-    p.add_argument("--model", choices=MODELS, default="model2")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs")
-    p.add_argument("--max-iter", type=int_arg(1, 1_000_000), default=5000)
-    p.add_argument("--patience", type=int_arg(1, 1_000_000), default=250)
-    p.add_argument("--noise", choices=("gaussian", "uniform"), default="gaussian")
+    summary = "train the anticipation model(s) (docs/model.md §6)"
+    p = subparsers.add_parser("train", help=summary, description=summary[0].upper() + summary[1:] + ".")
+    p.add_argument(
+        "--snr",
+        type=traced_arg("snr_db", 40),
+        action="append",
+        metavar="DB",
+        help="training SNR in dB (repeatable, each once; default 40)",
+    )
+    p.add_argument(
+        "--hidden",
+        type=int_arg(1, 1000),
+        action="append",
+        metavar="H",
+        help="hidden units H (repeatable, each once; default 5)",
+    )
+    memory_max = StaticConfig().throw_samples - 1
+    p.add_argument(
+        "--memory",
+        type=int_arg(1, memory_max),
+        default=20,
+        metavar="L",
+        help=f"input memory L, samples (1 .. {memory_max})",
+    )
+    p.add_argument("--seeds", type=int_arg(1, 1000), default=1, metavar="N", help="restarts per cell")
+    p.add_argument("--model", choices=MODELS, default="model2", help="the anticipation model (docs/model.md §6)")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs", help="the training optimizer")
+    p.add_argument("--max-iter", type=int_arg(1, 1_000_000), default=5000, metavar="N", help="iteration cap")
+    p.add_argument(
+        "--patience",
+        type=int_arg(1, 1_000_000),
+        default=250,
+        metavar="N",
+        help="early stop this many iterations after the best validation loss",
+    )
+    p.add_argument(
+        "--noise", choices=("gaussian", "uniform"), default="gaussian", help="distribution of the sensing noise"
+    )
     p.add_argument(
         "--throw-var",
-        type=real_arg(),
+        type=traced_arg("throw_var", 1),
         default=0.0,
-        help="throw variability level of the training throws, in [0, 2] (docs/model.md §11.9; default 0)",
+        metavar="LEVEL",
+        help="throw variability level of the training throws, in [0, 2] (docs/model.md §11.9)",
     )
     p.add_argument(
-        "--splits", type=int_arg(1, 10_000_000), nargs=3, default=list(PAPER_SPLITS), metavar=("TRAIN", "VAL", "TEST")
+        "--splits",
+        type=int_arg(1, 10_000_000),
+        nargs=3,
+        default=list(PAPER_SPLITS),
+        metavar=("TRAIN", "VAL", "TEST"),
+        help="launches in the training, validation and test splits",
     )
-    p.add_argument("--key", type=seed_arg, default=0, help="PRNG seed of the data and the initial weights (< 2**32)")
-    p.add_argument("--out", default="models.msgpack", help="output model file")
+    p.add_argument(
+        "--key", type=seed_arg, default=0, help="PRNG seed of the data and the initial weights, 0 .. 2**32 - 1"
+    )
+    p.add_argument(
+        "--out",
+        default="models.msgpack",
+        metavar="FILE",
+        help="output model file (and FILE's name with .metrics.json)",
+    )
     p.set_defaults(func=run_train)
     return p
 
@@ -70,11 +111,16 @@ def _check_out(out: str) -> None:
     for path in (out, metrics_path(out)):
         if os.path.isdir(path):
             raise ValueError(f"--out: {path!r} is a directory; give a file name (e.g. models.msgpack)")
-        folder = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(folder):
-            raise ValueError(f"--out: the folder {folder!r} does not exist")
-        if not os.access(folder, os.W_OK):
-            raise ValueError(f"--out: the folder {folder!r} is not writable")
+        check_out_file("--out", path)
+
+
+def _check_unique(flag: str, values: list) -> None:
+    """Each value of a repeatable option once: a repeat would train (and store) the same model twice."""
+    seen = set()
+    for v in values:
+        if v in seen:
+            raise ValueError(f"{flag} {v:g} is given twice; give each value once")
+        seen.add(v)
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -83,6 +129,8 @@ def run_train(args: argparse.Namespace) -> int:
     hidden = args.hidden or [5]
     try:
         # Validate everything before the (slow) dataset generation.
+        _check_unique("--snr", snrs)
+        _check_unique("--hidden", hidden)
         _check_out(args.out)
         check_train_args(
             snrs, hidden, args.seeds, args.model, args.optimizer, args.max_iter, args.patience, 1e-2, 10, None
@@ -145,7 +193,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 def main(argv=None) -> int:
     """Stand-alone entry point (``python -m rals_jax.cli.train ...``)."""
-    parser = argparse.ArgumentParser(prog="rals-jax")
+    parser = _Parser(prog="rals-jax")
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     return args.func(args)

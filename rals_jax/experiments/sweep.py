@@ -63,9 +63,11 @@ refused before any training (delete the file to retrain).
 from __future__ import annotations
 
 import dataclasses
+import errno
 import inspect
 import math
 import os
+import tempfile
 import tomllib
 from typing import Any
 
@@ -74,7 +76,7 @@ import numpy as np
 from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
 from rals_jax.engine.axes import GRID_AXES, Grid, check_axis_name
 from rals_jax.engine.store import check_sweep_dir
-from rals_jax.fileio import atomic_write
+from rals_jax.fileio import TMP_PREFIX, atomic_write
 from rals_jax.keys import SWEEP_TRAINING
 
 #: Keys of the [model] table, with defaults.
@@ -369,8 +371,19 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ValueError(f"no sweep file {path!r}")
-    with open(path, encoding="utf-8") as f:
-        return parse_sweep(f.read(), path)
+    with open(path, "rb") as f:
+        data = f.read()
+    try:
+        # TOML is UTF-8 (a leading byte-order mark, as some editors write, is allowed).
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        kind = (
+            "UTF-16 text"
+            if data[:2] in (b"\xff\xfe", b"\xfe\xff")
+            else f"byte {data[e.start]:#04x} at offset {e.start}"
+        )
+        raise ValueError(f"{path}: not a UTF-8 TOML sweep file ({kind}); save it as UTF-8 text") from None
+    return parse_sweep(text, path)
 
 
 def model_snrs(sweep: Sweep) -> list[float]:
@@ -583,10 +596,47 @@ def models_for(
     return tr
 
 
+def check_writable_folder(folder: str | os.PathLike, what: str, create: bool = False) -> None:
+    """Refuse, before any work, a folder that cannot take the files a run writes at its end.
+
+    Args:
+      folder: the folder the files go into.
+      what: how the error names it (e.g. ``"--out 'runs/x'"``).
+      create: the folder may be missing (it is created later, parents
+        included): then its nearest existing parent must be writable.
+
+    Raises:
+      ValueError: the folder (without ``create``) or a parent of it is
+        missing or not a directory, or it is not writable (a test file
+        cannot be created there: permissions, a read-only file system).
+    """
+    folder = os.path.abspath(os.fspath(folder))
+    here = folder
+    while not os.path.exists(here):
+        if not create:
+            raise ValueError(f"{what}: the folder {folder!r} does not exist")
+        here = os.path.dirname(here)
+    if not os.path.isdir(here):
+        raise ValueError(f"{what}: {here!r} is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f"{TMP_PREFIX}probe-", dir=here)
+    except OSError as e:
+        # ENOENT here means a folder that cannot hold files (/proc); its text would only mislead.
+        why = "" if e.errno == errno.ENOENT else f" ({e.strerror or e})"
+        raise ValueError(f"{what}: the folder {here!r} is not writable{why}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
 def check_out_dir(sweep: Sweep, out_dir: str) -> None:
-    """Refuse, before any training, a directory that is a file, holds another sweep's results or other models."""
+    """Refuse, before any training, a directory that is a file, holds another sweep's results or other models.
+
+    Also refused: a directory (or the parent it would be created in) that is not writable.
+    """
     out_dir = os.fspath(out_dir)
     check_sweep_dir(out_dir, sweep.grid, sweep.config(), sweep.seed)
+    if not os.path.exists(out_dir) or os.path.isdir(out_dir):
+        check_writable_folder(out_dir, f"--out {out_dir!r}", create=True)
     snrs = model_snrs(sweep)
     if snrs and sweep.model["file"] is None:
         m = check_model_table(dict(sweep.model))
