@@ -36,6 +36,20 @@ def _launches(n: int = 8) -> rals_jax.Launches:
 
 
 LAUNCHES = _launches()
+
+
+@pytest.fixture
+def nothing_compiles(monkeypatch):
+    """simulate's jitted entry points raise if reached: a refusal must come first."""
+    from rals_jax.engine import simulate as sim_mod
+
+    def trip(*a, **k):
+        raise AssertionError("the run was reached: the bad input was not refused up front")
+
+    for name in ("_trace_jit", "release_states", "make_plan"):
+        monkeypatch.setattr(sim_mod, name, trip)
+
+
 _POS = jnp.ones((5, 3))
 
 # --------------------------------------------------------------------------- low-level functions
@@ -156,3 +170,169 @@ def test_model_files_refuse_bad_arguments(tmp_path, monkeypatch, call, exc, matc
 def test_model_files_accept_numpy_integer_memory(tmp_path):
     t = rals_jax.load_models(_model_file(tmp_path), config=CFG, memory=np.int64(20))
     assert t.memory == 20
+
+
+# --------------------------------------------------------------------------- user stages and simulate's arguments
+
+
+def _target_two(p, v, k, ee, params, static):
+    return (p[0], p[1]), jnp.array(True)
+
+
+def _found_int(p, v, k, ee, params, static):
+    return p, jnp.array(1, jnp.int32)
+
+
+def _target_list(p, v, k, ee, params, static):
+    return list(p), jnp.array(True)
+
+
+def _command_two(kin, target, has_target, params, dt):
+    return target[0], target[1]
+
+
+def _estimate_pair(state, k, params, static):
+    return state.y_ref, state.sy
+
+
+def _update_grows(state, j, y, params, static):
+    return (state, state)
+
+
+def _ball(**kw):
+    from rals_jax.world.flight import PARABOLA
+
+    return PARABOLA._replace(name="mine", **kw)
+
+
+def _world(**kw):
+    return rals_jax.World(_ball(**kw))
+
+
+def _undefined(state, t_land, params, static):
+    raise NameError("name 'undefined_name' is not defined")
+
+
+def _user_method(**kw):
+    return rals_jax.Method("mine", **kw)
+
+
+_LS = rals_jax.LEAST_SQUARES._replace(name="mine")
+_NEAREST = rals_jax.CatchRule("nearest", lambda p, v, k, ee, params, static: (ee, jnp.array(False)))
+
+BAD_STAGES = [
+    # Refused when the Method / World is built.
+    (
+        lambda: rals_jax.CatchRule("n", None),
+        None,
+        TypeError,
+        "catch_rule CatchRule\\('n'\\) field 'select' must be a function",
+    ),
+    (lambda: rals_jax.CatchRule(3, _found_int), None, TypeError, "catch_rule \\(CatchRule\\) name must be text"),
+    (lambda: rals_jax.Controller("c", "x"), None, TypeError, "controller Controller\\('c'\\) field 'command'"),
+    (lambda: _LS._replace(update=None), None, TypeError, "estimator FlightEstimator\\('mine'\\) field 'update'"),
+    (
+        lambda: rals_jax.World(rals_jax.world.flight.BallModel("x", None, None, None, None, None, None)),
+        "world",
+        TypeError,
+        "World: ball BallModel\\('x'\\) field 'init' must be a function",
+    ),
+    (lambda: rals_jax.World(observer="camera"), "world", TypeError, "World.observer a sensing.Observer"),
+    (lambda: rals_jax.World(observer=rals_jax.CAMERA._replace(drops=2)), "world", TypeError, "'drops' must be 0 or 1"),
+    # Refused by simulate before the rollout compiles: the output structure.
+    (
+        lambda: rals_jax.CatchRule("two", _target_two),
+        None,
+        ValueError,
+        r"catch_rule CatchRule\('two'\)\.select must return a tuple \(target: a tuple of 3 float32 scalars",
+    ),
+    (lambda: rals_jax.CatchRule("int", _found_int), None, ValueError, r"CatchRule\('int'\)\.select.*'int32\[\]'"),
+    (lambda: rals_jax.CatchRule("list", _target_list), None, ValueError, r"CatchRule\('list'\)\.select must return"),
+    (
+        lambda: rals_jax.Controller("two", _command_two),
+        None,
+        ValueError,
+        r"controller Controller\('two'\)\.command must return 3 joint velocities",
+    ),
+    (
+        lambda: _LS._replace(estimate=_estimate_pair),
+        None,
+        ValueError,
+        r"estimator FlightEstimator\('mine'\)\.estimate must return \(p0 \(x, y, z\), v0",
+    ),
+    (lambda: _LS._replace(update=_update_grows), None, ValueError, r"\.update must return a state of init's structure"),
+    (
+        lambda: _world(landing_time=lambda s, p, st: (s.t_ground, s.t_ground)),
+        "world",
+        ValueError,
+        r"World: ball BallModel\('mine'\)\.landing_time must return a floating scalar",
+    ),
+    (
+        lambda: _world(at=lambda s, k, p, st: s.p0),
+        "world",
+        ValueError,
+        r"BallModel\('mine'\)\.at must return \(position",
+    ),
+    (
+        lambda: _world(exit_time=_undefined),
+        "world",
+        ValueError,
+        r"BallModel\('mine'\)\.exit_time fails on one episode's abstract inputs.*NameError",
+    ),
+]
+
+
+def _stage_field(stage) -> str:
+    return {
+        rals_jax.CatchRule: "catch_rule",
+        rals_jax.Controller: "controller",
+        rals_jax.FlightEstimator: "estimator",
+    }[type(stage)]
+
+
+@pytest.mark.parametrize("make, where, exc, match", BAD_STAGES, ids=[str(i) for i in range(len(BAD_STAGES))])
+def test_user_stages_are_refused_when_built_or_before_compiling(nothing_compiles, make, where, exc, match):
+    with pytest.raises(exc, match=match):
+        stage = make()
+        if where == "world":
+            rals_jax.simulate(KEY, LAUNCHES, CFG, "classical", world=stage)
+        else:
+            rals_jax.simulate(KEY, LAUNCHES, CFG, _user_method(**{_stage_field(stage): stage}))
+
+
+BAD_SIMULATE = [
+    ({"method": "rals", "predictor": {"a": 1}}, ValueError, "needs a predictor"),
+    ({"method": "oracle", "release_error": "a"}, TypeError, r"release_error must be real numbers.*\(8, 6\).*str 'a'"),
+    ({"method": "oracle", "release_error": np.full(6, 1j)}, TypeError, "release_error must be real numbers.*complex"),
+    ({"method": "oracle", "release_error": [[0.0] * 6, [0.0]]}, TypeError, "release_error .*ragged"),
+    ({"method": "oracle", "release_error": np.ones(5)}, ValueError, r"release_error must broadcast to \(8, 6\)"),
+]
+
+
+@pytest.mark.parametrize("kw, exc, match", BAD_SIMULATE, ids=[str(i) for i in range(len(BAD_SIMULATE))])
+def test_simulate_refuses_bad_arguments_before_compiling(nothing_compiles, kw, exc, match):
+    with pytest.raises(exc, match=match):
+        rals_jax.simulate(**({"key": KEY, "launches": LAUNCHES, "config": CFG} | kw))
+
+
+@pytest.mark.parametrize(
+    "kw, exc, match",
+    [
+        ({"trained": {"a": 1}}, TypeError, "trained must be a rals_jax.TrainedModels"),
+        ({"snr_index": "0"}, TypeError, r"snr_index must be an integer in \[0, 0\]"),
+        ({"snr_index": 1}, ValueError, r"snr_index must be an integer in \[0, 0\]"),
+        ({"hidden_index": 1.0}, TypeError, "hidden_index must be an integer"),
+        ({"seed_index": -1}, ValueError, r"seed_index must be an integer in \[0, 0\]"),
+    ],
+)
+def test_make_predictor_refuses_bad_arguments(kw, exc, match):
+    from test_bad_input_files import fake_trained
+
+    with pytest.raises(exc, match=match):
+        rals_jax.make_predictor(**({"trained": fake_trained()} | kw))
+
+
+def test_a_user_stage_of_the_right_structure_is_accepted():
+    from rals_jax.sim.stages import check_program
+
+    check_program(_user_method(catch_rule=_NEAREST, estimator=_LS), rals_jax.World(_ball()), CFG, jnp.float32)

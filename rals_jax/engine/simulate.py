@@ -35,7 +35,8 @@ from rals_jax.sim.methods import (
     world_needs,
 )
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
-from rals_jax.world.launches import Launches, check_key
+from rals_jax.sim.stages import check_program
+from rals_jax.world.launches import Launches, check_key, working_dtype
 from rals_jax.world.sensing import flight_draws
 
 
@@ -54,6 +55,8 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
     if isinstance(method, str) and method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {METHODS} or pass a rals_jax.Method")
     method = as_method(method)
+    # A user's stage traced on one episode's abstract inputs: a wrong output structure is refused here.
+    check_program(method, world, config, working_dtype())
     if not method.needs_predictor:
         if predictor is not None:
             raise ValueError(
@@ -82,7 +85,17 @@ def _release_error(release_error, method: Method, n: int):
         return None
     if method.release != "truth":
         raise ValueError("release_error is only used by a method whose release is the truth (oracle)")
-    release_error = np.asarray(release_error, dtype=np.float64)
+    what = f"release_error must be real numbers (m, m/s) broadcastable to ({n}, 6)"
+    if isinstance(release_error, (str, bytes)):
+        raise TypeError(f"{what}, got {type(release_error).__name__} {release_error!r}")
+    try:
+        raw = np.asarray(release_error)
+    except (TypeError, ValueError):
+        raise TypeError(f"{what}, got a ragged {type(release_error).__name__}") from None
+    # A complex error would lose its imaginary part in the cast, text fail in it, a bool mean nothing.
+    if raw.dtype.kind not in "iuf":
+        raise TypeError(f"{what}, got dtype {raw.dtype}")
+    release_error = raw.astype(np.float64)
     try:
         release_error = np.broadcast_to(release_error, (n, 6))
     except ValueError:

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax.config import Config
+from rals_jax.config import Config, check_int
 from rals_jax.estimate.datasets import features
 from rals_jax.prng import normal as prng_normal
 
@@ -353,6 +353,12 @@ class Predictor:
     Attributes:
       apply: hashable ``apply(weights, obs, *snr_index) -> (6,)`` (static).
       weights: the nets' parameters, scaler and mask (:class:`MLPWeights`), or any pytree.
+      snr_db: the SNR (dB) the model was trained at, if known: a 0-d float64
+        array (:func:`make_predictor` of one training SNR), else None (a plain
+        function, or a model per SNR). :func:`rals_jax.simulate` warns when it
+        differs from the run's SNR. A leaf, not static, so that models trained
+        at different SNRs still share one compiled program; nothing reads it
+        under a transform.
 
     >>> import jax, jax.numpy as jnp
     >>> def scaled_last(weights, obs):  # a module-level function: hashable, shared by all weights
@@ -366,6 +372,7 @@ class Predictor:
 
     apply: Callable = struct.field(pytree_node=False)
     weights: Any = ()
+    snr_db: Any = None
 
     def __call__(self, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
         return self.apply(self.weights, obs, *snr_index)
@@ -410,11 +417,23 @@ def make_predictor(
       (6,) predicted release position (m) and velocity (m/s). Its static part
       is the architecture (:class:`MLPApply`: model kind, L, h_max, indexed),
       its weights, scaler and hidden mask are traced: two models of the same
-      architecture share every compiled program.
+      architecture share every compiled program. Its ``snr_db`` is the
+      model's training SNR (None for a model per SNR).
+
+    Raises:
+      TypeError: ``trained`` not a :class:`TrainedModels`; an index not an integer.
+      ValueError: an index outside the models' grid.
     """
+    if not isinstance(trained, TrainedModels):
+        raise TypeError(
+            f"trained must be a rals_jax.TrainedModels (from train_models or load_models), got {type(trained).__name__}"
+        )
     n_snr = len(trained.snr_db)
-    if snr_index is not None and not 0 <= int(snr_index) < n_snr:
-        raise ValueError(f"snr_index must be in [0, {n_snr}), got {snr_index}")
+    if snr_index is not None:
+        snr_index = check_int("snr_index", snr_index, 0, n_snr - 1, f"(the models' {n_snr} training SNRs)")
+    hidden_index = check_int("hidden_index", hidden_index, 0, len(trained.hidden) - 1, "(the models' widths)")
+    if seed_index is not None:
+        seed_index = check_int("seed_index", seed_index, 0, len(trained.seeds) - 1, "(the models' seeds)")
     weights = _select(trained, hidden_index, seed_index)  # leaves (n_snr, n_heads, ...)
     scaler = jax.tree.map(jnp.asarray, trained.scaler)
     mask = hidden_mask(int(trained.hidden[hidden_index]), trained.h_max, jax.tree.leaves(weights)[0].dtype)
@@ -424,7 +443,8 @@ def make_predictor(
         fixed = 0 if snr_index is None else int(snr_index)
         weights, scaler = jax.tree.map(lambda a: a[fixed], (weights, scaler))
     apply = MLPApply(model=trained.model, memory=trained.memory, h_max=int(trained.h_max), indexed=indexed)
-    return Predictor(apply=apply, weights=MLPWeights(heads=weights, scaler=scaler, mask=mask))
+    snr = None if indexed else np.asarray(trained.snr_db[fixed], np.float64)
+    return Predictor(apply=apply, weights=MLPWeights(heads=weights, scaler=scaler, mask=mask), snr_db=snr)
 
 
 @jax.jit

@@ -37,6 +37,7 @@ from rals_jax.estimate.kalman import FUSED, KALMAN
 from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator
 from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
+from rals_jax.sim.stages import STAGE_FUNCTIONS, check_stage_fields
 from rals_jax.world.flight import PARABOLA, BallModel, ball_for
 from rals_jax.world.sensing import CAMERA, Observer, observer_for
 
@@ -101,10 +102,25 @@ NO_SWITCH = SwitchRule("no_switch", _none_select, _none_may)
 
 @dataclasses.dataclass(frozen=True)
 class World:
-    """The world methods are evaluated in: the true flight and the camera (static stages)."""
+    """The world methods are evaluated in: the true flight and the camera (static stages).
+
+    Checked when built: ``ball`` a :class:`~rals_jax.world.flight.BallModel`
+    and ``observer`` an :class:`~rals_jax.world.sensing.Observer`, each
+    with a text name and callable functions (TypeError otherwise); their
+    outputs are checked before a run compiles (:func:`rals_jax.sim.stages.check_program`).
+    """
 
     ball: BallModel = PARABOLA
     observer: Observer = CAMERA
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.ball, BallModel) or not isinstance(self.observer, Observer):
+            raise TypeError(
+                "World.ball must be a rals_jax.world.flight.BallModel and World.observer a sensing.Observer, "
+                f"got {type(self.ball).__name__} and {type(self.observer).__name__}"
+            )
+        check_stage_fields("World", "ball", self.ball, STAGE_FUNCTIONS[BallModel])
+        check_stage_fields("World", "observer", self.observer, STAGE_FUNCTIONS[Observer])
 
 
 #: The paper's world: a drag-free ball seen by a noisy camera that never drops a frame.
@@ -153,6 +169,14 @@ class Method:
       switch: which estimate is in use at each instant.
       catch_rule: the catch-point rule.
       controller: the joint-velocity controller.
+
+    Checked when built: each stage of its type, with a text name and
+    callable functions (TypeError otherwise). Before a run compiles,
+    :func:`rals_jax.simulate` traces the stages that are not the package's
+    own on one episode's abstract inputs and refuses an output of the wrong
+    structure (:func:`rals_jax.sim.stages.check_program`). A stage's values are
+    not checked: NaN targets, estimates or joint velocities at run time are
+    scored as ordinary misses.
     """
 
     name: str
@@ -178,6 +202,8 @@ class Method:
                     f"Method {self.name!r}: {field} must be a {cls.__module__}.{cls.__name__}, "
                     f"got {type(getattr(self, field)).__name__}"
                 )
+            functions = ("select", "may_estimate") if cls is SwitchRule else STAGE_FUNCTIONS[cls]
+            check_stage_fields(f"Method {self.name!r}", field, getattr(self, field), functions)
 
     @property
     def anticipates(self) -> bool:

@@ -1,0 +1,315 @@
+"""Checks of a user's stages, before anything compiles (docs/algorithm.md, "Methods").
+
+Two levels:
+
+- :func:`check_stage_fields`, run when a :class:`rals_jax.Method` or
+  :class:`rals_jax.World` is built: every function field of a stage is
+  callable and its name is text (``CatchRule("n", None)`` is refused there,
+  not deep in a rollout);
+- :func:`check_program`, run by :func:`rals_jax.simulate` and
+  :func:`rals_jax.trace_episodes` before the rollout compiles: each stage
+  that is not one of the package's own is traced once on one episode's
+  abstract inputs (``jax.eval_shape``: nothing runs or compiles), and its
+  output must have the structure the rollout needs (three components, a
+  bool flag, scalars of the working dtype...). A mismatch is a ValueError
+  naming the method, the stage and the expected and actual structure,
+  rather than a ``lax.cond`` structure error or an IndexError in the loop.
+
+What is not checked: the values. A user's stage that returns NaN targets,
+joint velocities or estimates at run time gives ordinary misses (the
+rollout cannot tell them from a target that is never reached), unlike a
+predictor's non-finite release state, which :func:`rals_jax.simulate`
+refuses after the predictor ran.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rals_jax.config import Config
+from rals_jax.estimate.kalman import FUSED, KALMAN
+from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator, Prior
+from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule
+from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
+from rals_jax.robot.kinematics import arm_kin
+from rals_jax.world.flight import DRAG, PARABOLA, BallModel
+from rals_jax.world.sensing import CAMERA, LOSSY_CAMERA, Observer
+
+#: The function fields of each stage type (``delay`` may also be None).
+STAGE_FUNCTIONS: dict[type, tuple[str, ...]] = {
+    FlightEstimator: ("init", "update", "estimate"),
+    CatchRule: ("select",),
+    Controller: ("command",),
+    BallModel: ("init", "at", "landing_time", "closest_approach", "distance_to_path", "exit_time"),
+    Observer: ("init", "observe", "noise_std"),
+}
+
+#: The package's own stages: tested elsewhere, so not traced again on every call.
+BUILTIN_STAGES = (
+    LEAST_SQUARES,
+    KALMAN,
+    FUSED,
+    NEAREST_REACHABLE,
+    TIME_AWARE,
+    SATURATED_JACOBIAN,
+    PARABOLA,
+    DRAG,
+    CAMERA,
+    LOSSY_CAMERA,
+)
+
+
+def check_stage_fields(owner: str, field: str, stage: Any, functions: tuple[str, ...]) -> None:
+    """Refuse a stage whose ``name`` is not text or one of whose ``functions`` is not callable (TypeError)."""
+    kind = type(stage).__name__
+    name = getattr(stage, "name", None)
+    if not isinstance(name, str):
+        raise TypeError(f"{owner}: {field} ({kind}) name must be text, got {type(name).__name__} {name!r}")
+    for f in functions:
+        fn = getattr(stage, f)
+        if not callable(fn):
+            raise TypeError(
+                f"{owner}: {field} {kind}({name!r}) field {f!r} must be a function, got {type(fn).__name__} {fn!r}"
+            )
+    if isinstance(stage, Observer):
+        if stage.delay is not None and not callable(stage.delay):
+            raise TypeError(f"{owner}: {field} Observer({name!r}) field 'delay' must be None or a function")
+        drops = stage.drops
+        if isinstance(drops, (bool, np.bool_)) or not isinstance(drops, (int, np.integer)) or drops not in (0, 1):
+            raise TypeError(f"{owner}: {field} Observer({name!r}) field 'drops' must be 0 or 1, got {drops!r}")
+    if isinstance(stage, CatchRule) and not isinstance(stage.uses_joints, (bool, np.bool_)):
+        raise TypeError(f"{owner}: {field} CatchRule({name!r}) field 'uses_joints' must be a bool")
+    if isinstance(stage, FlightEstimator) and not isinstance(stage.uses_prior, (bool, np.bool_)):
+        raise TypeError(f"{owner}: {field} FlightEstimator({name!r}) field 'uses_prior' must be a bool")
+
+
+# --------------------------------------------------------------------------- output structure
+
+
+def _desc(tree) -> str:
+    """A pytree of abstract arrays as text: ``(float32[], float32[])``."""
+    try:
+        return str(jax.tree_util.tree_map(lambda a: f"{a.dtype}{list(a.shape)}", tree))
+    except Exception:  # noqa: BLE001  (a structure we cannot even describe)
+        return repr(tree)
+
+
+def _is(a, kind: str, dtype) -> bool:
+    """``a`` is one abstract scalar: ``kind`` "float" (any floating), "float!" (of ``dtype``), "bool" or "int"."""
+    if not isinstance(a, jax.ShapeDtypeStruct) or a.shape != ():
+        return False
+    if kind == "bool":
+        return a.dtype == jnp.bool_
+    if kind == "int":
+        return jnp.issubdtype(a.dtype, jnp.integer)
+    if kind == "float!":
+        return a.dtype == dtype
+    return jnp.issubdtype(a.dtype, jnp.floating)
+
+
+def _xyz(a, dtype, exact_tuple: bool = False) -> bool:
+    """Three floating scalar components; with ``exact_tuple`` a tuple of ``dtype`` scalars (what lax.cond pairs).
+
+    Otherwise a list or a (3,) floating array is also three components (the rollout indexes them).
+    """
+    if exact_tuple:
+        return isinstance(a, tuple) and len(a) == 3 and all(_is(c, "float!", dtype) for c in a)
+    if isinstance(a, jax.ShapeDtypeStruct) and a.shape == (3,) and jnp.issubdtype(a.dtype, jnp.floating):
+        return True
+    return isinstance(a, (tuple, list)) and len(a) == 3 and all(_is(c, "float", dtype) for c in a)
+
+
+class _Stage:
+    """One stage of one method: traces its functions and names it in every message."""
+
+    def __init__(self, owner: str, field: str, stage, dtype):
+        self.label = f"{owner}: {field} {type(stage).__name__}({stage.name!r})"
+        self.stage, self.dtype = stage, np.dtype(dtype)
+
+    def run(self, fn: str, *args):
+        f = getattr(self.stage, fn)
+        try:
+            return _eval(f, *args)
+        except Exception as e:  # any failure: report it as the stage's, with what it was given
+            raise ValueError(
+                f"{self.label}.{fn} fails on one episode's abstract inputs (scalars of {self.dtype}): "
+                f"{type(e).__name__}: {e}"
+            ) from e
+
+    def expect(self, fn: str, ok: bool, want: str, got) -> None:
+        if not ok:
+            raise ValueError(f"{self.label}.{fn} must return {want} (one episode's scalars), got {_desc(got)}")
+
+
+class _Const:
+    """An argument passed as it is (static, dt, a stage), not abstracted by ``jax.eval_shape``."""
+
+    def __init__(self, value):
+        self.value = value
+
+
+def _eval(f, *args):
+    """``jax.eval_shape(f, *args)`` with the :class:`_Const` arguments bound as they are."""
+    dyn = [i for i, a in enumerate(args) if not isinstance(a, _Const)]
+
+    def call(*values):
+        full = [a.value if isinstance(a, _Const) else a for a in args]
+        for i, v in zip(dyn, values, strict=True):
+            full[i] = v
+        return f(*full)
+
+    return jax.eval_shape(call, *(args[i] for i in dyn))
+
+
+def _scalar(dtype, shape=()):
+    return jax.ShapeDtypeStruct(shape, dtype)
+
+
+def check_program(method, world, config: Config, dtype) -> None:
+    """Refuse, before the rollout compiles, a user's stage whose output does not fit the rollout.
+
+    Each stage of ``method`` and ``world`` that is not one of
+    :data:`BUILTIN_STAGES` is traced with ``jax.eval_shape`` on one
+    episode's abstract inputs (scalars of ``dtype``, the run's working
+    float), in the order of the control loop, and its outputs are checked
+    against the stage's contract (the docstrings of
+    :class:`~rals_jax.world.flight.BallModel`,
+    :class:`~rals_jax.world.sensing.Observer`,
+    :class:`~rals_jax.estimate.least_squares.FlightEstimator`,
+    :class:`~rals_jax.sim.methods.SwitchRule`,
+    :class:`~rals_jax.robot.catching.CatchRule`,
+    :class:`~rals_jax.robot.control.Controller`).
+
+    Raises:
+      ValueError: a stage fails on those inputs, or returns another structure,
+        shape or dtype; the message names the method, the stage and both structures.
+    """
+    params = config.params
+    static, dt = _Const(config.static), _Const(config.static.dt)
+    dtype = np.dtype(dtype)
+    f, i32, b = _scalar(dtype), _scalar(jnp.int32), _scalar(jnp.bool_)
+    xyz = (f, f, f)
+    vec = _scalar(dtype, (3,))
+    owner = f"Method {method.name!r}"
+    user = lambda s: not any(s is x or s == x for x in BUILTIN_STAGES)  # noqa: E731
+
+    ball = world.ball
+    state = t_land = None
+    if user(ball):
+        s = _Stage("World", "ball", ball, dtype)
+        state = s.run("init", vec, vec, f, params, static)
+        pv = s.run("at", state, i32, params, static)
+        s.expect(
+            "at",
+            isinstance(pv, (tuple, list)) and len(pv) == 2 and _xyz(pv[0], dtype) and _xyz(pv[1], dtype),
+            "(position (x, y, z), velocity (x, y, z)) floating components",
+            pv,
+        )
+        t_land = s.run("landing_time", state, params, static)
+        s.expect("landing_time", _is(t_land, "float", dtype), "a floating scalar (s)", t_land)
+        ca = s.run("closest_approach", xyz, xyz, xyz, xyz, params, dt)
+        s.expect(
+            "closest_approach",
+            isinstance(ca, (tuple, list)) and len(ca) == 2 and all(_is(c, "float", dtype) for c in ca),
+            "(distance m, s) floating scalars",
+            ca,
+        )
+        d = s.run("distance_to_path", vec, state, t_land, params, static)
+        s.expect("distance_to_path", _is(d, "float", dtype), "a floating scalar (m)", d)
+        te = s.run("exit_time", state, t_land, params, static)
+        s.expect("exit_time", _is(te, "float", dtype), "a floating scalar (s)", te)
+
+    obs = world.observer
+    if user(obs):
+        s = _Stage("World", "observer", obs, dtype)
+        if state is None:
+            state = _eval(ball.init, vec, vec, f, params, static)
+            t_land = _eval(ball.landing_time, state, params, static)
+        ostate = s.run("init", _Const(ball), state, t_land, params, static)
+        z = tuple(f for _ in range(3 + obs.drops))
+        ys = s.run("observe", ostate, xyz, z, i32, params)
+        s.expect(
+            "observe",
+            isinstance(ys, (tuple, list)) and len(ys) == 2 and _xyz(ys[0], dtype) and _is(ys[1], "bool", dtype),
+            "(y (x, y, z) floating components, seen bool)",
+            ys,
+        )
+        sd = s.run("noise_std", ostate)
+        s.expect("noise_std", _xyz(sd, dtype), "(x, y, z) floating components (m)", sd)
+        if obs.delay is not None:
+            d = s.run("delay", ostate, params, static)
+            s.expect("delay", _is(d, "int", dtype), "an integer scalar (samples)", d)
+
+    est = method.estimator
+    flight = ((f, f, f), (f, f, f), b)
+    if user(est):
+        s = _Stage(owner, "estimator", est, dtype)
+        prior = Prior(p=xyz, v=xyz, var_p=xyz, var_v=xyz, sigma=xyz)
+        st = s.run("init", prior, params, static)
+        new = s.run("update", st, i32, xyz, params, static)
+        same = jax.tree_util.tree_structure(new) == jax.tree_util.tree_structure(st) and all(
+            (a.shape, a.dtype) == (c.shape, c.dtype)
+            for a, c in zip(jax.tree_util.tree_leaves(new), jax.tree_util.tree_leaves(st), strict=True)
+        )
+        s.expect("update", same, f"a state of init's structure, shapes and dtypes {_desc(st)}", new)
+        flight = s.run("estimate", st, i32, params, static)
+        s.expect(
+            "estimate",
+            isinstance(flight, (tuple, list))
+            and len(flight) == 3
+            and _xyz(flight[0], dtype)
+            and _xyz(flight[1], dtype)
+            and _is(flight[2], "bool", dtype),
+            "(p0 (x, y, z), v0 (x, y, z) floating components, ok bool)",
+            flight,
+        )
+
+    sw = method.switch
+    from rals_jax.sim.methods import HARD_SWITCH, NO_SWITCH  # the switch rules live beside Method
+
+    if not any(sw is x or sw == x for x in (HARD_SWITCH, NO_SWITCH)):
+        s = _Stage(owner, "switch", sw, dtype)
+        sel = s.run("select", flight, (xyz, xyz), b, i32, params)
+        s.expect(
+            "select",
+            isinstance(sel, (tuple, list))
+            and len(sel) == 3
+            and _xyz(sel[0], dtype)
+            and _xyz(sel[1], dtype)
+            and _is(sel[2], "bool", dtype),
+            "(p (x, y, z), v (x, y, z) floating components, has bool)",
+            sel,
+        )
+        may = s.run("may_estimate", b, i32, params)
+        s.expect("may_estimate", _is(may, "bool", dtype), "a bool scalar", may)
+
+    rule = method.catch_rule
+    q = (f, f, f)
+    if user(rule):
+        s = _Stage(owner, "catch_rule", rule, dtype)
+        extra = (q,) if rule.uses_joints else ()
+        out = s.run("select", xyz, xyz, i32, xyz, params, static, *extra)
+        # lax.cond pairs it with the "no search" branch (the end effector, a tuple, and a bool).
+        s.expect(
+            "select",
+            isinstance(out, tuple)
+            and len(out) == 2
+            and _xyz(out[0], dtype, exact_tuple=True)
+            and _is(out[1], "bool", dtype),
+            f"a tuple (target: a tuple of 3 {dtype} scalars (x, y, z) m, found: a bool scalar)",
+            out,
+        )
+
+    ctl = method.controller
+    if user(ctl):
+        s = _Stage(owner, "controller", ctl, dtype)
+        kin = jax.eval_shape(lambda qq, robot: arm_kin(qq, robot), q, params.robot)
+        qd = s.run("command", kin, xyz, b, params, dt)
+        s.expect("command", _xyz(qd, dtype), "3 joint velocities (q1, q2, q3), floating scalars, rad/s", qd)
+
+
+__all__ = ["BUILTIN_STAGES", "STAGE_FUNCTIONS", "check_program", "check_stage_fields"]
