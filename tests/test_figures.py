@@ -2,7 +2,7 @@
 
 An independent check, not a snapshot: the arm lines are read back from the
 matplotlib Axes of :func:`rals_jax.experiments.figures.plot_episode` (side
-view (a) for x and z, top view (c) for y) and compared with
+view (a) for x and z, top view (d) for y) and compared with
 :func:`rals_jax.robot.kinematics.forward_kinematics` of the traced joint
 angles at the instants the legend names, with the elbow from the arm's
 formula (docs/model.md §2) written out here, and with the base and shoulder.
@@ -89,7 +89,7 @@ def test_arm_in_the_first_panel_matches_forward_kinematics(drawn):
     robot = cfg.params.robot
     base = np.asarray(robot.base, np.float64)
     l1, l2, l3 = (float(v) for v in np.asarray(robot.links))
-    side, top = _panel(fig, "(a)"), _panel(fig, "(c)")
+    side, top = _panel(fig, "(a)"), _panel(fig, "(d)")
     assert side is fig.axes[0]
     _, labels = side.get_legend_handles_labels()
     for method, tr in traces.items():
@@ -135,3 +135,85 @@ def test_writes_the_format_its_name_asks_for(drawn, tmp_path):
     plot_episode(tmp_path / "e.svg", cfg, P0, V0, 0.9, traces, outcomes)
     assert (tmp_path / "e.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"<svg" in (tmp_path / "e.svg").read_bytes()[:1000]
+
+
+def test_panels_in_reading_order(drawn):
+    """(a), (b), ... run left to right, then top to bottom."""
+    _, _, fig = drawn
+    titled = [ax for ax in fig.axes if re.match(r"\([a-z]\)", ax.get_title())]
+    # By the grid cell each panel starts in: row, then column.
+    spec = {ax: ax.get_subplotspec() for ax in titled}
+    order = sorted(titled, key=lambda ax: (spec[ax].rowspan.start, spec[ax].colspan.start))
+    assert [ax.get_title()[:3] for ax in order] == ["(a)", "(b)", "(c)", "(d)", "(e)"]
+
+
+def _text_boxes(fig):
+    """Window extents of the figure's titles, axis labels, free texts and legend entries (not tick labels)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    texts = [fig._suptitle] if fig.get_suptitle() else []
+    for ax in fig.axes:
+        texts += [ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts]
+    for legend in fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend()]:
+        texts += legend.get_texts()
+    return [(t.get_text(), t.get_window_extent(renderer)) for t in texts if t.get_visible() and t.get_text()]
+
+
+def test_labels_do_not_overlap(drawn):
+    _, _, fig = drawn
+    boxes = _text_boxes(fig)
+    assert len(boxes) > 15
+    clash = [(a, b) for i, (a, ba) in enumerate(boxes) for b, bb in boxes[i + 1 :] if ba.overlaps(bb)]
+    assert not clash, clash
+
+
+def _tiny_result():
+    import xarray as xr
+
+    dims = ("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+    caught = np.zeros((2, 1, 2, 3, 16), bool)
+    caught[1, ..., :12] = True
+    cause = np.where(caught, 0, 2).astype("int8")
+    coords = {"method_name": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [90.0, 135.0]}
+    coords["switch_samples"] = [1, 20, 40]
+    return xr.Dataset({"caught": (dims, caught), "cause": (dims, cause)}, coords=coords)
+
+
+def test_a_small_run_says_so_on_the_figure():
+    from rals_jax.experiments.figures import plot_switching_time, small_run_note
+
+    note = small_run_note(16)
+    assert note.startswith("small run: 16 launches per cell") and "not the paper's size" in note
+    plain = plot_switching_time(_tiny_result())
+    noted = plot_switching_time(_tiny_result(), note=note)
+    assert noted.get_suptitle() == f"[{note}]\n{plain.get_suptitle()}"
+    assert noted._suptitle.get_fontsize() == plain._suptitle.get_fontsize()
+    boxes = _text_boxes(noted)
+    (title,) = [box for text, box in boxes if text.startswith("[small run")]
+    assert not [text for text, box in boxes if not text.startswith("[small run") and box.overlaps(title)]
+
+
+@pytest.mark.parametrize(
+    "bad, error, match",
+    [
+        (0, ValueError, "n_launches must be a positive whole number"),
+        (2.5, ValueError, "n_launches must be a positive whole number"),
+        (True, ValueError, "n_launches must be a positive whole number"),
+    ],
+)
+def test_small_run_note_refuses_bad_sizes(bad, error, match):
+    from rals_jax.experiments.figures import small_run_note
+
+    with pytest.raises(error, match=match):
+        small_run_note(bad)
+
+
+def test_a_note_must_be_text():
+    from matplotlib.figure import Figure
+
+    from rals_jax.experiments.figures import add_note
+
+    with pytest.raises(TypeError, match="note must be a str"):
+        add_note(Figure(), 3)

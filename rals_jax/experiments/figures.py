@@ -7,7 +7,7 @@ the package's own kinematics (:func:`rals_jax.robot.kinematics.forward_kinematic
 several methods, from the per-instant traces of ``trace_episodes``.
 
 The grid figures (Figs. 11-15) take the per-episode result of :func:`rals_jax.evaluate_grid`
-(an ``xarray.Dataset`` with dims method, snr_db, vmax_deg_s, switch_samples,
+(an ``xarray.Dataset`` with dims method_name, snr_db, vmax_deg_s, switch_samples,
 launch) or its :func:`rals_jax.engine.results.summarize` reduction, returns a
 :class:`matplotlib.figure.Figure` and, given ``path``, also writes it as a
 PNG. Figures are built with :class:`~matplotlib.figure.Figure` directly (no
@@ -28,9 +28,9 @@ and the shaded bands span the lowest to the highest seed.
 >>> import numpy as np, xarray as xr
 >>> caught = np.zeros((2, 1, 1, 3, 10), bool); caught[1, ..., :8] = True
 >>> ds = xr.Dataset(
-...     {"caught": (("method", "snr_db", "vmax_deg_s", "switch_samples", "launch"), caught),
-...      "cause": (("method", "snr_db", "vmax_deg_s", "switch_samples", "launch"), (~caught).astype("int8"))},
-...     coords={"method": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [135.0],
+...     {"caught": (("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch"), caught),
+...      "cause": (("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch"), (~caught).astype("int8"))},
+...     coords={"method_name": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [135.0],
 ...             "switch_samples": [1, 20, 40]})
 >>> fig = plot_switching_time(ds)
 >>> [ax.get_xlabel() for ax in fig.axes]
@@ -48,11 +48,12 @@ import numpy as np
 
 from rals_jax.ballistics import ball_position, distance_to_path
 from rals_jax.config import Config, RobotParams
+from rals_jax.engine.axes import METHOD_DIM
 from rals_jax.engine.results import paired_split, summarize, wilson_interval
 from rals_jax.robot.kinematics import forward_kinematics
 
 #: Cell axes of a result (the grid's, without "launch").
-CELL_DIMS = ("method", "snr_db", "vmax_deg_s", "switch_samples")
+CELL_DIMS = (METHOD_DIM, "snr_db", "vmax_deg_s", "switch_samples")
 #: Line colour of each method (in every figure, :func:`plot_episode` included).
 METHOD_COLORS = {
     "classical": "tab:orange",
@@ -117,7 +118,47 @@ def _new_figure(n_panels: int, width: float = 5.2, height: float = 4.0):
     return fig, list(axes)
 
 
-def _finish(fig, path: str | os.PathLike | None, dpi: int = 120):
+def small_run_note(n_launches: int | None = None) -> str:
+    """The note a reduced-size run (``rals-jax reproduce --small``, CI) puts on every figure it draws.
+
+    Args:
+      n_launches: launches per grid cell of the run (None: not stated).
+
+    Returns:
+      one line for :func:`add_note` or a plot function's ``note=``.
+
+    >>> small_run_note(20)
+    "small run: 20 launches per cell, tiny training, not the paper's size; its rates are not meaningful"
+    """
+    if n_launches is not None and (isinstance(n_launches, bool) or int(n_launches) != n_launches or n_launches < 1):
+        raise ValueError(f"n_launches must be a positive whole number of launches per cell, got {n_launches!r}")
+    size = f"{int(n_launches)} launches per cell, " if n_launches is not None else ""
+    return f"small run: {size}tiny training, not the paper's size; its rates are not meaningful"
+
+
+def add_note(fig, note: str | None) -> None:
+    """Put ``note`` on ``fig`` as the first line of its title (a no-op for None or "").
+
+    The figure's title (``suptitle``), not a free text: the constrained
+    layout keeps room for it, so the note never overlaps a panel and stays
+    on the figure however it is saved or displayed.
+
+    Args:
+      fig: a :class:`matplotlib.figure.Figure`.
+      note: one line of text, e.g. :func:`small_run_note`.
+    """
+    if note is None or note == "":
+        return
+    if not isinstance(note, str):
+        raise TypeError(f"note must be a str (one line put above the figure's title), got {type(note).__name__}")
+    old = fig.get_suptitle()
+    # Setting the title again resets its size to the default: keep the figure's own.
+    size = next((x.get_fontsize() for x in fig.texts if old and x.get_text() == old), 11)
+    fig.suptitle(f"[{note}]\n{old}" if old else f"[{note}]", fontsize=size)
+
+
+def _finish(fig, path: str | os.PathLike | None, dpi: int = 120, note: str | None = None):
+    add_note(fig, note)
     if path is not None:
         path = os.fspath(path)
         if not path.lower().endswith(".png"):
@@ -148,7 +189,7 @@ def _fix(s, keep: Sequence[str], fixed: Mapping | None):
         if dim in keep:
             raise ValueError(f"{dim!r} is plotted by this figure; it cannot be fixed")
         have = np.asarray(s[dim].values)
-        if dim == "method":
+        if dim == METHOD_DIM:
             if value not in have.tolist():
                 raise ValueError(f"method {value!r} is not in the result (methods: {have.tolist()})")
             s = s.sel({dim: value})
@@ -210,7 +251,7 @@ def _coinciding(s, methods: Sequence[str], variables: Sequence[str]) -> dict[tup
     """
     same: dict[tuple[str, str], list[str]] = {}
     for var in variables:
-        vals = {m: np.asarray(s.sel({"method": m})[var].values) for m in methods}
+        vals = {m: np.asarray(s.sel({METHOD_DIM: m})[var].values) for m in methods}
         for m in methods:
             same[(m, var)] = [o for o in methods if o != m and np.array_equal(vals[m], vals[o])]
     return same
@@ -228,11 +269,12 @@ def _rate_panels(
     methods: Sequence[str] | None = None,
     width: float = 5.2,
     height: float = 4.0,
+    note: str | None = None,
 ):
     """One panel per ``panel_dim`` value: rate(s) vs ``x_dim`` per method, with Wilson bands."""
-    s = _fix(_summary(ds), (x_dim, panel_dim, "method"), fixed)
+    s = _fix(_summary(ds), (x_dim, panel_dim, METHOD_DIM), fixed)
     n = int(s["n"])
-    methods = list(s["method"].values) if methods is None else list(methods)
+    methods = list(s[METHOD_DIM].values) if methods is None else list(methods)
     panels = s[panel_dim].values if panel_dim in s.dims else [None]
     fig, axes = _new_figure(len(panels), width, height)
     x = np.asarray(s[x_dim].values, np.float64)
@@ -240,7 +282,7 @@ def _rate_panels(
     for ax, pv, letter in zip(axes, panels, "abcdefghijklmnopqrstuvwxyz", strict=False):
         cell = s if pv is None else s.sel({panel_dim: pv})
         for order, m in enumerate(methods):
-            c = cell.sel({"method": m})
+            c = cell.sel({METHOD_DIM: m})
             color = METHOD_COLORS.get(m, "tab:gray")
             for var, (what, ls) in variables.items():
                 label = METHOD_LABELS.get(m, m) + (f": {what}" if what else "")
@@ -272,13 +314,15 @@ def _rate_panels(
     axes[0].set_ylabel(ylabel)
     axes[0].legend(fontsize=8, loc="best")
     fig.suptitle(f"{title}\n{_context(s, (x_dim, panel_dim))}; bands: 95 % Wilson intervals", fontsize=11)
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 # --------------------------------------------------------------------------- Figs. 11-14
 
 
-def plot_switching_time(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None):
+def plot_switching_time(
+    ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None
+):
     """Fig. 11: success rate vs switching time S, one panel per vmax, one line per method.
 
     Args:
@@ -287,6 +331,7 @@ def plot_switching_time(ds, *, fixed: Mapping | None = None, path: str | os.Path
         value or is fixed.
       fixed: axis values to select, e.g. ``{"snr_db": 40.0}`` (dB).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (y: success, % of launches; bands: 95 % Wilson intervals).
@@ -300,16 +345,20 @@ def plot_switching_time(ds, *, fixed: Mapping | None = None, path: str | os.Path
         "Fig. 11: success vs switching time",
         fixed,
         path,
+        note=note,
     )
 
 
-def plot_failures_vs_switching(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None):
+def plot_failures_vs_switching(
+    ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None
+):
     """Fig. 12: failure causes (no time, bad prediction) vs switching time S, one panel per vmax.
 
     Args:
       ds: grid result (or its summary) over S (samples), vmax (deg/s) and method.
       fixed: axis values to select, e.g. ``{"snr_db": 40.0}`` (dB).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (y: failures of each cause, % of launches; the paper's Fig. 12
@@ -320,9 +369,9 @@ def plot_failures_vs_switching(ds, *, fixed: Mapping | None = None, path: str | 
 
     >>> import numpy as np, xarray as xr
     >>> cause = np.full((2, 1, 1, 2, 10), 2, "int8"); cause[..., :2] = 1; cause[1, ..., 5:] = 0
-    >>> dims = ("method", "snr_db", "vmax_deg_s", "switch_samples", "launch")
+    >>> dims = ("method_name", "snr_db", "vmax_deg_s", "switch_samples", "launch")
     >>> ds = xr.Dataset({"caught": (dims, cause == 0), "cause": (dims, cause)},
-    ...     coords={"method": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [135.0],
+    ...     coords={"method_name": ["classical", "rals"], "snr_db": [40.0], "vmax_deg_s": [135.0],
     ...             "switch_samples": [1, 20]})
     >>> legend = plot_failures_vs_switching(ds).axes[0].get_legend()
     >>> [t.get_text() for t in legend.get_texts()][2]
@@ -337,10 +386,11 @@ def plot_failures_vs_switching(ds, *, fixed: Mapping | None = None, path: str | 
         "Fig. 12: failure causes vs switching time",
         fixed,
         path,
+        note=note,
     )
 
 
-def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None):
+def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None):
     """Fig. 13: success rate vs SNR, one panel per vmax, one line per method.
 
     Args:
@@ -348,6 +398,7 @@ def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None
         method; S has one value (the paper: 20 samples) or is fixed.
       fixed: axis values to select, e.g. ``{"switch_samples": 20}``.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (y: success, % of launches, with 95 % Wilson bands).
@@ -361,30 +412,44 @@ def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None
         "Fig. 13: success vs SNR",
         fixed,
         path,
+        note=note,
     )
 
 
-def plot_failures_vs_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None):
+def plot_failures_vs_snr(
+    ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None
+):
     """Fig. 14: failure causes (bad prediction, no time) vs SNR, one panel per vmax.
 
     Args:
       ds: grid result (or its summary) over SNR (dB), vmax (deg/s) and method.
       fixed: axis values to select.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (y: failures of each cause, % of launches; the paper's Fig. 14
       shows the bad-prediction rate, the dashed lines).
     """
     return _rate_panels(
-        ds, "snr_db", "vmax_deg_s", CAUSE_STYLES, "failure rate (%)", "Fig. 14: failure causes vs SNR", fixed, path
+        ds,
+        "snr_db",
+        "vmax_deg_s",
+        CAUSE_STYLES,
+        "failure rate (%)",
+        "Fig. 14: failure causes vs SNR",
+        fixed,
+        path,
+        note=note,
     )
 
 
 # --------------------------------------------------------------------------- Fig. 15
 
 
-def plot_joint_velocity(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None):
+def plot_joint_velocity(
+    ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None
+):
     """Fig. 15a: success rate vs the joint-velocity limit, one line per method.
 
     Args:
@@ -392,6 +457,7 @@ def plot_joint_velocity(ds, *, fixed: Mapping | None = None, path: str | os.Path
         and S have one value each (the paper: 40 dB, S = 20) or are fixed.
       fixed: axis values to select.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (y: success, % of launches, with 95 % Wilson bands).
@@ -407,6 +473,7 @@ def plot_joint_velocity(ds, *, fixed: Mapping | None = None, path: str | os.Path
         path,
         width=7.0,
         height=4.6,
+        note=note,
     )
 
 
@@ -430,7 +497,13 @@ def split_bars(ax, x: np.ndarray, counts: dict, parts, fontsize: float = 8) -> N
 
 
 def plot_paired_split(
-    ds, a: str = "rals", b: str = "classical", *, fixed: Mapping | None = None, path: str | os.PathLike | None = None
+    ds,
+    a: str = "rals",
+    b: str = "classical",
+    *,
+    fixed: Mapping | None = None,
+    path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """Fig. 15b: launch-by-launch split per vmax: only ``a`` caught it, only ``b``, both, neither.
 
@@ -441,6 +514,7 @@ def plot_paired_split(
       a, b: the two methods compared (default RALS vs classical).
       fixed: values of the other axes (SNR dB, S samples) when they have several.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure: stacked bars of launch counts per vmax (each bar sums to the
@@ -448,7 +522,7 @@ def plot_paired_split(
       their segments.
     """
     split = ds if f"only_{a}" in ds else paired_split(ds, a, b)
-    split = _fix(split, ("vmax_deg_s",), {k: v for k, v in (fixed or {}).items() if k != "method"})
+    split = _fix(split, ("vmax_deg_s",), {k: v for k, v in (fixed or {}).items() if k != METHOD_DIM})
     vm = np.asarray(split["vmax_deg_s"].values, np.float64)
     n = int(split["n"])
     la, lb = METHOD_LABELS.get(a, a), METHOD_LABELS.get(b, b)
@@ -473,7 +547,7 @@ def plot_paired_split(
         where.append(f"S = {int(split['switch_samples'])}")
     where = ", ".join(where)
     fig.suptitle(f"Fig. 15b: {la} vs {lb}, launch by launch" + (f" ({where})" if where else ""))
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 # --------------------------------------------------------------------------- Fig. 4
@@ -488,6 +562,7 @@ def plot_launch_classes(
     codes: np.ndarray | None = None,
     class_names: Sequence[str] | None = None,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
     max_points: int = 20_000,
 ):
     """Fig. 4: shares of the launch classes (bars with Wilson intervals), optionally the velocity scatter.
@@ -500,6 +575,7 @@ def plot_launch_classes(
         for the scatter panel; needs ``codes`` ((n,) class codes, indices into
         ``class_names``, default :data:`rals_jax.LAUNCH_CLASSES`).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
       max_points: at most this many points in the scatter.
 
     Returns:
@@ -540,7 +616,7 @@ def plot_launch_classes(
     bx.set_ylabel("share of launches (%)")
     bx.set_title(f"Fig. 4: shares of {n_launches} launches")
     bx.legend(fontsize=8)
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 # --------------------------------------------------------------------------- Figs. 5-10
@@ -598,6 +674,7 @@ def plot_mse_vs_memory(
     snr_db: float | None = None,
     title: str = "Fig. 5",
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """Fig. 5: train, validation and test MSE vs input memory L, one line per split.
 
@@ -608,6 +685,7 @@ def plot_mse_vs_memory(
         (m²) or ``"velocity"`` ((m/s)²).
       model_name, hidden, snr_db, title: for the title (H units, dB).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
@@ -624,7 +702,7 @@ def plot_mse_vs_memory(
     ax.grid(alpha=0.3, which="both")
     ax.set_title(f"{title}: {model_name} MSE vs memory ({_where_text(hidden=hidden, snr_db=snr_db)})", fontsize=10)
     ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 def plot_mse_vs_hidden(
@@ -635,6 +713,7 @@ def plot_mse_vs_hidden(
     memory: int | None = None,
     snr_db: float | None = None,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """Fig. 6: train, validation and test MSE of Model 1 vs hidden width H.
 
@@ -645,6 +724,7 @@ def plot_mse_vs_hidden(
       chosen: the paper's choice (H = 5), marked by a dotted line (None: no mark).
       memory, snr_db: for the title (L samples, dB).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
@@ -663,7 +743,7 @@ def plot_mse_vs_hidden(
     ax.grid(alpha=0.3, which="both")
     ax.set_title(f"Fig. 6: Model 1 MSE vs hidden width ({_where_text(memory=memory, snr_db=snr_db)})", fontsize=10)
     ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 def plot_model_comparison(
@@ -673,6 +753,7 @@ def plot_model_comparison(
     hidden: int | None = None,
     snr_db: float | None = None,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """Figs. 9, 10: Model 2's position and velocity MSE vs memory L, against Model 1.
 
@@ -686,6 +767,7 @@ def plot_model_comparison(
         (``memory`` (n_L,), ``train``/``val``/``test`` (n_L, seeds, 3)).
       hidden, snr_db: for the titles (units, dB).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
@@ -714,7 +796,7 @@ def plot_model_comparison(
         f"MSE vs memory ({_where_text(hidden=hidden, snr_db=snr_db)}); {_n_seeds(model2)} seeds: mean, band min-max",
         fontsize=11,
     )
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 def plot_noisy_copies(
@@ -724,6 +806,7 @@ def plot_noisy_copies(
     noise: str = "uniform",
     bins: int = 30,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """Figs. 7 (position, top row) and 8 (velocity, bottom row): predictions from noisy copies of one throw.
 
@@ -734,6 +817,7 @@ def plot_noisy_copies(
       snr_db, noise: for the title (dB, the noise distribution of the copies).
       bins: histogram bins per panel.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure: one histogram panel per release-state component, one
@@ -764,7 +848,7 @@ def plot_noisy_copies(
         f"({noise} noise{where})",
         fontsize=11,
     )
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 #: Rows of the baseline figure: key of :func:`rals_jax.compare_baselines`'s output, label.
@@ -784,6 +868,7 @@ def plot_baselines(
     snr_db: float | None = None,
     n_test: int | None = None,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """The net against simple release-state predictors on the same test split (not in the paper).
 
@@ -793,6 +878,7 @@ def plot_baselines(
         ``extrapolate_cv`` (3,) test MSE [all, pos, vel].
       memory, snr_db, n_test: for the title (L samples, dB, test episodes).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`small_run_note` (None: no note).
 
     Returns:
       the Figure: position (m²) and velocity ((m/s)²) test MSE per predictor,
@@ -830,7 +916,7 @@ def plot_baselines(
     tests = "" if n_test is None else f", {n_test} test episodes"
     ax.set_title(f"Release-state predictors on the same test split ({where}{tests}; not in the paper)", fontsize=10)
     ax.legend(fontsize=8)
-    return _finish(fig, path)
+    return _finish(fig, path, note=note)
 
 
 def _column(column: str) -> int:
@@ -899,15 +985,17 @@ def plot_episode(
 ):
     """One launch under several methods: the paths, the arm, and the prediction error over time.
 
-    Panels: (a) side view (x-z) of the whole flight; (b) side view and (c)
-    top view (x-y) near the robot, with the arm at four instants labelled
-    t = ... s (faint = early); (d) the catch-point error, the distance from
-    the target in use at each instant to the true ball path (solid, mm, log
-    scale; the episode's outcome compares its last value with the catch radius
-    to tell a bad prediction from no time), and the end-effector-to-ball
-    distance (dotted), against time since release. The predicted paths are
-    drawn dashed in (a)-(c), but they lie within millimetres of the true path
-    there; (d) is where they differ.
+    Panels in reading order: top row, (a) side view (x-z) of the whole
+    flight and (b) the catch-point error, the distance from the target in
+    use at each instant to the true ball path (mm, log scale; the episode's
+    outcome compares its last value with the catch radius to tell a bad
+    prediction from no time); bottom row, (c) side view and (d) top view
+    (x-y) near the robot, with the arm at four instants (faint = early; the
+    legend lists the instants), and (e) the end-effector-to-ball distance
+    (mm, log scale). (b) and (e) share their time axis, seconds since
+    release. The predicted paths are drawn dashed in (a), (c) and (d), but
+    they lie within millimetres of the true path there; (b) is where they
+    differ.
 
     Args:
       path: image file to write (matplotlib picks the format from its extension), or None.
@@ -945,13 +1033,15 @@ def plot_episode(
     lo, hi = near.min(axis=0) - 0.15, near.max(axis=0) + 0.15
     mid, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.35)
     box = {i: (mid[i] - half[i], mid[i] + half[i]) for i in range(3)}
-    box[2] = (box[2][0], box[2][1] + 0.1 + 0.06 * len(traces))  # headroom for the time labels of (b)
 
+    # Reading order: (a) the whole flight, (b) the error over time; (c), (d) the two views near the robot,
+    # (e) the distance over time, under (b) with the same time axis.
     fig = Figure(figsize=(16, 9.6), layout="constrained")
     grid = fig.add_gridspec(2, 3, height_ratios=[1.0, 1.25])
-    ax_a, ax_e = fig.add_subplot(grid[0, :2]), fig.add_subplot(grid[0, 2])
-    ax_b, ax_c, ax_d = (fig.add_subplot(grid[1, j]) for j in range(3))
-    views = {ax_a: (0, 2), ax_b: (0, 2), ax_c: (0, 1)}
+    ax_a, ax_b = fig.add_subplot(grid[0, :2]), fig.add_subplot(grid[0, 2])
+    ax_c, ax_d = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
+    ax_e = fig.add_subplot(grid[1, 2], sharex=ax_b)
+    views = {ax_a: (0, 2), ax_c: (0, 2), ax_d: (0, 1)}
     for ax, (i, j) in views.items():
         ax.plot(ball[:, i], ball[:, j], "k-", lw=2.2, label="true ball path", zorder=1)
         ax.plot(base[i], base[j], "ks", ms=6, label="robot base", zorder=4)
@@ -977,28 +1067,12 @@ def plot_episode(
                     pred[:, i], pred[:, j], "--", color=col, lw=1.3, label=f"{name}: predicted path (t = {t[k]:.2f} s)"
                 )
         kk = instants[method]
-        # Time labels in one row per method along the top of (b), in the order of the end effector's x,
-        # each with a leader line to its end effector (the poses crowd together near the rest pose).
-        row = 0.96 - 0.075 * n_method
-        order = np.argsort(poses[method][:, -1, 0], kind="stable")
-        centre = float(np.clip((poses[method][:, -1, 0].mean() - box[0][0]) / (box[0][1] - box[0][0]), 0.3, 0.7))
-        for slot, n in enumerate(order):
-            alpha = 0.25 + 0.75 * n / max(len(kk) - 1, 1)
-            ax_b.annotate(
-                f"t = {t[kk[n]]:.2f} s",
-                (poses[method][n, -1, 0], poses[method][n, -1, 2]),
-                xytext=(centre + 0.14 * (slot - 0.5 * (len(kk) - 1)), row),
-                textcoords="axes fraction",
-                fontsize=7.5,
-                color=col,
-                ha="center",
-                va="top",
-                arrowprops={"arrowstyle": "-", "color": col, "lw": 0.6, "alpha": max(alpha, 0.5)},
-                zorder=6,
-            )
         for n, arm in enumerate(poses[method]):
             alpha = 0.25 + 0.75 * n / max(len(kk) - 1, 1)
-            label = f"{name}: arm at t = " + ", ".join(f"{t[m]:.2f}" for m in kk) + " s" if n == len(kk) - 1 else None
+            # The legend names the instants in drawing order, faint to solid: labels beside the poses,
+            # which crowd together near the rest pose, would overlap.
+            times = ", ".join(f"{t[m]:.2f}" for m in kk)
+            label = f"{name}: arm at t = {times} s (faint to solid)" if n == len(kk) - 1 else None
             for ax, (i, j) in views.items():
                 ax.plot(arm[:, i], arm[:, j], "-o", color=col, ms=3, lw=2, alpha=alpha, label=label, zorder=3)
         if np.asarray(tr.has_target).any():
@@ -1009,18 +1083,18 @@ def plot_episode(
                     tgt[i], tgt[j], "x", color=col, ms=10, mew=2, label=f"{name}: {verdict} (last target)", zorder=5
                 )
 
-        # (d) the catch-point error, (e) the end effector's distance to the ball, over the episode.
+        # (b) the catch-point error, (e) the end effector's distance to the ball, over the episode.
         on = np.asarray(tr.has_target, bool) & (np.arange(len(t)) <= end)
         if on.any():
             err_mm = 1000 * np.asarray(to_path(jnp.asarray(np.asarray(tr.target)[on])), np.float64)
-            ax_d.plot(
+            ax_b.plot(
                 t[on], np.maximum(err_mm, ERROR_FLOOR_MM), "-", color=col, lw=lw, alpha=0.85, drawstyle="steps-post"
             )
         flying = (t >= 0) & (np.arange(len(t)) <= end)
         ee = np.asarray(forward_kinematics(jnp.asarray(np.asarray(tr.q)[flying]), robot), np.float64)
         b = np.asarray(ball_position(p0, v0, t[flying], g), np.float64)
         ax_e.plot(t[flying], 1000 * np.linalg.norm(ee - b, axis=1), "-", color=col, lw=lw, alpha=0.85)
-        for ax in (ax_d, ax_e):
+        for ax in (ax_b, ax_e):
             if out.caught:
                 ax.axvline(float(out.catch_time_s), color=col, lw=0.9, ls=":")
 
@@ -1033,19 +1107,19 @@ def plot_episode(
             ls="--",
             lw=0.8,
             color="0.4",
-            label="area of (b)",
+            label="area of (c)",
         )
     )
     ax_a.set_xlim(min(ball[:, 0].min(), box[0][0]) - 0.2, max(ball[:, 0].max(), box[0][1]) + 0.2)
     ax_a.set_ylim(0.0, max(ball[:, 2].max(), box[2][1]) + 0.15)
-    ax_b.set_xlim(*box[0])
-    ax_b.set_ylim(*box[2])
     ax_c.set_xlim(*box[0])
-    ax_c.set_ylim(*box[1])
+    ax_c.set_ylim(*box[2])
+    ax_d.set_xlim(*box[0])
+    ax_d.set_ylim(*box[1])
     titles = {
-        ax_a: "(a) side view, the whole flight (the dashed predicted paths lie within millimetres of it: see (d))",
-        ax_b: "(b) side view near the robot; arm at 4 instants (faint = early)",
-        ax_c: "(c) top view near the robot",
+        ax_a: "(a) side view, the whole flight (the dashed predicted paths lie within millimetres of it: see (b))",
+        ax_c: "(c) side view near the robot; the arm at 4 instants (faint = early)",
+        ax_d: "(d) top view near the robot",
     }
     for ax, (_, j) in views.items():
         ax.set_xlabel("x (m), toward the thrower")
@@ -1054,7 +1128,7 @@ def plot_episode(
         ax.set_aspect("equal")
         ax.set_title(titles[ax], fontsize=10)
 
-    for ax in (ax_d, ax_e):
+    for ax in (ax_b, ax_e):
         ax.axhline(radius_mm, color="0.3", lw=1, ls="-.")
         ax.annotate(
             f"catch radius {radius_mm:g} mm",
@@ -1069,10 +1143,11 @@ def plot_episode(
         ax.set_yscale("log")
         ax.set_xlabel("time since release t (s); dotted: catch")
         ax.grid(alpha=0.3, which="both")
-    ax_d.set_ylim(bottom=ERROR_FLOOR_MM * 0.8)
-    ax_d.set_ylabel("catch-point error (mm, log scale)")
-    ax_d.set_title(
-        "(d) prediction error: target in use to the true ball path\n"
+    # Room above the catch radius for its label.
+    ax_b.set_ylim(ERROR_FLOOR_MM * 0.8, max(ax_b.get_ylim()[1], 3.0 * radius_mm))
+    ax_b.set_ylabel("catch-point error (mm, log scale)")
+    ax_b.set_title(
+        "(b) prediction error: target in use to the true ball path\n"
         f"(a thin line on a thick one: the same target; {ERROR_FLOOR_MM:g} mm = exact)",
         fontsize=10,
     )
@@ -1088,6 +1163,7 @@ def plot_episode(
 
 
 __all__ = [
+    "add_note",
     "arm_points",
     "plot_baselines",
     "plot_episode",
@@ -1103,4 +1179,5 @@ __all__ = [
     "split_bars",
     "plot_snr",
     "plot_switching_time",
+    "small_run_note",
 ]
