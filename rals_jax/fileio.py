@@ -63,6 +63,26 @@ def remove_stale_temps(folder: str | os.PathLike, suffixes: Iterable[str]) -> li
     return removed
 
 
+def hash_array(h: Any, name: str, a: Any) -> None:
+    """Feed ``name``, the dtype, the shape and the bytes of array ``a`` to the hashlib object ``h``.
+
+    Bools as one byte each; text (numpy ``U``/``S``, or object arrays of
+    strings, as netCDF gives them back) as UTF-8 strings, so a file's text
+    coordinate hashes the same whatever dtype it is read with.
+    """
+    import numpy as np
+
+    a = np.asarray(a)
+    if a.dtype.kind in "OUS":
+        items = [x.decode() if isinstance(x, bytes) else str(x) for x in a.reshape(-1).tolist()]
+        h.update(f"{name}:text:{a.shape}:".encode())
+        h.update(json.dumps(items).encode())
+        return
+    a = np.ascontiguousarray(a)
+    h.update(f"{name}:{a.dtype.str}:{a.shape}:".encode())
+    h.update(a.reshape(-1).view(np.uint8))
+
+
 def write_json(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
     """Write ``obj`` as JSON to ``path`` atomically (:func:`atomic_write`)."""
     text = json.dumps(obj, indent=indent)

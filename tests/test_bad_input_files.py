@@ -439,7 +439,7 @@ def fast(monkeypatch):
                 idx,
                 {
                     "caught": idx % 3 == 0,
-                    "cause": (idx % 4).astype(np.int8),
+                    "cause": (idx % 3).astype(np.int8),  # a code of CAUSES (a chunk's are checked)
                     "catch_step": (idx % 7).astype(np.int16),
                     "catch_time_s": (idx * 0.01).astype(plan.dtype),
                     "min_distance_m": (idx * 0.001).astype(plan.dtype),

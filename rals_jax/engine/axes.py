@@ -24,6 +24,7 @@ Every value is checked as :func:`rals_jax.paper` (or
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -32,9 +33,11 @@ from typing import Any
 import numpy as np
 
 from rals_jax.config import (
+    MAX_HORIZON_STEPS,
     Config,
     RobotParams,
     StaticConfig,
+    check_int,
     check_params,
     check_value,
     make_robot,
@@ -46,6 +49,9 @@ from rals_jax.sim.methods import METHODS, PRESETS, Method
 
 #: The paper's four axes: the dims of a grid made the classic way, ``Grid(method, snr_db, vmax_deg_s, S, n)``.
 GRID_AXES = ("method", "snr_db", "vmax_deg_s", "switch_samples")
+#: Most episodes (cells x launches) one grid may have, the cap of a sweep file: the outcomes alone take
+#: 21 bytes an episode in float32 (21 GB for 10^9), and the run order and the result as much again.
+MAX_GRID_EPISODES = 10**9
 #: The result Dataset's dimension of the ``method`` axis. Not ``method``: that is also the keyword of
 #: xarray's inexact selection, so ``ds.sel(method="rals")`` would silently select nothing and return
 #: every method; ``ds.sel(method_name="rals")`` selects one.
@@ -163,7 +169,9 @@ def check_axis_name(name: Any) -> str:
         raise TypeError(f"grid axis names are strings, got {type(name).__name__} {name!r}")
     valid = axis_names()
     if name not in valid:
-        raise ValueError(f"unknown grid axis {name!r}; valid axes: {', '.join(valid)}")
+        close = difflib.get_close_matches(name, valid, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"unknown grid axis {name!r}{hint}; valid axes: {', '.join(valid)}")
     return name
 
 
@@ -200,9 +208,9 @@ def _values(name: str, values) -> tuple:
     for v in values:
         if shape == ():
             if name == "switch_samples":
-                if not _is_number(v) or float(v) != int(v):
-                    raise ValueError(f"grid axis {name!r} needs integers, got {v!r}")
-                out.append(int(v))
+                # paper()'s rule (config.check_int): an int, not 20.0, nan or a bool; the horizon is checked
+                # against the configuration later (Grid.check).
+                out.append(check_int(f"grid axis {name!r}", v, 1, MAX_HORIZON_STEPS, "samples"))
             else:
                 if not _is_number(v) or not math.isfinite(float(v)):
                     raise ValueError(f"grid axis {name!r} needs finite numbers, got {v!r}")
@@ -447,6 +455,7 @@ def cell_value(name: str, value, dtype):
 __all__ = [
     "ALIASES",
     "GRID_AXES",
+    "MAX_GRID_EPISODES",
     "METHOD_DIM",
     "UNITS",
     "Grid",

@@ -40,6 +40,7 @@ from rals_jax.config import Config, check_params, check_seed, get_path
 from rals_jax.distributed import sync
 from rals_jax.engine.axes import (
     GRID_AXES,
+    MAX_GRID_EPISODES,
     METHOD_DIM,
     Grid,
     axis_unit,
@@ -49,8 +50,15 @@ from rals_jax.engine.axes import (
     launch_axes,
     with_value,
 )
-from rals_jax.engine.runner import check_launches, chunk_size, exit_times, release_states, run_chunks
-from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir
+from rals_jax.engine.runner import (
+    check_launches,
+    chunk_size,
+    devices_or_local,
+    exit_times,
+    release_states,
+    run_chunks,
+)
+from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir, sweep_config_hash
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
 from rals_jax.keys import GRID_CALIBRATION, GRID_LAUNCHES, GRID_NOISE
 from rals_jax.sim.episode import BASE_PATHS, Cells
@@ -237,20 +245,37 @@ class Plan:
     release_var: np.ndarray | None = None
 
     def fingerprint(self) -> str:
-        """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states)."""
+        """Hash of what determines the outcomes (grid, methods, world, config, key, launches, release states).
+
+        The configuration's ``static.chunk`` is left out: outcomes do not
+        depend on it, so a results directory resumes with another chunk size
+        (:func:`rals_jax.engine.store.sweep_config_hash`).
+        """
         return self._fingerprint
 
     @functools.cached_property
     def _fingerprint(self) -> str:
         # Hashed once: the store, the result's attributes and the multi-process check all ask for it.
+        return self._hash(sweep_config_hash(self.config))
+
+    @functools.cached_property
+    def legacy_fingerprint(self) -> str:
+        """The fingerprint as rals_jax computed it before ``static.chunk`` was left out of it.
+
+        Results directories written then hold it; they are still this sweep's
+        when it matches (and their chunk size is this configuration's).
+        """
         from rals_jax.estimate.model_io import config_hash, config_to_dict
 
+        return self._hash(config_hash(config_to_dict(self.config)))
+
+    def _hash(self, config_digest: str) -> str:
         h = hashlib.sha256()
         h.update(json.dumps(self.grid.to_dict(), sort_keys=True).encode())
         custom = [_method_description(m) for m in self.grid.methods if PRESETS.get(m.name) is not m]
         if custom or self.world != PAPER_WORLD:
             h.update(json.dumps([custom, self.world.ball.name, self.world.observer.name]).encode())
-        h.update(config_hash(config_to_dict(self.config)).encode())
+        h.update(config_digest.encode())
         sets = self.launch_sets or (self.launches,)
         for a in (self.key_data, *(x for L in sets for x in (L.p0, L.v0, L.index)), self.release):
             h.update(np.ascontiguousarray(a).tobytes())
@@ -551,9 +576,16 @@ def plan_grid(
         raise TypeError(f"grid must be a rals_jax.Grid or a dict of its axes, got {type(grid).__name__}")
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config, got {type(config).__name__}")
+    if grid.n_episodes > MAX_GRID_EPISODES:
+        # Before anything is allocated: such a grid would otherwise end in a bare MemoryError.
+        raise ValueError(
+            f"the grid has {grid.n_cells:,} cells x {grid.n_launches:,} launches = {grid.n_episodes:,} episodes; "
+            f"at most {MAX_GRID_EPISODES:,} are allowed (fewer launches or cells, or several grids)"
+        )
     check_params(config.params, config.static)
     grid.check(config)
     world = check_world(world)
+    devices = None if devices is None else devices_or_local(devices)  # refuses [], names, ...
     if chunk is not None:
         chunk_size(config.static, devices, chunk)  # refuses a bad value
     key_data = key_data_of(key)
@@ -814,7 +846,10 @@ def _same_plan_everywhere(plan: Plan) -> None:
     """Refuse a multi-process run whose processes planned different grids (arguments, launches, models)."""
     from jax.experimental import multihost_utils
 
-    mine = np.frombuffer(bytes.fromhex(plan.fingerprint())[:8], np.int64)
+    # static.chunk is not in the fingerprint (outcomes do not depend on it), but it sets which process
+    # runs which episodes (_owners): the processes must agree on it too.
+    digest = hashlib.sha256(f"{plan.fingerprint()} {plan.config.static.chunk}".encode()).digest()
+    mine = np.frombuffer(digest[:8], np.int64)
     every = np.asarray(multihost_utils.process_allgather(mine)).ravel()
     if not (every == every[0]).all():
         other = [i for i, f in enumerate(every) if f != every[0]]

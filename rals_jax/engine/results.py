@@ -9,12 +9,13 @@ numbers, "only A caught it" and "only B caught it" are the informative counts
 
 from __future__ import annotations
 
+import hashlib
 import os
 
 import numpy as np
 
 from rals_jax.engine.axes import METHOD_DIM
-from rals_jax.fileio import atomic_write
+from rals_jax.fileio import atomic_write, hash_array
 from rals_jax.sim.outcome import BAD_PREDICTION, NO_TIME
 
 FORMAT = "rals_jax.grid"
@@ -48,6 +49,20 @@ def wilson_interval(k, n, z: float = 1.96):
     return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
 
+def _check_result(ds, fn: str, needs: tuple[str, ...] = ("caught", "cause")) -> None:
+    """Refuse anything but a grid result Dataset (before any reduction fails on it in its own words)."""
+    import xarray as xr
+
+    what = "a grid result: the xarray.Dataset of rals_jax.evaluate_grid or load_results"
+    if not isinstance(ds, xr.Dataset):
+        raise TypeError(f"{fn} expects {what}, got {type(ds).__name__}")
+    missing = [v for v in needs if v not in ds.data_vars]
+    if missing:
+        raise ValueError(f"{fn} expects {what}; this Dataset has no variable(s) {missing}")
+    if "launch" not in ds["caught"].dims:
+        raise ValueError(f"{fn} expects {what}; its 'caught' has no 'launch' dim (dims {ds['caught'].dims})")
+
+
 def summarize(ds, z: float = 1.96):
     """Per-cell rates of a grid result.
 
@@ -58,6 +73,7 @@ def summarize(ds, z: float = 1.96):
     """
     import xarray as xr
 
+    _check_result(ds, "summarize")
     caught = ds["caught"].astype(bool)
     n = caught.sizes["launch"]
     k = caught.sum("launch")
@@ -87,6 +103,9 @@ def paired_split(ds, a: str = "rals", b: str = "classical"):
       Dataset over the other cell dims with counts ``only_<a>``, ``only_<b>``,
       ``both``, ``neither`` (they sum to the launches per cell) and ``n``.
     """
+    _check_result(ds, "paired_split", ("caught",))
+    if METHOD_DIM not in ds.dims:
+        raise ValueError(f"paired_split needs a grid result with a {METHOD_DIM!r} dim; its dims: {tuple(ds.dims)}")
     methods = list(ds[METHOD_DIM].values)
     for m in (a, b):
         if m not in methods:
@@ -115,7 +134,9 @@ def save_results(ds, path: str | os.PathLike) -> None:
     if os.path.isdir(path):
         raise ValueError(f"results file {path!r} is a directory")
     out = ds.copy()
-    out.attrs = dict(ds.attrs) | {"format": FORMAT, "format_version": FORMAT_VERSION}
+    attrs = {k: v for k, v in ds.attrs.items() if k != CHECKSUM}
+    out.attrs = attrs | {"format": FORMAT, "format_version": FORMAT_VERSION}
+    out.attrs[CHECKSUM] = content_checksum(out)
     encoding = {v: {"zlib": True, "complevel": 1} for v in out.data_vars}
     atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="netcdf4", encoding=encoding), ".nc")
 
@@ -151,6 +172,13 @@ def load_results(path: str | os.PathLike):
     missing = [v for v in OUTCOME_VARS if v not in ds.data_vars]
     if missing:
         raise ValueError(f"{path!r} is not a complete grid result: variable(s) {missing} missing")
+    # Files written before checksums were added have none, and load as they are.
+    have = ds.attrs.get(CHECKSUM)
+    if have is not None and have != content_checksum(ds):
+        raise ValueError(
+            f"{path!r}: its checksum does not match its contents (the file was edited or damaged after it was "
+            "written); recompute it, or restore the file"
+        )
     if "method" in ds.dims and METHOD_DIM not in ds.dims:
         # Files written before the dimension was renamed (``method`` is xarray's selection keyword).
         ds = ds.rename({"method": METHOD_DIM})
@@ -159,12 +187,30 @@ def load_results(path: str | os.PathLike):
     return ds
 
 
+#: The attribute of a results file holding :func:`content_checksum` of what it holds.
+CHECKSUM = "checksum"
+
+
+def content_checksum(ds) -> str:
+    """``"sha256:<hex>"`` of a result's contents: every variable and coordinate (name, dims, dtype, values)
+    and its text attributes (the grid, configuration, fingerprint, ...), the checksum itself left out."""
+    h = hashlib.sha256()
+    for name in sorted(map(str, ds.variables)):
+        var = ds.variables[name]
+        h.update(f"{name}:{var.dims}:".encode())
+        hash_array(h, name, var.values)
+    text = {k: v for k, v in ds.attrs.items() if isinstance(v, str) and k != CHECKSUM}
+    h.update(repr(sorted(text.items())).encode())
+    return "sha256:" + h.hexdigest()
+
+
 def format_summary(ds, max_rows: int = 60) -> str:
     """A plain-text table of per-cell success (with interval) and failure causes.
 
     Grids with more than ``max_rows`` cells are averaged over S and SNR
     (rows: method x vmax), said in the header.
     """
+    _check_result(ds, "format_summary")
     s = summarize(ds)
     n_cells = int(np.prod([s.sizes[d] for d in s["successes"].dims]))
     if set(s["successes"].dims) != {METHOD_DIM, "snr_db", "vmax_deg_s", "switch_samples"}:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
 import jax
@@ -38,8 +38,30 @@ TRACES: collections.Counter = collections.Counter()
 
 
 def devices_or_local(devices=None) -> tuple:
-    """``devices`` as a tuple, default every local device."""
-    return tuple(jax.local_devices() if devices is None else devices)
+    """``devices`` as a tuple, default every local device.
+
+    Raises:
+      TypeError, ValueError: ``devices`` is not a non-empty sequence of ``jax.Device`` (checked here, before
+        anything is sharded: an empty list would otherwise fail as a division by zero, a name as an
+        AttributeError deep in the mesh code).
+    """
+    if devices is None:
+        return tuple(jax.local_devices())
+    example = "e.g. jax.local_devices() or jax.devices()[:2]"
+    if isinstance(devices, (str, bytes)) or not isinstance(devices, Iterable):
+        raise TypeError(f"devices must be a sequence of jax devices ({example}), got {type(devices).__name__}")
+    devices = tuple(devices)
+    if not devices:
+        raise ValueError(f"devices must name at least one device ({example}), got an empty sequence")
+    bad = [d for d in devices if not isinstance(d, jax.Device)]
+    if bad:
+        raise TypeError(
+            f"devices must be jax devices ({example}), not names or other objects; got {bad[0]!r} "
+            f"({type(bad[0]).__name__})"
+        )
+    if len(set(devices)) != len(devices):
+        raise ValueError(f"devices lists a device more than once: {list(devices)}")
+    return devices
 
 
 #: Largest chunk per device the automatic choice picks on an accelerator.

@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from collections.abc import Callable, Mapping
 
@@ -570,6 +571,9 @@ def reproduce(
 
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        # Before any work (training, grids): os.makedirs would fail with a FileExistsError much later.
+        raise ValueError(f"--out {out_dir!r} is an existing file, not a directory; give a directory (it is created)")
     if small:
         log(SMALL_BANNER.strip().replace("> ", "").replace("**", ""))
     if int(launches) != launches or launches < 1:
@@ -838,7 +842,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             beyond=args.beyond,
         )
     except ValueError as err:
-        print(f"rals-jax reproduce: error: {err}")
+        print(f"rals-jax reproduce: error: {err}", file=sys.stderr)
         return 2
     return 0
 
