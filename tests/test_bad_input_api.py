@@ -336,3 +336,47 @@ def test_a_user_stage_of_the_right_structure_is_accepted():
     from rals_jax.sim.stages import check_program
 
     check_program(_user_method(catch_rule=_NEAREST, estimator=_LS), rals_jax.World(_ball()), CFG, jnp.float32)
+
+
+# --------------------------------------------------------------------------- training arguments
+
+
+@pytest.mark.parametrize(
+    "kw, exc, match",
+    [
+        ({"snr_db": [40, 40]}, ValueError, r"snr_db must hold distinct SNRs.*\[40.0, 40.0\]"),
+        ({"snr_db": [40.0, 40.0000001]}, ValueError, "snr_db must hold distinct SNRs"),
+        ({"seeds": [0, 0]}, ValueError, r"seeds must be distinct seed indices.*\[0, 0\]"),
+        ({"snr_db": 1e6}, ValueError, r"snr_db must be a finite number in \[-100, 300\] dB"),
+        ({"snr_db": [40, NAN]}, ValueError, r"snr_db must be a finite number in \[-100, 300\] dB, got nan"),
+        ({"snr_db": "40"}, ValueError, "snr_db must be a number or a sequence"),
+        ({"snr_db": True}, TypeError, "snr_db must be a number in"),
+    ],
+)
+def test_train_models_refuses_bad_arguments_before_training(monkeypatch, kw, exc, match):
+    from rals_jax.estimate import training
+
+    def boom(*a, **k):
+        raise AssertionError("training data was drawn: the bad argument was not refused first")
+
+    monkeypatch.setattr(training, "make_splits", boom)
+    with pytest.raises(exc, match=match):
+        rals_jax.train_models(KEY, CFG, **kw)
+
+
+@pytest.mark.parametrize(
+    "args, exc, match",
+    [
+        (("40",), TypeError, r"snr_db must be a number in \[-100, 300\] dB, got str '40'"),
+        (("40", "model_snr_db"), TypeError, "model_snr_db must be a number"),
+        ((True,), TypeError, "snr_db must be a number"),
+        ((NAN,), ValueError, "snr_db must be a finite number"),
+        ((30.0,), ValueError, r"no model trained at 30.0 dB"),
+    ],
+)
+def test_snr_lookup_refuses_text_and_names_the_argument(args, exc, match):
+    from test_bad_input_files import fake_trained
+
+    with pytest.raises(exc, match=match):
+        fake_trained().snr_index(*args)
+    assert fake_trained().snr_index(np.float32(40.0)) == 0

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rals_jax.config import Config, check_int
+from rals_jax.config import TRACED_RANGES, Config, check_int, check_real
 from rals_jax.estimate.datasets import features
 from rals_jax.prng import normal as prng_normal
 
@@ -217,8 +217,13 @@ class TrainedModels:
         have = np.asarray(self.snr_db, np.float64)
         return [float(s) for s in snr_db if not np.isclose(have, float(s), rtol=0.0, atol=1e-6).any()]
 
-    def snr_index(self, snr_db: float) -> int:
-        """Index of the model trained at ``snr_db`` (dB); ValueError if there is none."""
+    def snr_index(self, snr_db: float, name: str = "snr_db") -> int:
+        """Index of the model trained at ``snr_db`` (dB); ValueError if there is none.
+
+        ``snr_db`` must be a number in :func:`rals_jax.paper`'s range (text such as
+        "40" or a bool is a TypeError); ``name`` is the argument named in the message.
+        """
+        snr_db = _named_snr(name, snr_db)
         hit = np.flatnonzero(np.isclose(self.snr_db, float(snr_db), rtol=0.0, atol=1e-6))
         if hit.size == 0:
             raise ValueError(f"no model trained at {snr_db} dB; trained SNRs: {self.snr_db.tolist()}")
@@ -242,6 +247,12 @@ class TrainedModels:
         for h, (lo, hi) in enumerate(HEADS[self.model]):
             out[:, lo:hi] = mse[np.arange(n_snr), seeds[:, h], lo:hi]
         return out
+
+
+def _named_snr(name: str, snr_db) -> float:
+    """``snr_db`` checked as :func:`rals_jax.paper` checks ``snr_db``, the message naming ``name``."""
+    unit, lo, hi, lo_open = TRACED_RANGES["snr_db"]
+    return check_real(name, snr_db, lo, hi, lo_open, unit)
 
 
 #: The old name of :class:`TrainedModels`, kept so that existing code still runs.

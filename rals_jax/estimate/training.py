@@ -48,7 +48,7 @@ try:  # zoom_linesearch's init/step/cond, driven one evaluation at a time by the
 except ImportError:  # pragma: no cover - a private module; pyproject pins the optax versions it is tested with
     _linesearch = None
 
-from rals_jax.config import Config
+from rals_jax.config import Config, check_value
 from rals_jax.estimate.anticipation import HEADS, MODELS, Scaler, TrainedModels, hidden_mask, init_mlp, predict_scaled
 from rals_jax.estimate.datasets import PAPER_SPLITS, Splits, make_splits
 from rals_jax.keys import TRAINING_INIT
@@ -518,11 +518,15 @@ def check_train_args(snr_db, hidden, seeds, model, optimizer, max_iter, patience
         raise ValueError(f"unknown model {model!r}; choose one of {MODELS}")
     if optimizer not in OPTIMIZERS:
         raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {OPTIMIZERS}")
-    snrs = [float(s) for s in _as_list(snr_db, "snr_db")]
-    if not all(np.isfinite(snrs)):
-        raise ValueError(f"snr_db must be finite, got {snr_db!r}")
+    # Each SNR in paper()'s range (a NaN, 1e6 dB or "40" is refused as paper() refuses it).
+    snrs = [check_value("snr_db", s.item() if isinstance(s, np.generic) else s) for s in _as_list(snr_db, "snr_db")]
+    if len(np.unique(np.round(snrs, 6))) != len(snrs):
+        # A model file holds one model per SNR (check_trained): refused here, before any training.
+        raise ValueError(f"snr_db must hold distinct SNRs (one model each), got {snrs}")
     hs = _int_list(hidden, "hidden", 1)
     seed_ids = list(range(_check_positive_int(seeds, "seeds"))) if np.ndim(seeds) == 0 else _int_list(seeds, "seeds", 0)
+    if len(set(seed_ids)) != len(seed_ids):
+        raise ValueError(f"seeds must be distinct seed indices (each a restart), got {seed_ids}")
     max_iter = _check_positive_int(max_iter, "max_iter")
     patience = _check_positive_int(patience, "patience")
     h_max = max(hs) if h_max is None else _check_positive_int(h_max, "h_max")
@@ -582,6 +586,12 @@ def train_models(
 
     Returns:
       :class:`rals_jax.estimate.anticipation.TrainedModels` with grid axes (SNR, H, seed).
+
+    Raises:
+      ValueError, TypeError: before any data is drawn or trained
+        (:func:`check_train_args`): an SNR outside :func:`rals_jax.paper`'s
+        [-100, 300] dB or not a number, repeated SNRs or seed indices (a model
+        file holds one model each), a bad width, count or option.
     """
     snrs, hs, seed_ids, max_iter, patience, h_max, memory_size = check_train_args(
         snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max
