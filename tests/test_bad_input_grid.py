@@ -44,6 +44,8 @@ def test_axis_typo_suggests_the_closest_name():
         Grid(axes={"method": ["classical"], "robot.link": [(0.4, 0.4, 0.4)]})
     with pytest.raises(ValueError, match=r"unknown grid axis 'zzz'; valid axes: method, vmax_deg_s"):
         Grid(axes={"method": ["classical"], "zzz": [1.0]})
+    with pytest.raises(ValueError, match=r"unknown grid field\(s\): \['snr'\] \(did you mean 'snr_db' for 'snr'\?\)"):
+        Grid.from_dict({"method": ["classical"], "snr": [40.0]})
 
 
 @pytest.mark.parametrize(
@@ -199,3 +201,29 @@ def test_reproduce_out_onto_a_file_is_a_clear_error_on_stderr(tmp_path, capsys):
     assert run_reproduce(args) == 2
     io = capsys.readouterr()
     assert "is an existing file, not a directory" in io.err and "error" not in io.out
+
+
+def test_a_directory_written_before_chunk_left_the_fingerprint_still_resumes(tmp_path, fast):  # noqa: F811
+    from rals_jax.estimate.model_io import config_hash, config_to_dict
+
+    whole = evaluate_grid(GRID, SMALL, 0, **fast)
+    plan = plan_grid(GRID, SMALL, 0, launches=fast["launches"])
+    assert plan.legacy_fingerprint != plan.fingerprint()
+    out = tmp_path / "D"
+    _interrupted(out, fast)
+    manifest = out / "manifest.json"
+    legacy = {"fingerprint": plan.legacy_fingerprint, "config_hash": config_hash(config_to_dict(SMALL))}
+    manifest.write_text(json.dumps(json.loads(manifest.read_text()) | legacy))
+    ds = evaluate_grid(GRID, SMALL, 0, out_dir=out, **fast)
+    np.testing.assert_array_equal(ds["caught"].values, whole["caught"].values)
+    # Its results.nc as the older rals_jax wrote it: that fingerprint, no checksum, the dim ``method``.
+    old = load_results(out / "results.nc").rename({"method_name": "method"})
+    old.attrs = {k: v for k, v in old.attrs.items() if k != "checksum"} | {"fingerprint": plan.legacy_fingerprint}
+    old.to_netcdf(out / "results.nc", engine="netcdf4")
+    back = evaluate_grid(GRID, SMALL, 0, out_dir=out, **fast)
+    np.testing.assert_array_equal(
+        back["caught"].sel(method_name="classical"), whole["caught"].sel(method_name="classical")
+    )
+    # With another chunk size the legacy fingerprint (which held static.chunk) is another sweep's, as it was.
+    with pytest.raises(ValueError, match="holds another sweep"):
+        evaluate_grid(GRID, rals_jax.paper(chunk=16), 0, out_dir=out, **fast)

@@ -393,7 +393,12 @@ class Grid:
             return Grid(axes=d["axes"], n_launches=d.get("n_launches", 1000))
         unknown = set(d) - set(GRID_AXES) - {"n_launches"}
         if unknown:
-            raise ValueError(f"unknown grid field(s): {sorted(unknown)}; for other axes use {{'axes': {{...}}}}")
+            valid = (*GRID_AXES, "n_launches", "axes")
+            close = {u: difflib.get_close_matches(str(u), valid, n=1) for u in sorted(unknown, key=str)}
+            hint = "".join(f" (did you mean {c[0]!r} for {u!r}?)" for u, c in close.items() if c)
+            raise ValueError(
+                f"unknown grid field(s): {sorted(unknown, key=str)}{hint}; for other axes use {{'axes': {{...}}}}"
+            )
         return Grid(**d)
 
     def cells(self) -> dict[str, np.ndarray]:
