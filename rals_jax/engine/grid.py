@@ -761,10 +761,14 @@ def evaluate_grid(
       launches: use these launches instead of sampling them (``n_launches`` of them).
       model_snr_db: with a ``TrainedModels``, use its model of this SNR for every cell.
       out_dir: resumable sweep: finished chunks go to ``out_dir/chunks``, the
-        result to ``out_dir/results.nc``; a rerun continues where it stopped.
+        result to ``out_dir/results.nc``; a rerun continues where it stopped
+        (with any ``chunk`` or ``static.chunk``). Chunk files and results.nc
+        carry checksums: a damaged chunk is recomputed, a damaged results.nc
+        refused (:mod:`rals_jax.engine.store`).
       progress: show a tqdm bar over episodes (its rate is episodes/s).
       on_chunk: called ``on_chunk(done, total)`` (episodes) after each chunk.
-      devices: devices to shard over (default ``jax.local_devices()``).
+      devices: devices to shard over: a non-empty sequence of ``jax.Device``
+        (default ``jax.local_devices()``).
       world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
       chunk: episodes per device and chunk (default: chosen from the backend,
         :func:`rals_jax.engine.runner.chunk_size`: ``static.chunk`` on CPU,
@@ -780,6 +784,13 @@ def evaluate_grid(
     manifest and results.nc; if a process dies the others stop at the next
     collective, and a rerun (with any number of processes) resumes from the
     chunk files, which are only ever whole.
+
+    Raises:
+      TypeError, ValueError: before anything compiles, for bad arguments:
+        axis values out of paper()'s ranges, a grid of more than
+        :data:`~rals_jax.engine.axes.MAX_GRID_EPISODES` episodes, devices
+        that are not jax devices, a results directory of another sweep or
+        with an edited manifest.
 
     Returns:
       ``xarray.Dataset`` with one dim per grid axis (named by it, units in
