@@ -27,6 +27,7 @@ import pytest
 
 import rals_jax
 from rals_jax.testing import reference as ref
+from rals_jax.testing.compare import Tolerance, assert_outcomes_match
 from rals_jax.world.sensing import observe_throw
 
 N_PER_METHOD = 100
@@ -130,11 +131,17 @@ def paired(fixture_record):
 
 
 def _assert_same_reference_outcomes(got, want, where):
-    for f in REF_FIELDS:
-        if f in REF_DISCRETE:
-            np.testing.assert_array_equal(got[f], want[f], err_msg=f"{where}: {f}; {REGENERATE}")
-        else:
-            np.testing.assert_allclose(got[f], want[f], rtol=0, atol=1e-9, err_msg=f"{where}: {f}; {REGENERATE}")
+    """The reference's outcomes against the fixture, under the cross-CPU rules of rals_jax.testing.compare.
+
+    The reference computes in float64, but its inputs (launches, unit
+    draws) are JAX's float32 numbers, whose last bits depend on the CPU
+    that drew them (measured: the reference's distances move by up to
+    1.8e-7 m under SSE4.2 code generation), and its closed loop amplifies
+    them as the rollout's does.
+    """
+    got = {f: np.asarray(got[f]) for f in REF_FIELDS}
+    want = {f: np.asarray(want[f]) for f in REF_FIELDS}
+    assert_outcomes_match(got, want, Tolerance(catch_radius_m=0.02), where=f"{where} ({REGENERATE})")
 
 
 def test_fixture_is_of_these_episodes(paired, fixture_record):
@@ -143,8 +150,13 @@ def test_fixture_is_of_these_episodes(paired, fixture_record):
     fx = fixture_record
     assert [str(m) for m in fx["method"]] == [j[0] for j in jobs], REGENERATE
     np.testing.assert_array_equal(fx["episode"], [j[1] for j in jobs], err_msg=REGENERATE)
+    # Other episodes would differ by 0.1-10 (m, m/s, unit draws); these may differ by the last bits of float32
+    # numbers drawn on another CPU (the sum of 450 draws by about 450 of their ulps).
+    atol = {"in_zb_sum": 1e-3}
     for name, value in _inputs_record(jobs, z_b).items():
-        np.testing.assert_allclose(value, fx[name], rtol=0, atol=1e-6, err_msg=f"reference input {name}; {REGENERATE}")
+        np.testing.assert_allclose(
+            value, fx[name], rtol=0, atol=atol.get(name, 1e-5), err_msg=f"reference input {name}; {REGENERATE}"
+        )
 
 
 def test_release_estimate_inputs_match(paired):
