@@ -114,7 +114,8 @@ def _assert_launches_close(got: Launches, golden: dict, prefix: str, static) -> 
         assert not bad.any(), f"{prefix}{f}: {int(bad.sum())} values moved, by up to {float(err.max()):.3g}"
     spacing = t_ground / (static.reach_grid - 1)
     tof_err = np.abs(np.asarray(got.tof)[ig] - golden[f"{prefix}tof"][iw])
-    assert np.all(tof_err <= spacing + 1e-6), f"tof moved by up to {float(tof_err.max()):.3g} s, more than one grid spacing"
+    worst = float(tof_err.max())
+    assert np.all(tof_err <= spacing + 1e-6), f"tof moved by up to {worst:.3g} s, more than one grid spacing"
 
 
 def test_launches_unchanged(golden):
