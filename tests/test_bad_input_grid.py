@@ -214,6 +214,11 @@ def test_a_directory_written_before_chunk_left_the_fingerprint_still_resumes(tmp
     manifest = out / "manifest.json"
     legacy = {"fingerprint": plan.legacy_fingerprint, "config_hash": config_hash(config_to_dict(SMALL))}
     manifest.write_text(json.dumps(json.loads(manifest.read_text()) | legacy))
+    from rals_jax.engine.store import check_sweep_dir
+
+    check_sweep_dir(out, GRID, SMALL, 0)  # the pre-training check accepts its config_hash too
+    with pytest.raises(ValueError, match="holds another sweep"):
+        check_sweep_dir(out, GRID, SMALL, 1)
     ds = evaluate_grid(GRID, SMALL, 0, out_dir=out, **fast)
     np.testing.assert_array_equal(ds["caught"].values, whole["caught"].values)
     # Its results.nc as the older rals_jax wrote it: that fingerprint, no checksum, the dim ``method``.
