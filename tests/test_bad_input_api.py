@@ -380,3 +380,99 @@ def test_snr_lookup_refuses_text_and_names_the_argument(args, exc, match):
     with pytest.raises(exc, match=match):
         fake_trained().snr_index(*args)
     assert fake_trained().snr_index(np.float32(40.0)) == 0
+
+
+# --------------------------------------------------------------------------- silently wrong runs refused
+
+
+def _z():
+    return jnp.zeros((CFG.static.horizon_steps, 3))
+
+
+def _episode(**kw):
+    args = {
+        "p0": LAUNCHES.p0[0],
+        "v0": LAUNCHES.v0[0],
+        "t_ground": LAUNCHES.t_ground[0],
+        "z_b": _z(),
+        "release_est": jnp.zeros(6),
+        "anticipate": False,
+        "params": CFG.params,
+        "static": CFG.static,
+    } | kw
+    return rals_jax.simulate_episode(**args)
+
+
+_WIDE = LAUNCHES.replace(index=np.arange(2**31, 2**31 + 8, dtype=np.int64))
+_LATE = LAUNCHES.replace(t_ground=LAUNCHES.t_ground + 0.1)
+
+BAD_RUNS = [
+    (
+        lambda: _episode(z_b=jnp.zeros((5, 3))),
+        ValueError,
+        r"z_b must have shape \(horizon_steps, 3 \+ world.observer.drops\) = \(150, 3\).*\(5, 3\)",
+    ),
+    (lambda: _episode(z_b=jnp.zeros((150, 4))), ValueError, r"z_b must have shape .*\(150, 3\)"),
+    (lambda: _episode(p0=jnp.zeros(2)), ValueError, r"p0 must have shape \(3,\) m"),
+    (lambda: _episode(release_est=jnp.zeros(7)), ValueError, r"release_est must have shape \(6,\)"),
+    (
+        lambda: rals_jax.simulate(KEY, _WIDE, CFG),
+        ValueError,
+        r"launches.index must lie in \[0, 2\*\*31 - 1\].*2147483648",
+    ),
+    (
+        lambda: rals_jax.simulate(KEY, LAUNCHES.replace(index=-LAUNCHES.index - 1), CFG),
+        ValueError,
+        "launches.index must lie",
+    ),
+    (
+        lambda: rals_jax.simulate(KEY, _LATE, CFG),
+        ValueError,
+        r"launches.t_ground must be the ground time of p0, v0 under config.s g = 9.81 m/s\^2 \(within 0.001 s\): 8 of",
+    ),
+    (
+        lambda: rals_jax.simulate(KEY, LAUNCHES, CFG.replace_params(g=5.0), "oracle"),
+        ValueError,
+        "t_ground must be the ground time .* g = 5 m/s",
+    ),
+    (lambda: rals_jax.trace_episodes(KEY, _LATE, CFG), ValueError, "launches.t_ground must be"),
+]
+
+
+@pytest.mark.parametrize("call, exc, match", BAD_RUNS, ids=[str(i) for i in range(len(BAD_RUNS))])
+def test_silently_wrong_runs_are_refused_before_compiling(nothing_compiles, call, exc, match):
+    with pytest.raises(exc, match=match):
+        call()
+
+
+class _Reached(Exception):
+    pass
+
+
+def test_legacy_keys_and_integer_scalars_are_accepted(monkeypatch):
+    """simulate and sample_launches take a legacy uint32 PRNGKey like a typed key; n, start any integer scalar."""
+    from rals_jax.engine import simulate as sim_mod
+    from rals_jax.world import launches as L
+
+    seen = []
+
+    def plan(grid, config, key_data, **kw):
+        seen.append(np.asarray(key_data))
+        raise _Reached
+
+    monkeypatch.setattr(sim_mod, "make_plan", plan)
+    for key in (jax.random.PRNGKey(3), jax.random.key(3)):
+        with pytest.raises(_Reached):
+            rals_jax.simulate(key, LAUNCHES, CFG)
+    np.testing.assert_array_equal(seen[0], seen[1])
+
+    def sampler(devices, static):
+        raise _Reached
+
+    monkeypatch.setattr(L, "_sampler", sampler)
+    for n in (jnp.int32(8), np.int16(8), jnp.array(8, jnp.uint8)):
+        with pytest.raises(_Reached):
+            rals_jax.sample_launches(KEY, n, CFG, start=jnp.int64(2) if jax.config.jax_enable_x64 else jnp.int32(2))
+    for n, exc in ((jnp.float32(8), TypeError), (jnp.array([8]), TypeError), (jnp.array(True), TypeError)):
+        with pytest.raises(exc, match="n must be an integer"):
+            rals_jax.sample_launches(KEY, n, CFG)

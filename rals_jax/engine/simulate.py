@@ -36,7 +36,7 @@ from rals_jax.sim.methods import (
 )
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
 from rals_jax.sim.stages import check_program
-from rals_jax.world.launches import Launches, check_key, working_dtype
+from rals_jax.world.launches import MAX_INDEX, Launches, check_key, working_dtype
 from rals_jax.world.sensing import flight_draws
 
 
@@ -62,6 +62,7 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
             raise ValueError(
                 f"a predictor is only used by a method whose release comes from one (rals), not {method.name!r}"
             )
+        check_launch_consistency(launches, config)
         return method, None
     if not isinstance(predictor, TrainedModels) and (predictor is None or not callable(predictor)):
         raise ValueError(
@@ -73,7 +74,50 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
     row = models.row(snr)
     # The predictor as the episodes call it (a model per SNR: the one of this SNR), on JAX's default float.
     check_predictor(models.predictor if row is None else make_predictor(models.trained, snr_index=row), config.static)
+    check_launch_consistency(launches, config)
     return method, models
+
+
+#: How far (s) a launch's t_ground may be from the ground time of its p0, v0 under the configuration's g:
+#: float32 rounding of a sampled launch is about 1e-6 s; a tenth of the paper's control period is far above it.
+T_GROUND_TOL_S = 1e-3
+
+
+def check_launch_consistency(launches: Launches, config: Config) -> None:
+    """Refuse launches whose index or landing time the rollout would silently misread.
+
+    - ``index`` must lie in [0, 2**31 - 1], the range
+      :func:`rals_jax.sample_launches` draws (the rollout's indices are int32:
+      a larger int64 index would wrap onto another launch's noise);
+    - ``t_ground`` must be the time z(t) = z0 + v0z t - g t^2/2 reaches 0 for
+      the launch's p0, v0 and ``config.params.g``, within :data:`T_GROUND_TOL_S`
+      (the scoring and the camera's noise level read it: a wrong one scores
+      every episode a bad prediction). Launches drawn under another g are refused.
+
+    Raises:
+      ValueError: naming the first bad launch.
+    """
+    index = np.asarray(launches.index)
+    bad = (index < 0) | (index > MAX_INDEX)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"launches.index must lie in [0, 2**31 - 1] (launch indices are int32, as sample_launches draws them); "
+            f"{int(bad.sum())} outside, first at position {i}: {int(index[i])}"
+        )
+    p0, v0 = np.asarray(launches.p0, np.float64), np.asarray(launches.v0, np.float64)
+    g = float(config.params.g)
+    # rals_jax.ballistics.ground_time in float64 numpy (eager jnp would compile a program per shape).
+    want = np.maximum((v0[:, 2] + np.sqrt(np.maximum(v0[:, 2] ** 2 + 2 * g * p0[:, 2], 0.0))) / g, 0.0)
+    got = np.asarray(launches.t_ground, np.float64)
+    off = np.abs(got - want) > T_GROUND_TOL_S
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        raise ValueError(
+            f"launches.t_ground must be the ground time of p0, v0 under config's g = {g:g} m/s^2 "
+            f"(within {T_GROUND_TOL_S:g} s): {int(off.sum())} of {off.size} launches differ, first launch "
+            f"{int(index[i])}: t_ground {got[i]:.6g} s, ground time {want[i]:.6g} s (drawn under another g?)"
+        )
 
 
 def _one_cell(method: Method, n: int) -> Grid:
@@ -152,9 +196,18 @@ def simulate(
         finite floating arrays and integer indices; config not a :class:`Config` or
         its parameters out of range (:func:`rals_jax.config.check_params`);
         an unknown method; a predictor that does not map one (L, 6) input to
-        a (6,) floating state (:func:`rals_jax.engine.runner.check_predictor`).
+        a (6,) floating state (:func:`rals_jax.engine.runner.check_predictor`);
+        a user's stage whose output has the wrong structure
+        (:func:`rals_jax.sim.stages.check_program`); launch indices outside
+        [0, 2**31 - 1] or a ``t_ground`` that is not the ground time of p0, v0
+        under ``config``'s g (:func:`check_launch_consistency`); a
+        ``release_error`` that is not real numbers broadcastable to (n, 6).
       ValueError: after the predictor ran, a non-finite predicted release
         state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
+
+    A user's stage is checked for its structure only: NaN targets, joint
+    velocities or estimates it returns at run time are scored as ordinary
+    misses (mostly ``bad_prediction``), not refused like a predictor's NaN.
     """
     method, models = _check_call(key, launches, config, method, predictor, world)
     if chunk is not None:
@@ -237,6 +290,30 @@ def _check_world_fits(world: World, params: Params) -> None:
         )
 
 
+def _check_episode_shapes(p0, v0, t_ground, z_b, release_est, static: StaticConfig, world: World) -> None:
+    """Refuse (static shapes: fine under jit) arrays :func:`simulate_episode` would index out of range.
+
+    JAX clamps an out-of-range index, so a short z_b would silently reuse its
+    last row for every later flight sample.
+    """
+    cols = 3 + world.observer.drops
+    want = {
+        "p0": (jnp.shape(p0), ((3,),), "(3,) m"),
+        "v0": (jnp.shape(v0), ((3,),), "(3,) m/s"),
+        "t_ground": (jnp.shape(t_ground), ((),), "() s"),
+        "z_b": (
+            jnp.shape(z_b),
+            ((static.horizon_steps, cols),),
+            f"(horizon_steps, 3 + world.observer.drops) = ({static.horizon_steps}, {cols}) unit draws "
+            "(rals_jax.world.sensing.flight_draws)",
+        ),
+        "release_est": (jnp.shape(release_est), ((6,), (12,)), "(6,) m, m/s or (12,) with its variances"),
+    }
+    for name, (got, shapes, what) in want.items():
+        if got not in shapes:
+            raise ValueError(f"{name} must have shape {what}, got {got}")
+
+
 def simulate_episode(
     p0,
     v0,
@@ -269,8 +346,14 @@ def simulate_episode(
 
     Returns:
       :class:`Outcome` of this episode (scalars), and the trace if recorded.
+
+    Raises:
+      ValueError: an array of another shape than the above (z_b must have all
+        H rows: JAX would clamp the index and reuse the last one), or drag,
+        latency or drops the world's paper models would ignore.
     """
     _check_world_fits(world, params)
+    _check_episode_shapes(p0, v0, t_ground, z_b, release_est, static, world)
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731
     p0 = jnp.asarray(p0)
     cells = uniform_cells(1, params, False, p0.dtype)

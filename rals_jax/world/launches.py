@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import functools
 import numbers
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -378,11 +379,26 @@ def _sampler(devices: tuple, static: StaticConfig):
     return jax.jit(sharded), NamedSharding(mesh, shard)
 
 
+def _integer_scalar(value) -> int | None:
+    """``value`` as an int if it is one integer scalar of any integer type (Python, numpy, a 0-d JAX array), else None.
+
+    Bools (and bool arrays) are not integers here; floats such as 8.0 neither.
+    """
+    if isinstance(value, (bool, np.bool_)) or getattr(value, "dtype", None) == np.bool_:
+        return None
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if hasattr(value, "dtype") and np.shape(value) == () and np.issubdtype(np.dtype(value.dtype), np.integer):
+        return int(operator.index(value))
+    return None
+
+
 def _check_int(name: str, value, lo: int, hi: int, why: str = "") -> int:
-    """``value`` as an int, refused unless an integer (not bool) in [lo, hi]; ``why`` explains the range."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+    """``value`` as an int, refused unless an integer scalar (not bool) in [lo, hi]; ``why`` explains the range."""
+    got = _integer_scalar(value)
+    if got is None:
         raise TypeError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {type(value).__name__} {value!r}")
-    value = int(value)
+    value = got
     if not lo <= value <= hi:
         raise ValueError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {value}")
     return value
@@ -431,14 +447,15 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
 
     Raises:
       TypeError: key is not one PRNG key, config not a Config, or n,
-        start, stream not integers.
+        start, stream not integer scalars (Python, numpy or 0-d JAX
+        integers of any width are accepted; bools and floats are not).
       ValueError: n, start or stream out of range.
       RuntimeError: some launch has no valid attempt in :data:`MAX_ATTEMPTS`
         (the launch box yields almost no valid launches).
     """
     key = check_key(key)
     _check_config(config)
-    if isinstance(n, numbers.Integral) and not isinstance(n, (bool, np.bool_)) and n < 1:
+    if _integer_scalar(n) is not None and _integer_scalar(n) < 1:
         raise ValueError(f"n must be a positive integer, got {n}")
     n = _check_int("n", n, 1, MAX_LAUNCHES, " (launches a call, 36 bytes each; draw more with start=)")
     start = _check_int(
