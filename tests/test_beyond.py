@@ -72,8 +72,8 @@ def _fake_results(n=10):
         caught = np.zeros(shape, bool)
         for i in range(len(beyond.STUDY_METHODS)):
             caught[i, :, :, :, : 2 * i] = True  # method i catches launches 0 .. 2i - 1
-        dims = ("method", axis, "vmax_deg_s", "switch_samples", "launch")
-        coords = {"method": list(beyond.STUDY_METHODS), axis: levels, "vmax_deg_s": [135.0], "switch_samples": [20]}
+        dims = ("method_name", axis, "vmax_deg_s", "switch_samples", "launch")
+        coords = {"method_name": list(beyond.STUDY_METHODS), axis: levels, "vmax_deg_s": [135.0], "switch_samples": [20]}
         out[axis] = xr.Dataset(
             {"caught": (dims, caught), "cause": (dims, np.where(caught, 0, 2).astype("int8"))}, coords=coords
         )

@@ -185,6 +185,15 @@ def test_golden_comparison_catches_real_changes(golden, damped_golden, launches,
     assert not c.ok, f"{mutation} passed the golden comparison: {c.summary()}"
 
 
+def _numpy_dispatched_features() -> list[str]:
+    """The SIMD targets numpy dispatches to on this CPU (beyond its build's baseline), by numpy's own names."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # another numpy layout: leave numpy as it is
+        return []
+    return [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+
+
 def _machine_is_x86() -> bool:
     return platform.machine().lower() in ("x86_64", "amd64", "i686", "x86")
 
@@ -192,7 +201,7 @@ def _machine_is_x86() -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not _machine_is_x86(), reason="--xla_cpu_max_isa=SSE4_2 names an x86 instruction set")
 def test_golden_and_reference_under_an_older_cpu():
-    """The golden and reference-fixture comparisons pass with XLA emulating a CPU without AVX and FMA.
+    """The golden and reference-fixture comparisons pass with XLA (and numpy) emulating a CPU without AVX and FMA.
 
     SSE4.2 code generation is the widest difference from the recording CPU
     that XLA offers on x86 (no FMA, 128-bit vectors); ARM64's NEON code
@@ -200,6 +209,8 @@ def test_golden_and_reference_under_an_older_cpu():
     """
     root = pathlib.Path(__file__).parent.parent
     env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=SSE4_2").strip()}
+    # The numpy reference too: numpy's float64 sin, cos and exp dispatch to AVX2 / AVX-512 kernels where found.
+    env["NPY_DISABLE_CPU_FEATURES"] = " ".join(_numpy_dispatched_features())
     files = ["tests/test_golden.py", "tests/test_rollout_reference.py"]
     cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", *files]
     r = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True, timeout=900)

@@ -95,19 +95,19 @@ def test_users_methods_through_simulate_and_evaluate_grid(launches):
     # earlier test ran this configuration's world).
     assert TRACES["grid"] - rollouts >= 2
     assert all(TRACES[k] - before[k] <= 1 for k in shared), {k: TRACES[k] - before[k] for k in shared}
-    assert list(ds["method"].values) == ["classical", "classical_earliest", "late_switch"]
+    assert list(ds["method_name"].values) == ["classical", "classical_earliest", "late_switch"]
     noise = jax.random.fold_in(key, 1)
     for m in ("classical", MINE, LATE):
         name = m if isinstance(m, str) else m.name
         for vm in (90.0, 180.0):
             out = rals_jax.simulate(noise, launches, rals_jax.paper(chunk=128, vmax_deg_s=vm), m)
-            cell = ds.sel({"method": name, "vmax_deg_s": vm})
+            cell = ds.sel({"method_name": name, "vmax_deg_s": vm})
             for v in DISCRETE:
                 np.testing.assert_array_equal(cell[v].values, np.asarray(getattr(out, v)), err_msg=f"{name} {v}")
     # They are other methods: their outcomes differ from classical's somewhere.
-    cl = ds["catch_step"].sel({"method": "classical"}).values
-    assert (ds["catch_step"].sel({"method": "classical_earliest"}).values != cl).any()
-    late = ds.sel({"method": "late_switch"})
+    cl = ds["catch_step"].sel({"method_name": "classical"}).values
+    assert (ds["catch_step"].sel({"method_name": "classical_earliest"}).values != cl).any()
+    late = ds.sel({"method_name": "late_switch"})
     # Never moves before S + 5 flight samples.
     moved = late["start_time_s"].values[late["start_time_s"].values >= 0]
     assert moved.size and moved.min() >= (CFG.params.switch_samples + 5) * CFG.static.dt - 1e-6

@@ -161,13 +161,13 @@ def test_a_drag_axis_equals_per_cell_simulate(launches):
     for m in ("classical", "oracle"):
         for k in (TENNIS_BALL_K, LIGHT_BALL_K):
             out = rals_jax.simulate(noise, launches, rals_jax.paper(chunk=128, drag_k=k), m)
-            cell = ds.sel({"method": m, "drag_k": k})
+            cell = ds.sel({"method_name": m, "drag_k": k})
             for v in DISCRETE:
                 np.testing.assert_array_equal(cell[v].values, np.asarray(getattr(out, v)), err_msg=(m, k, v))
     # A lighter ball is harder to catch for the anticipating oracle (its parabola prior is further off).
     rate = ds["caught"].mean("launch")
-    light = float(rate.sel({"method": "oracle", "drag_k": LIGHT_BALL_K}))
-    assert light < float(rate.sel({"method": "oracle", "drag_k": TENNIS_BALL_K}))
+    light = float(rate.sel({"method_name": "oracle", "drag_k": LIGHT_BALL_K}))
+    assert light < float(rate.sel({"method_name": "oracle", "drag_k": TENNIS_BALL_K}))
 
 
 @pytest.mark.parametrize(

@@ -152,8 +152,8 @@ def run_grid_bench(
     s = summarize(ds)
     log(
         "  fig15 check: success at 135 deg/s, classical "
-        f"{float(s.success_rate.sel({'method': 'classical', 'vmax_deg_s': 135.0}).squeeze()):.1%}, rals "
-        f"{float(s.success_rate.sel({'method': 'rals', 'vmax_deg_s': 135.0}).squeeze()):.1%}"
+        f"{float(s.success_rate.sel({'method_name': 'classical', 'vmax_deg_s': 135.0}).squeeze()):.1%}, rals "
+        f"{float(s.success_rate.sel({'method_name': 'rals', 'vmax_deg_s': 135.0}).squeeze()):.1%}"
     )
     if full:
         g = grids["full"]
