@@ -476,3 +476,44 @@ def test_legacy_keys_and_integer_scalars_are_accepted(monkeypatch):
     for n, exc in ((jnp.float32(8), TypeError), (jnp.array([8]), TypeError), (jnp.array(True), TypeError)):
         with pytest.raises(exc, match="n must be an integer"):
             rals_jax.sample_launches(KEY, n, CFG)
+
+
+# --------------------------------------------------------------------------- simulate's signature, presets, SNR warning
+
+
+def test_simulate_signature_is_short_and_its_docstring_lists_every_preset():
+    import inspect
+
+    from rals_jax.sim.methods import METHODS
+
+    for fn in (rals_jax.simulate, rals_jax.trace_episodes, rals_jax.simulate_episode):
+        sig = str(inspect.signature(fn))
+        assert "BallModel" not in sig and "function" not in sig and len(sig) < 400, sig
+    doc = rals_jax.simulate.__doc__
+    for name in METHODS:
+        assert f'``"{name}"``:' in doc, name
+
+
+def test_a_predictor_trained_at_another_snr_warns_naming_both(monkeypatch):
+    import warnings
+
+    from test_bad_input_files import fake_trained
+
+    from rals_jax.engine import simulate as sim_mod
+    from rals_jax.estimate.anticipation import SNRMismatchWarning
+
+    def plan(*a, **k):
+        raise _Reached
+
+    monkeypatch.setattr(sim_mod, "make_plan", plan)
+    pred = rals_jax.make_predictor(fake_trained(snrs=(40.0, 30.0)), snr_index=1)
+    assert float(pred.snr_db) == 30.0 and rals_jax.make_predictor(fake_trained(snrs=(40.0, 30.0))).snr_db is None
+    with pytest.warns(SNRMismatchWarning, match="trained at 30 dB but the run's SNR is 40 dB") as got:
+        with pytest.raises(_Reached):
+            rals_jax.simulate(KEY, LAUNCHES, CFG, "rals", predictor=pred)
+    assert len(got) == 1 and got[0].filename == __file__  # once, at the caller's line
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SNRMismatchWarning)
+        for p, cfg in ((pred, rals_jax.paper(snr_db=30.0)), (lambda obs: obs[-1], CFG)):
+            with pytest.raises(_Reached):
+                rals_jax.simulate(KEY, LAUNCHES, cfg, "rals", predictor=p)

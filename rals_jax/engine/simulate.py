@@ -21,7 +21,7 @@ from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.grid import cell_prior_variance, make_plan, resolve_models
 from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
-from rals_jax.estimate.anticipation import Predictor, TrainedModels, make_predictor
+from rals_jax.estimate.anticipation import Predictor, TrainedModels, make_predictor, warn_snr_mismatch
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
 from rals_jax.sim.methods import (
     CLASSICAL,
@@ -70,6 +70,7 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
             "or a rals_jax.TrainedModels"
         )
     snr = float(config.params.snr_db)
+    warn_snr_mismatch(predictor, snr, stacklevel=4)  # named at the line that called simulate
     models = resolve_models((method,), (snr,), config, predictor, None)  # a TrainedModels: one at this SNR
     row = models.row(snr)
     # The predictor as the episodes call it (a model per SNR: the one of this SNR), on JAX's default float.
@@ -157,7 +158,7 @@ def simulate(
     predictor: Predictor | Callable | TrainedModels | None = None,
     release_error=None,
     *,
-    world: World = PAPER_WORLD,
+    world: World | None = None,
     chunk: int | None = None,
 ) -> Outcome:
     """Simulate a batch of catching episodes, in fixed-shape chunks: one compile serves every batch size.
@@ -170,8 +171,15 @@ def simulate(
         it first (:meth:`Launches.cast`: float32 launches widen exactly in
         x64 mode, float64 ones round to float32 otherwise).
       config: configuration (:func:`rals_jax.paper`).
-      method: a :class:`rals_jax.Method`, or a preset's name: "classical",
-        "rals" or "oracle".
+      method: a :class:`rals_jax.Method`, or a preset's name
+        (:data:`rals_jax.sim.methods.PRESETS`, docs/model.md §11.7):
+
+        - ``"classical"``: waits for S flight samples, least squares, then moves (the paper's baseline);
+        - ``"rals"``: moves from the L-th throw sample on the predictor's release state, least squares after S;
+        - ``"oracle"``: the RALS mechanics on the true release state (the ceiling of anticipation);
+        - ``"kalman"``: classical with the flight-only Kalman filter (least squares in recursive form);
+        - ``"fused"``: the predictor's release state as the prior of a Kalman filter fed every flight sample;
+        - ``"fused_time"``: ``fused`` with the time-aware catch point (docs/model.md §11.6).
       predictor: for a method whose release comes from a predictor (rals),
         (L, 6) noisy throw samples -> (6,) release state [p m, v m/s],
         vmapped over episodes: a :class:`Predictor` (from
@@ -183,7 +191,8 @@ def simulate(
         prior variance from the models' validation errors, docs/model.md §11.5).
       release_error: for a method whose release is the truth (oracle), an
         error added to the true release state, broadcastable to (n, 6) (m, m/s).
-      world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
+      world: the ball model and camera (:class:`rals_jax.World`; None, the
+        default, is the paper's :data:`rals_jax.sim.methods.PAPER_WORLD`).
       chunk: episodes per device and chunk (default chosen from the backend,
         :func:`rals_jax.engine.runner.chunk_size`); outcomes do not depend on it.
 
@@ -209,6 +218,7 @@ def simulate(
     velocities or estimates it returns at run time are scored as ordinary
     misses (mostly ``bad_prediction``), not refused like a predictor's NaN.
     """
+    world = PAPER_WORLD if world is None else world
     method, models = _check_call(key, launches, config, method, predictor, world)
     if chunk is not None:
         chunk_size(config.static, None, chunk)  # refuses a bad value
@@ -246,13 +256,22 @@ _trace_jit = jax.jit(_trace_kernel, static_argnames=("prog", "static"))
 
 
 def trace_episodes(
-    key, launches: Launches, config: Config, method: Method | str = "classical", predictor=None, *, world=PAPER_WORLD
+    key: jax.Array,
+    launches: Launches,
+    config: Config,
+    method: Method | str = "classical",
+    predictor: Predictor | Callable | TrainedModels | None = None,
+    *,
+    world: World | None = None,
 ):
     """Like :func:`simulate`, also returning the per-instant :class:`Trace` (for plots; compiles per n).
+
+    Arguments as :func:`simulate` (``world`` None: the paper's).
 
     Returns:
       (Outcome (n,), Trace (n, K)), K = ``static.n_steps`` control instants.
     """
+    world = PAPER_WORLD if world is None else world
     method, models = _check_call(key, launches, config, method, predictor, world)
     host = launches.to_host()
     params, static = config.params, config.static
@@ -325,8 +344,8 @@ def simulate_episode(
     static: StaticConfig,
     record: bool = False,
     *,
-    method: Method = CLASSICAL,
-    world: World = PAPER_WORLD,
+    method: Method | None = None,
+    world: World | None = None,
 ):
     """One catching episode from its arrays (jittable, vmappable): the batch driver on a batch of one.
 
@@ -340,9 +359,10 @@ def simulate_episode(
       anticipate: () bool, move from the L-th throw sample on release_est.
       params, static: the configuration.
       record: also return the per-instant :class:`Trace` (static).
-      method: the stages (its ``release`` is ignored: ``anticipate`` and
-        ``release_est`` say it); world: the ball and camera, used as given
-        (for drag, latency or drops pass ``World(DRAG, LOSSY_CAMERA)``).
+      method: the stages (default None: the classical preset's; its
+        ``release`` is ignored: ``anticipate`` and ``release_est`` say it);
+        world: the ball and camera, used as given (default None: the
+        paper's; for drag, latency or drops pass ``World(DRAG, LOSSY_CAMERA)``).
 
     Returns:
       :class:`Outcome` of this episode (scalars), and the trace if recorded.
@@ -352,6 +372,8 @@ def simulate_episode(
         H rows: JAX would clamp the index and reuse the last one), or drag,
         latency or drops the world's paper models would ignore.
     """
+    method = CLASSICAL if method is None else method
+    world = PAPER_WORLD if world is None else world
     _check_world_fits(world, params)
     _check_episode_shapes(p0, v0, t_ground, z_b, release_est, static, world)
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731

@@ -25,6 +25,7 @@ an axis: ``model1`` has 1 head (outputs 0:6), ``model2`` has 2 (0:3, 3:6).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -387,6 +388,30 @@ class Predictor:
 
     def __call__(self, obs: jnp.ndarray, *snr_index) -> jnp.ndarray:
         return self.apply(self.weights, obs, *snr_index)
+
+
+class SNRMismatchWarning(UserWarning):
+    """A predictor trained at one SNR is run at another (its release states are then off-design)."""
+
+
+def warn_snr_mismatch(predictor, snr_db: float, stacklevel: int = 3) -> None:
+    """Warn (:class:`SNRMismatchWarning`) when ``predictor`` knows its training SNR and it is not ``snr_db``.
+
+    Only a :class:`Predictor` whose ``snr_db`` is set (:func:`make_predictor`
+    of one training SNR) knows it; a plain function or a model per SNR never warns.
+    """
+    trained_at = getattr(predictor, "snr_db", None) if isinstance(predictor, Predictor) else None
+    if trained_at is None:
+        return
+    trained_at = float(np.asarray(trained_at))
+    if not np.isclose(trained_at, float(snr_db), rtol=0.0, atol=1e-6):
+        warnings.warn(
+            f"the predictor was trained at {trained_at:g} dB but the run's SNR is {float(snr_db):g} dB: its "
+            "release states are those of a model used off its training SNR (pass the TrainedModels, or a model "
+            "trained at this SNR, to use the matching one)",
+            SNRMismatchWarning,
+            stacklevel=stacklevel,
+        )
 
 
 def as_predictor(predictor: Predictor | Callable) -> Predictor:
