@@ -36,7 +36,7 @@ from rals_jax.sim.methods import (
 )
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
 from rals_jax.sim.stages import check_program
-from rals_jax.world.launches import MAX_INDEX, Launches, check_key, working_dtype
+from rals_jax.world.launches import Launches, check_key, check_launch_consistency, working_dtype
 from rals_jax.world.sensing import flight_draws
 
 
@@ -77,48 +77,6 @@ def _check_call(key, launches: Launches, config: Config, method, predictor, worl
     check_predictor(models.predictor if row is None else make_predictor(models.trained, snr_index=row), config.static)
     check_launch_consistency(launches, config)
     return method, models
-
-
-#: How far (s) a launch's t_ground may be from the ground time of its p0, v0 under the configuration's g:
-#: float32 rounding of a sampled launch is about 1e-6 s; a tenth of the paper's control period is far above it.
-T_GROUND_TOL_S = 1e-3
-
-
-def check_launch_consistency(launches: Launches, config: Config) -> None:
-    """Refuse launches whose index or landing time the rollout would silently misread.
-
-    - ``index`` must lie in [0, 2**31 - 1], the range
-      :func:`rals_jax.sample_launches` draws (the rollout's indices are int32:
-      a larger int64 index would wrap onto another launch's noise);
-    - ``t_ground`` must be the time z(t) = z0 + v0z t - g t^2/2 reaches 0 for
-      the launch's p0, v0 and ``config.params.g``, within :data:`T_GROUND_TOL_S`
-      (the scoring and the camera's noise level read it: a wrong one scores
-      every episode a bad prediction). Launches drawn under another g are refused.
-
-    Raises:
-      ValueError: naming the first bad launch.
-    """
-    index = np.asarray(launches.index)
-    bad = (index < 0) | (index > MAX_INDEX)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise ValueError(
-            f"launches.index must lie in [0, 2**31 - 1] (launch indices are int32, as sample_launches draws them); "
-            f"{int(bad.sum())} outside, first at position {i}: {int(index[i])}"
-        )
-    p0, v0 = np.asarray(launches.p0, np.float64), np.asarray(launches.v0, np.float64)
-    g = float(config.params.g)
-    # rals_jax.ballistics.ground_time in float64 numpy (eager jnp would compile a program per shape).
-    want = np.maximum((v0[:, 2] + np.sqrt(np.maximum(v0[:, 2] ** 2 + 2 * g * p0[:, 2], 0.0))) / g, 0.0)
-    got = np.asarray(launches.t_ground, np.float64)
-    off = np.abs(got - want) > T_GROUND_TOL_S
-    if off.any():
-        i = int(np.flatnonzero(off)[0])
-        raise ValueError(
-            f"launches.t_ground must be the ground time of p0, v0 under config's g = {g:g} m/s^2 "
-            f"(within {T_GROUND_TOL_S:g} s): {int(off.sum())} of {off.size} launches differ, first launch "
-            f"{int(index[i])}: t_ground {got[i]:.6g} s, ground time {want[i]:.6g} s (drawn under another g?)"
-        )
 
 
 def _one_cell(method: Method, n: int) -> Grid:
