@@ -188,7 +188,8 @@ def test_a_small_run_says_so_on_the_figure():
     assert note.startswith("small run: 16 launches per cell") and "not the paper's size" in note
     plain = plot_switching_time(_tiny_result())
     noted = plot_switching_time(_tiny_result(), note=note)
-    assert noted.get_suptitle() == f"[{note}]\n{plain.get_suptitle()}"
+    assert noted.get_suptitle().endswith(f"\n{plain.get_suptitle()}")
+    assert " ".join(noted.get_suptitle().splitlines()).startswith(f"[{note}]")
     assert noted._suptitle.get_fontsize() == plain._suptitle.get_fontsize()
     boxes = _text_boxes(noted)
     (title,) = [box for text, box in boxes if text.startswith("[small run")]
@@ -217,3 +218,26 @@ def test_a_note_must_be_text():
 
     with pytest.raises(TypeError, match="note must be a str"):
         add_note(Figure(), 3)
+
+
+def test_a_note_fits_a_narrow_figure(tmp_path):
+    """Wrapped to the figure's width: every line of the title lies inside the figure."""
+    from rals_jax.experiments.figures import plot_joint_velocity, small_run_note
+
+    fig = plot_joint_velocity(_tiny_result().isel(switch_samples=[1]), note=small_run_note(16))
+    (title,) = [box for text, box in _text_boxes(fig) if text.startswith("[small run")]
+    assert title.x0 >= 0 and title.x1 <= fig.bbox.width
+
+
+def test_every_rate_line_has_its_interval():
+    """The oracle is drawn without a band, but with error bars (its 95 % interval), and the title says so."""
+    from rals_jax.experiments.figures import plot_joint_velocity
+
+    ds = _tiny_result()
+    oracle = ds.isel(method_name=[1]).assign_coords(method_name=["oracle"])
+    import xarray as xr
+
+    fig = plot_joint_velocity(xr.concat([ds, oracle], dim="method_name").isel(switch_samples=[1]))
+    (ax,) = fig.axes
+    assert len(ax.collections) == 3  # two bands and the oracle's bars
+    assert "bands and bars: 95 % Wilson intervals" in fig.get_suptitle()

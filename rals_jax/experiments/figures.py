@@ -40,6 +40,7 @@ and the shaded bands span the lowest to the highest seed.
 from __future__ import annotations
 
 import os
+import textwrap
 from collections.abc import Mapping, Sequence
 
 import jax
@@ -154,7 +155,10 @@ def add_note(fig, note: str | None) -> None:
     old = fig.get_suptitle()
     # Setting the title again resets its size to the default: keep the figure's own.
     size = next((x.get_fontsize() for x in fig.texts if old and x.get_text() == old), 11)
-    fig.suptitle(f"[{note}]\n{old}" if old else f"[{note}]", fontsize=size)
+    # Wrapped to the figure's width (a character is about half the font size wide), so it is not cut off.
+    width = max(int(fig.get_figwidth() * 72 / (0.55 * size)), 20)
+    text = "\n".join(textwrap.wrap(f"[{note}]", width))
+    fig.suptitle(f"{text}\n{old}" if old else text, fontsize=size)
 
 
 def _finish(fig, path: str | os.PathLike | None, dpi: int = 120, note: str | None = None):
@@ -234,11 +238,15 @@ def _band(
     lw: float = 1.5,
     alpha: float = 1.0,
 ) -> None:
-    """A rate (fraction) as a line in percent with (``band``) its 95 % Wilson band."""
+    """A rate (fraction) as a line in percent with its 95 % Wilson interval: a band, or (not ``band``) thin bars."""
     rate = np.asarray(rate, np.float64)
+    lo, hi = wilson_interval(np.rint(rate * n), n)
     if band:
-        lo, hi = wilson_interval(np.rint(rate * n), n)
         ax.fill_between(x, 100 * lo, 100 * hi, color=color, alpha=0.18, lw=0)
+    else:
+        # A reference line keeps its interval, as thin bars that leave the other methods' bands readable.
+        err = [np.maximum(100 * (rate - lo), 0.0), np.maximum(100 * (hi - rate), 0.0)]
+        ax.errorbar(x, 100 * rate, yerr=err, fmt="none", ecolor=color, elinewidth=0.8, capsize=2, alpha=0.7)
     ax.plot(x, 100 * rate, ls=ls, color=color, label=label, marker=marker, ms=4 if lw < 2 else 6, lw=lw, alpha=alpha)
 
 
@@ -313,7 +321,9 @@ def _rate_panels(
         ax.set_ylim(-2, 102)
     axes[0].set_ylabel(ylabel)
     axes[0].legend(fontsize=8, loc="best")
-    fig.suptitle(f"{title}\n{_context(s, (x_dim, panel_dim))}; bands: 95 % Wilson intervals", fontsize=11)
+    # The reference methods' intervals are error bars (see _band).
+    intervals = ("bands and bars" if set(methods) & set(REFERENCE_METHODS) else "bands") + ": 95 % Wilson intervals"
+    fig.suptitle(f"{title}\n{_context(s, (x_dim, panel_dim))}; {intervals}", fontsize=11)
     return _finish(fig, path, note=note)
 
 
