@@ -15,7 +15,8 @@ pyplot state, no backend switch), so they work headless and in notebooks
 alike (``display(fig)``).
 
 Rates are shown in percent of the launches of a cell, with their 95 % Wilson
-score intervals as shaded bands. Grid axes a figure does not plot must have
+score intervals as shaded bands (a reference method's, the oracle's, as
+thin error bars). Grid axes a figure does not plot must have
 one value in the dataset, or be fixed with ``fixed={"snr_db": 40.0}``.
 
 The model-study figures (Figs. 5-10) take the dicts of
@@ -66,7 +67,7 @@ METHOD_COLORS = {
 }
 #: Marker of each method's lines where a figure has at most 20 points per line.
 METHOD_MARKERS = {"classical": "s", "rals": "o", "oracle": "^", "kalman": "P", "fused": "D", "fused_time": "v"}
-#: Methods drawn as a dashed reference line without an interval band.
+#: Methods drawn as a dashed reference line, their intervals as error bars instead of a band.
 REFERENCE_METHODS = ("oracle",)
 #: Legend label of each method.
 METHOD_LABELS = {
@@ -299,7 +300,7 @@ def _rate_panels(
                 over = [o for o in same[(m, var)] if methods.index(o) < order]
                 if over:
                     label += " (coincides with " + ", ".join(METHOD_LABELS.get(o, o) for o in over) + ")"
-                # The oracle is a reference ceiling: dashed, without a band, so the two methods stay readable.
+                # The oracle is a reference ceiling: dashed, its interval as bars, so the methods' bands stay readable.
                 ref = m in REFERENCE_METHODS
                 _band(
                     ax,
