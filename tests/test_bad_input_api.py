@@ -517,3 +517,38 @@ def test_a_predictor_trained_at_another_snr_warns_naming_both(monkeypatch):
         for p, cfg in ((pred, rals_jax.paper(snr_db=30.0)), (lambda obs: obs[-1], CFG)):
             with pytest.raises(_Reached):
                 rals_jax.simulate(KEY, LAUNCHES, cfg, "rals", predictor=p)
+
+
+def _nan_target(p, v, k, ee, params, static):
+    return tuple(jnp.full_like(p[0], jnp.nan) for _ in range(3)), jnp.array(True)
+
+
+class _FakePlan:
+    """What simulate reads of a plan: the order, and run yielding (positions, outcome fields) per chunk."""
+
+    def __init__(self, n, nan_at):
+        self.order, self.n, self.nan_at = np.arange(n), n, nan_at
+
+    def run(self, order):
+        from rals_jax.sim.outcome import empty_outcomes
+
+        out = empty_outcomes(self.n, np.float32)
+        for f in ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m"):
+            out[f][:] = 0.01
+        out["target_error_m"][self.nan_at] = np.nan
+        yield order, out
+
+
+def test_a_nan_that_a_users_stage_puts_in_the_outcome_is_refused(monkeypatch):
+    """Checked after the run (here a stand-in run); the package's own stages are not checked again."""
+    from rals_jax.engine import simulate as sim_mod
+
+    monkeypatch.setattr(sim_mod, "make_plan", lambda *a, **k: _FakePlan(len(LAUNCHES), 3))
+    mine = _user_method(catch_rule=rals_jax.CatchRule("nan", _nan_target))
+    with pytest.raises(
+        ValueError,
+        match=r"Method 'mine': a NaN from a user's stage \(catch_rule CatchRule\('nan'\)\) "
+        r"reached the outcome of 1 of 8 episodes \(first: launch index 3\)",
+    ):
+        rals_jax.simulate(KEY, LAUNCHES, CFG, mine)
+    assert np.isnan(rals_jax.simulate(KEY, LAUNCHES, CFG, "classical").target_error_m[3])

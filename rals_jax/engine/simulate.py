@@ -35,7 +35,7 @@ from rals_jax.sim.methods import (
     world_needs,
 )
 from rals_jax.sim.outcome import OUTCOME_VARS, Outcome, empty_outcomes
-from rals_jax.sim.stages import check_program
+from rals_jax.sim.stages import check_outcomes_finite, check_program
 from rals_jax.world.launches import Launches, check_key, check_launch_consistency, working_dtype
 from rals_jax.world.sensing import flight_draws
 
@@ -172,9 +172,12 @@ def simulate(
       ValueError: after the predictor ran, a non-finite predicted release
         state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
 
-    A user's stage is checked for its structure only: NaN targets, joint
-    velocities or estimates it returns at run time are scored as ordinary
-    misses (mostly ``bad_prediction``), not refused like a predictor's NaN.
+      ValueError: after the run, with a user's stage (not the package's own),
+        a NaN in some outcome (a NaN target it returned:
+        :func:`rals_jax.sim.stages.check_outcomes_finite`); no outcome is
+        returned. A NaN that never reaches the scored fields cannot be seen
+        and is scored as a miss (NaN estimates give no reachable target, NaN
+        joint velocities read as "no period checked").
     """
     world = PAPER_WORLD if world is None else world
     method, models = _check_call(key, launches, config, method, predictor, world)
@@ -199,6 +202,7 @@ def simulate(
     for idx, out in plan.run(plan.order):
         for v in OUTCOME_VARS:
             flat[v][idx] = out[v]
+    check_outcomes_finite(flat, host.index, method, world)
     # The result keeps the rollout's dtypes (int32 codes), not the grid's compact storage.
     kinds = {"cause": np.int32, "catch_step": np.int32}
     # device_put, not jnp.asarray: in this jax the latter stages a small program per shape and dtype.
@@ -247,7 +251,9 @@ def trace_episodes(
         est = np.concatenate([est, np.broadcast_to(var.astype(est.dtype), (len(est), 6))], axis=-1)
     cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
     prog = method.program(resolve_world(world, *world_needs(cells.values)))
-    return _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
+    out, trace = _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
+    check_outcomes_finite({v: getattr(out, v) for v in OUTCOME_VARS}, host.index, method, world)
+    return out, trace
 
 
 def _check_world_fits(world: World, params: Params) -> None:

@@ -174,9 +174,10 @@ class Method:
     callable functions (TypeError otherwise). Before a run compiles,
     :func:`rals_jax.simulate` traces the stages that are not the package's
     own on one episode's abstract inputs and refuses an output of the wrong
-    structure (:func:`rals_jax.sim.stages.check_program`). A stage's values are
-    not checked: NaN targets, estimates or joint velocities at run time are
-    scored as ordinary misses.
+    structure (:func:`rals_jax.sim.stages.check_program`); after the run, an
+    outcome a user's NaN reached is refused, while NaN estimates or joint
+    velocities that never reach the scored fields are ordinary misses
+    (:func:`rals_jax.sim.stages.check_outcomes_finite`).
     """
 
     name: str

@@ -15,11 +15,14 @@ Two levels:
   naming the method, the stage and the expected and actual structure,
   rather than a ``lax.cond`` structure error or an IndexError in the loop.
 
-What is not checked: the values. A user's stage that returns NaN targets,
-joint velocities or estimates at run time gives ordinary misses (the
-rollout cannot tell them from a target that is never reached), unlike a
-predictor's non-finite release state, which :func:`rals_jax.simulate`
-refuses after the predictor ran.
+After the run, :func:`check_outcomes_finite` refuses the outcomes of a
+method or world with a user's stage when a NaN reached them (a NaN target
+makes ``target_error_m`` NaN), as a predictor's non-finite release state is
+refused. A NaN that never reaches the scored fields cannot be seen, and
+those runs are still scored as ordinary misses: NaN estimates give no
+reachable catch point (``bad_prediction``), and NaN joint velocities make
+every distance NaN, which the outcome reports as "no period checked"
+(``min_distance_m`` -1, never caught).
 """
 
 from __future__ import annotations
@@ -312,4 +315,60 @@ def check_program(method, world, config: Config, dtype) -> None:
         s.expect("command", _xyz(qd, dtype), "3 joint velocities (q1, q2, q3), floating scalars, rad/s", qd)
 
 
-__all__ = ["BUILTIN_STAGES", "STAGE_FUNCTIONS", "check_program", "check_stage_fields"]
+def user_stages(method, world) -> list[str]:
+    """The stages of ``method`` and ``world`` that are not the package's own, as ``"field Kind('name')"``."""
+    from rals_jax.sim.methods import HARD_SWITCH, NO_SWITCH
+
+    builtin = (*BUILTIN_STAGES, HARD_SWITCH, NO_SWITCH)
+    stages = {
+        "ball": world.ball,
+        "observer": world.observer,
+        "estimator": method.estimator,
+        "switch": method.switch,
+        "catch_rule": method.catch_rule,
+        "controller": method.controller,
+    }
+    return [
+        f"{field} {type(s).__name__}({s.name!r})"
+        for field, s in stages.items()
+        if not any(s is x or s == x for x in builtin)
+    ]
+
+
+#: The floating outcome fields a NaN of a stage reaches (distances and times).
+_FLOAT_OUTCOMES = ("catch_time_s", "min_distance_m", "start_time_s", "target_error_m")
+
+
+def check_outcomes_finite(outcomes, index, method, world) -> None:
+    """Refuse outcomes with a NaN when ``method`` or ``world`` has a user's stage (see the module docstring).
+
+    Args:
+      outcomes: {field: (n,) array} (an :class:`~rals_jax.sim.outcome.Outcome`'s fields).
+      index: (n,) stable launch indices, the first bad one named.
+
+    Raises:
+      ValueError: naming the user's stages, the count and the first launch.
+    """
+    users = user_stages(method, world)
+    if not users:
+        return
+    bad = np.zeros(np.shape(index), bool)
+    for f in _FLOAT_OUTCOMES:
+        bad |= np.isnan(np.asarray(outcomes[f], np.float64))
+    if bad.any():
+        first = int(np.asarray(index)[np.flatnonzero(bad)[0]])
+        raise ValueError(
+            f"Method {method.name!r}: a NaN from a user's stage ({', '.join(users)}) reached the outcome of "
+            f"{int(bad.sum())} of {bad.size} episodes (first: launch index {first}); a NaN target "
+            "would be scored as an ordinary miss, so no outcome is returned"
+        )
+
+
+__all__ = [
+    "BUILTIN_STAGES",
+    "STAGE_FUNCTIONS",
+    "check_outcomes_finite",
+    "check_program",
+    "check_stage_fields",
+    "user_stages",
+]
