@@ -244,7 +244,7 @@ BAD_STAGES = [
         lambda: rals_jax.CatchRule("two", _target_two),
         None,
         ValueError,
-        r"catch_rule CatchRule\('two'\)\.select must return a tuple \(target: a tuple of 3 float32 scalars",
+        r"catch_rule CatchRule\('two'\)\.select must return a tuple \(target: a tuple of 3 float(32|64) scalars",
     ),
     (lambda: rals_jax.CatchRule("int", _found_int), None, ValueError, r"CatchRule\('int'\)\.select.*'int32\[\]'"),
     (lambda: rals_jax.CatchRule("list", _target_list), None, ValueError, r"CatchRule\('list'\)\.select must return"),

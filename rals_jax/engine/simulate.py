@@ -167,11 +167,10 @@ def simulate(
         a user's stage whose output has the wrong structure
         (:func:`rals_jax.sim.stages.check_program`); launch indices outside
         [0, 2**31 - 1] or a ``t_ground`` that is not the ground time of p0, v0
-        under ``config``'s g (:func:`check_launch_consistency`); a
-        ``release_error`` that is not real numbers broadcastable to (n, 6).
+        under ``config``'s g (:func:`rals_jax.world.launches.check_launch_consistency`);
+        a ``release_error`` that is not real numbers broadcastable to (n, 6).
       ValueError: after the predictor ran, a non-finite predicted release
         state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
-
       ValueError: after the run, with a user's stage (not the package's own),
         a NaN in some outcome (a NaN target it returned:
         :func:`rals_jax.sim.stages.check_outcomes_finite`); no outcome is
