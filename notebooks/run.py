@@ -1,7 +1,8 @@
 """Execute figure notebooks with nbclient (no Jupyter server needed).
 
-    python notebooks/run.py                      # every notebook, full size, figures in notebooks/out/
-    python notebooks/run.py --small --out /tmp/f  # tiny CI size
+    python notebooks/run.py                      # runs nothing: lists the notebooks and their full-size times
+    python notebooks/run.py --all                # every notebook, full size, figures in notebooks/out/
+    python notebooks/run.py --small --out /tmp/f  # every notebook, tiny CI size
     python notebooks/run.py fig04_launch_validity.ipynb --executed /tmp/nb   # also keep the executed copies
     python notebooks/run.py --in-place notebooks/*.ipynb   # execute and save the outputs for committing
     python notebooks/run.py --strip notebooks/*.ipynb   # clear outputs in place
@@ -32,6 +33,33 @@ HERE = Path(__file__).resolve().parent
 NOTEBOOK_METADATA = ("kernelspec", "language_info", "rals")
 #: Cell metadata kept in executed notebooks (nbclient's ``execution`` timestamps and the like are dropped).
 CELL_METADATA = ("tags",)
+#: Rough full-size run time of each notebook, minutes, on the 2-core CPU: the times measured in
+#: docs/performance.md ("Current figures"), rounded up; the one copy of them outside that page, so that
+#: ``run.py`` without arguments can say what ``--all`` would cost instead of starting it.
+FULL_SIZE_MINUTES = {
+    "beyond_the_paper": 4,
+    "fig04_launch_validity": 0.5,
+    "fig05_10_model_studies": 14,
+    "fig11_12_switching_time": 1,
+    "fig13_14_snr": 1,
+    "fig15_joint_velocity": 1,
+    "throw_variability": 2,
+}
+
+
+def print_plan(paths: list[Path]) -> None:
+    """What ``--all`` would run, and roughly how long it takes (nothing is run)."""
+    print("run.py runs nothing without arguments. At full size, --all would execute:")
+    total = 0.0
+    for p in paths:
+        minutes = FULL_SIZE_MINUTES.get(p.stem)
+        total += minutes or 0.0
+        print(f"  {p.name:<36} {'?' if minutes is None else f'about {minutes:g} min'}")
+    print(
+        f"about {round(total)} min in all, with the Figs. 11-15 models loaded through RALS_NB_MODELS "
+        "(training them takes about 4 min more). Run them with --all, at the tiny CI size with --small, "
+        "or name the notebooks to run."
+    )
 
 
 def resolve(name: str | os.PathLike) -> Path:
@@ -128,8 +156,11 @@ def strip_outputs(path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("notebooks", nargs="*", help="notebook files or names in notebooks/ (default: all)")
-    ap.add_argument("--small", action="store_true", help="tiny CI size (RALS_NB_SMALL=1)")
+    ap.add_argument(
+        "notebooks", nargs="*", help="notebook files or names in notebooks/ (none: list them; see --all, --small)"
+    )
+    ap.add_argument("--all", action="store_true", help="every notebook in notebooks/, at full size unless --small")
+    ap.add_argument("--small", action="store_true", help="tiny CI size (RALS_NB_SMALL=1); without names: all of them")
     ap.add_argument("--out", help="figure directory (RALS_NB_OUT; default notebooks/out)")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--executed", type=Path, help="also write the executed notebooks (with outputs) here")
@@ -141,11 +172,18 @@ def main(argv=None) -> int:
         os.environ["RALS_NB_SMALL"] = "1"
     if args.out:
         os.environ["RALS_NB_OUT"] = str(Path(args.out).resolve())
+    if args.all and args.notebooks:
+        print("run.py: error: --all runs every notebook; drop it or the notebook names", file=sys.stderr)
+        return 2
     try:
         paths = [resolve(p) for p in args.notebooks] or sorted(HERE.glob("*.ipynb"))
     except FileNotFoundError as err:
         print(f"run.py: error: {err}", file=sys.stderr)
         return 2
+    if not (args.notebooks or args.all or args.small or args.strip):
+        # A full-size run of every notebook takes tens of minutes (FULL_SIZE_MINUTES): only on request (--all).
+        print_plan(paths)
+        return 0
     if args.strip:
         for p in paths:
             strip_outputs(p)

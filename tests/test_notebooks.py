@@ -241,3 +241,17 @@ def test_run_py_finds_notebooks_by_name(tmp_path, monkeypatch):
     assert run.resolve(f"notebooks/{name}") == NOTEBOOKS[0]
     with pytest.raises(FileNotFoundError):
         run.resolve("no_such_notebook.ipynb")
+
+
+def test_run_py_without_arguments_runs_nothing(monkeypatch, capsys):
+    """`python notebooks/run.py` alone lists what --all would run and its full-size times; it starts nothing."""
+    run = _runner()
+
+    def started(*args, **kwargs):
+        raise AssertionError("run.py started a notebook without being asked to")
+
+    monkeypatch.setattr(run, "run_notebook", started)
+    assert run.main([]) == 0
+    out = capsys.readouterr().out
+    assert all(p.name in out for p in NOTEBOOKS) and "--all" in out and " min" in out
+    assert run.main(["--all", NOTEBOOKS[0].name]) == 2
