@@ -73,6 +73,16 @@ BAD_LOW_LEVEL = [
     (lambda: rals_jax.synthesize_throw(jnp.zeros(2), jnp.zeros(3), CFG.static), ValueError, r"shape \(3,\)"),
     (lambda: rals_jax.noisy_throws(KEY, {"p0": 1}, CFG), TypeError, "launches must be a rals_jax.Launches"),
     (lambda: rals_jax.noisy_throws(0, LAUNCHES, CFG), TypeError, "key must be one PRNG key"),
+    (
+        lambda: rals_jax.noisy_throws(KEY, LAUNCHES.replace(p0=LAUNCHES.p0[:, :2]), CFG),
+        ValueError,
+        r"p0 must be an \(n, 3\)",
+    ),
+    (
+        lambda: rals_jax.noisy_throws(KEY, LAUNCHES.replace(index=LAUNCHES.index[:3]), CFG),
+        ValueError,
+        r"launches.index must be \(8,\) integers",
+    ),
     (lambda: rals_jax.noisy_throws(KEY, LAUNCHES, CFG.static), TypeError, "config must be a rals_jax.Config"),
     (lambda: rals_jax.noisy_throws(KEY, LAUNCHES, CFG, snr_db=NAN), ValueError, r"snr_db .*\[-100, 300\] dB.*nan"),
     (lambda: rals_jax.noisy_throws(KEY, LAUNCHES, CFG, snr_db=-1000), ValueError, r"snr_db .*\[-100, 300\]"),

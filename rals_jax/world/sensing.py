@@ -28,7 +28,7 @@ from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
 from rals_jax.prng import normal, prefix_exact, uniform
 from rals_jax.world.flight import PARABOLA
 from rals_jax.world.launches import Launches, check_key
-from rals_jax.world.throws import SHAPE_DRAWS, synthesize_throw
+from rals_jax.world.throws import SHAPE_DRAWS, _release_arrays, synthesize_throw
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -269,7 +269,8 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
 
     Raises:
       TypeError, ValueError: before anything compiles, key not one PRNG key,
-        launches not a :class:`~rals_jax.Launches`, config not a
+        launches not a :class:`~rals_jax.Launches` of (n, 3) p0, v0 and (n,)
+        integer indices, config not a
         :class:`~rals_jax.Config`, or ``snr_db`` not a number of dB in
         :func:`rals_jax.paper`'s range [-100, 300] (NaN or -1000 dB would
         give NaN or infinite throws).
@@ -279,6 +280,12 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
         raise TypeError(f"launches must be a rals_jax.Launches (from sample_launches), got {type(launches).__name__}")
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()), got {type(config).__name__}")
+    _release_arrays(launches.p0, launches.v0)  # (n, 3) real arrays of one shape
+    n = jnp.shape(launches.p0)[0]
+    index = launches.index
+    if not hasattr(index, "dtype") or jnp.shape(index) != (n,) or not jnp.issubdtype(index.dtype, jnp.integer):
+        got = f"{index.dtype}{list(jnp.shape(index))}" if hasattr(index, "dtype") else type(index).__name__
+        raise ValueError(f"launches.index must be ({n},) integers (stable launch indices), got {got}")
     if snr_db is not None and not isinstance(snr_db, jax.core.Tracer):
         check_value("snr_db", snr_db)  # the value itself is kept: its type fixes the traced dtype
     params = config.params if snr_db is None else config.params.replace(snr_db=snr_db)
