@@ -73,7 +73,12 @@ def _fake_results(n=10):
         for i in range(len(beyond.STUDY_METHODS)):
             caught[i, :, :, :, : 2 * i] = True  # method i catches launches 0 .. 2i - 1
         dims = ("method_name", axis, "vmax_deg_s", "switch_samples", "launch")
-        coords = {"method_name": list(beyond.STUDY_METHODS), axis: levels, "vmax_deg_s": [135.0], "switch_samples": [20]}
+        coords = {
+            "method_name": list(beyond.STUDY_METHODS),
+            axis: levels,
+            "vmax_deg_s": [135.0],
+            "switch_samples": [20],
+        }
         out[axis] = xr.Dataset(
             {"caught": (dims, caught), "cause": (dims, np.where(caught, 0, 2).astype("int8"))}, coords=coords
         )
@@ -102,3 +107,32 @@ def test_ceiling_not_drawn_on_drag():
     assert [a for a, k in beyond.KNOBS.items() if not k.ceiling_valid] == ["drag_k"]
     with pytest.raises(ValueError, match="unknown knob"):
         beyond.study_grid("throw_variability")
+
+
+def test_figures_say_what_they_compare_and_carry_a_note(tmp_path, monkeypatch):
+    """Each figure's title starts with the methods it compares; a note (a small run's) goes above it.
+
+    Synthetic results (no simulation): only matplotlib runs.
+    """
+    from rals_jax.experiments import figures
+
+    res = _fake_results()
+    note = figures.small_run_note(10)
+    every = "classical, RALS, fused, fused + time-aware and oracle"
+    assert beyond.compared(beyond.STUDY_METHODS) == every and beyond.compared(["rals"]) == "RALS"
+    fig = beyond.plot_knob(res["drag_k"], "drag_k", note=note)
+    title = fig.get_suptitle()
+    # The note is wrapped to the one-panel figure's width: compare without the line breaks.
+    assert title.startswith("[small run: 10 launches per cell") and note in title.replace("\n", " ")
+    assert f"{every}: success rate vs air-drag coefficient k (1/m)" in title.replace("\n", " ")
+    assert "small run" not in beyond.plot_knob(res["latency_s"], "latency_s").get_suptitle()
+    title = beyond.plot_causes(res, note=note).get_suptitle()
+    assert title.splitlines()[0] == f"[{note}]" and title.splitlines()[1].startswith(f"{every}: failure causes")
+    title = beyond.plot_split(res, note=note).get_suptitle()
+    assert title.splitlines()[0] == f"[{note}]" and title.splitlines()[1].startswith("fused vs RALS, launch by launch")
+    # draw_figures hands the note to every figure it writes.
+    seen = []
+    add_note = figures.add_note
+    monkeypatch.setattr(figures, "add_note", lambda fig, text: (seen.append(text), add_note(fig, text)))
+    paths = beyond.draw_figures({"results": res}, tmp_path, note=note)
+    assert len(paths) == 4 and seen == [note] * 4 and all(Path(p).is_file() for p in paths)

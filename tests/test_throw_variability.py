@@ -441,6 +441,34 @@ def test_variability_study_runs_on_a_tiny_size(tmp_path):
     assert path.stat().st_size > 1000
 
 
+def test_study_figure_names_the_methods_and_carries_a_note(tmp_path, monkeypatch):
+    """plot_study's title names the methods compared, a note (a small run's) above it; a synthetic study."""
+    from rals_jax.experiments import variability as tv
+    from rals_jax.experiments.figures import small_run_note
+
+    def row(train, evaluate):
+        cell = {"success": {m: (0.4, 0.5, 0.6) for m in tv.METHODS}}
+        test = {"pos": (1e-3, 8e-4, 1.2e-3), "vel": (1e-2, 8e-3, 1.2e-2)}
+        return {"train_level": train, "eval_level": evaluate, "by_vmax": {135.0: cell}, "test": test}
+
+    setup = {"vmaxes": (135.0,), "switch_samples": 20, "snr_db": 40.0, "n_launches": 8}
+    study = {"setup": setup, "rows": [row(0.0, 0.0), row(2.0, 2.0), row(0.0, 2.0)]}
+    seen = {}
+
+    def keep(fig, *args, **kwargs):
+        seen["title"] = fig.get_suptitle()
+
+    from matplotlib.figure import Figure
+
+    monkeypatch.setattr(Figure, "savefig", keep)  # the figure as it is written, without rendering a PNG
+    note = small_run_note(8)
+    assert tv.plot_study(study, tmp_path / "tv.png", note=note) == tmp_path / "tv.png"
+    title = "classical, RALS, fused, fused + time-aware and oracle vs throw variability s: success rate (top)"
+    assert seen["title"].startswith(f"[{note}]\n{title}")
+    tv.plot_study(study, tmp_path / "plain.png")
+    assert seen["title"].startswith(title)
+
+
 @pytest.mark.parametrize("level", [0.0, 1.0, 2.0])
 def test_sweep_files_are_the_study_levels(level):
     """sweeps/beyond_variability_<s>.toml: the variability study's grid and model at level s, as sweep files."""

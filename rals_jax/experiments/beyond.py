@@ -54,6 +54,25 @@ METHOD_STYLE = {
     m: (figures.METHOD_COLORS[m], figures.METHOD_MARKERS[m], figures.METHOD_LABELS[m])
     for m in ("classical", "rals", "fused", "fused_time", "oracle")
 }
+#: Short method names for the figures' titles (the legends carry :data:`METHOD_STYLE`'s longer labels).
+TITLE_NAMES = {
+    "classical": "classical",
+    "rals": "RALS",
+    "fused": "fused",
+    "fused_time": "fused + time-aware",
+    "oracle": "oracle",
+    "kalman": "Kalman",
+}
+
+
+def compared(methods: Sequence[str]) -> str:
+    """The methods of a figure as one phrase for its title, in drawing order.
+
+    >>> compared(["classical", "rals", "fused", "fused_time", "oracle"])
+    'classical, RALS, fused, fused + time-aware and oracle'
+    """
+    names = [TITLE_NAMES.get(str(m), str(m)) for m in methods]
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -426,7 +445,22 @@ def _figure(n_panels: int, n_rows: int = 1, width: float = 4.6, height: float = 
     return fig, axes
 
 
-def _save(fig, path) -> None:
+def _suptitle(fig, *lines: str, fontsize: float = 10) -> None:
+    """The figure's title, each line wrapped to the figure's width (a one-panel small run is narrow)."""
+    import textwrap
+
+    # A character is about half the font size wide, as figures.add_note reckons.
+    width = max(int(fig.get_figwidth() * 72 / (0.55 * fontsize)), 20)
+    fig.suptitle("\n".join("\n".join(textwrap.wrap(line, width)) for line in lines), fontsize=fontsize)
+
+
+def _legend_columns(n_panels: int, most: int) -> int:
+    """Legend columns under a row of ``n_panels`` panels: ``most``, fewer under one narrow panel."""
+    return min(most, 2 * n_panels)
+
+
+def _save(fig, path, note: str | None = None) -> None:
+    figures.add_note(fig, note)
     if path is not None:
         path = os.fspath(path)
         if not path.lower().endswith(".png"):
@@ -444,8 +478,18 @@ def _x_axis(ax, k: Knob, x: np.ndarray) -> None:
         ax.set_xticks(x)
 
 
-def plot_knob(ds, axis: str, ceiling: Mapping | None = None, *, path: str | os.PathLike | None = None):
+def plot_knob(
+    ds,
+    axis: str,
+    ceiling: Mapping | None = None,
+    *,
+    path: str | os.PathLike | None = None,
+    note: str | None = None,
+):
     """Success rate (%) with 95 % Wilson bands vs one knob, one panel per vmax, one line per method.
+
+    The title's first line names the methods compared and the knob, the
+    second the fixed context (S, the other knobs, launches per cell).
 
     Args:
       ds: the knob's grid result (dims method, ``axis``, vmax_deg_s, switch_samples, launch).
@@ -454,6 +498,7 @@ def plot_knob(ds, axis: str, ceiling: Mapping | None = None, *, path: str | os.P
         its interval in the legend) only where the knob keeps the path
         drag-free (not on the drag panels).
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`rals_jax.experiments.figures.small_run_note` (None: no note).
 
     Returns:
       the matplotlib Figure.
@@ -485,23 +530,35 @@ def plot_knob(ds, axis: str, ceiling: Mapping | None = None, *, path: str | os.P
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success rate (% of launches)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
-    note = "" if k.ceiling_valid else "; no ceiling: it assumes the drag-free path"
-    fig.suptitle(
-        f"Success vs {k.label}: S = {STUDY_S}, other knobs at the paper's defaults, {n} launches per cell; "
-        f"bands: 95 % Wilson intervals{note}",
-        fontsize=10,
+    fig.legend(handles, labels, loc="outside lower center", ncol=_legend_columns(len(vms), 4), fontsize=8)
+    no_ceiling = "" if k.ceiling_valid else "; no ceiling: it assumes the drag-free path"
+    methods = [str(v) for v in s[METHOD_DIM].values]
+    _suptitle(
+        fig,
+        f"{compared(methods)}: success rate vs {k.label}",
+        f"S = {STUDY_S}, other knobs at the paper's defaults, {n} launches per cell; "
+        f"bands: 95 % Wilson intervals{no_ceiling}",
     )
-    _save(fig, path)
+    _save(fig, path, note)
     return fig
 
 
-def plot_causes(results: Mapping, vmax_deg_s: float = TABLE_VMAX, *, path: str | os.PathLike | None = None):
+def plot_causes(
+    results: Mapping,
+    vmax_deg_s: float = TABLE_VMAX,
+    *,
+    path: str | os.PathLike | None = None,
+    note: str | None = None,
+):
     """Failure causes vs each knob at one vmax: row 1 bad prediction, row 2 no time (% of launches, Wilson bands).
 
     Args:
       results: {axis: grid result}. vmax_deg_s: the panel's vmax, deg/s.
       path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`rals_jax.experiments.figures.small_run_note` (None: no note).
+
+    Returns:
+      the matplotlib Figure.
     """
     axes_names = list(results)
     fig, axes = _figure(len(axes_names), 2, width=4.2, height=3.4)
@@ -526,13 +583,14 @@ def plot_causes(results: Mapping, vmax_deg_s: float = TABLE_VMAX, *, path: str |
             if i == 0:
                 ax.set_title(f"({'abcd'[j] if j < 4 else j}) {k.short}")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize=8)
-    fig.suptitle(
-        f"Failure causes vs each knob: vmax {vmax_deg_s:g} deg/s, S = {STUDY_S}, {n} launches per cell; "
+    fig.legend(handles, labels, loc="outside lower center", ncol=_legend_columns(len(axes_names), 5), fontsize=8)
+    _suptitle(
+        fig,
+        f"{compared(_methods(results))}: failure causes (bad prediction, no time) vs each knob",
+        f"vmax {vmax_deg_s:g} deg/s, S = {STUDY_S}, other knobs at the paper's defaults, {n} launches per cell; "
         "bands: 95 % Wilson intervals",
-        fontsize=10,
     )
-    _save(fig, path)
+    _save(fig, path, note)
     return fig
 
 
@@ -543,11 +601,21 @@ def plot_split(
     vmax_deg_s: float = TABLE_VMAX,
     *,
     path: str | os.PathLike | None = None,
+    note: str | None = None,
 ):
     """The paired split of ``a`` vs ``b`` per knob level at one vmax: stacked bars of launch counts.
 
     One panel per knob; each bar sums to the launches per cell; the only-``a``
     and only-``b`` counts are written beside their segments.
+
+    Args:
+      results: {axis: grid result}. a, b: the two methods compared (method names).
+      vmax_deg_s: the panels' vmax, deg/s.
+      path: if given, write the figure there (PNG).
+      note: a line above the title, e.g. :func:`rals_jax.experiments.figures.small_run_note` (None: no note).
+
+    Returns:
+      the matplotlib Figure.
     """
     axes_names = list(results)
     fig, axes = _figure(len(axes_names), 1, width=4.2, height=3.8)
@@ -572,35 +640,43 @@ def plot_split(
         ax.set_title(f"({'abcd'[j] if j < 4 else j}) {k.short}")
     axes[0][0].set_ylabel(f"launches (of {n} per cell)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
-    fig.suptitle(f"{la} vs {lb}, launch by launch: vmax {vmax_deg_s:g} deg/s, S = {STUDY_S}", fontsize=10)
-    _save(fig, path)
+    fig.legend(handles, labels, loc="outside lower center", ncol=_legend_columns(len(axes_names), 4), fontsize=8)
+    name_a, name_b = (TITLE_NAMES.get(m, m) for m in (a, b))
+    _suptitle(
+        fig,
+        f"{name_a} vs {name_b}, launch by launch: caught by both, by only one or by neither, vs each knob",
+        f"vmax {vmax_deg_s:g} deg/s, S = {STUDY_S}, other knobs at the paper's defaults, {n} launches per cell",
+    )
+    _save(fig, path, note)
     return fig
 
 
-def draw_figures(study: Mapping, folder: str | os.PathLike, prefix: str = "beyond_") -> list[str]:
+def draw_figures(
+    study: Mapping, folder: str | os.PathLike, prefix: str = "beyond_", *, note: str | None = None
+) -> list[str]:
     """Write every figure of the study into ``folder``; returns the PNG paths.
 
     ``<prefix><short>.png`` per knob (:func:`plot_knob`), ``<prefix>causes.png``
     (:func:`plot_causes`) and ``<prefix>split.png`` (:func:`plot_split`, fused vs rals),
     the last two at :data:`TABLE_VMAX` when the results hold it (else their first vmax).
+    ``note`` (e.g. :func:`rals_jax.experiments.figures.small_run_note`) goes above every title.
     """
     folder = os.fspath(folder)
     results = study["results"]
     paths = []
     for axis, ds in results.items():
         p = os.path.join(folder, f"{prefix}{KNOBS[axis].short}.png")
-        plot_knob(ds, axis, study.get("ceiling"), path=p)
+        plot_knob(ds, axis, study.get("ceiling"), path=p, note=note)
         paths.append(p)
     vms = [float(v) for v in next(iter(results.values()))["vmax_deg_s"].values]
     vm = TABLE_VMAX if TABLE_VMAX in vms else vms[0]
     methods = _methods(results)
     p = os.path.join(folder, f"{prefix}causes.png")
-    plot_causes(results, vm, path=p)
+    plot_causes(results, vm, path=p, note=note)
     paths.append(p)
     if "fused" in methods and "rals" in methods:
         p = os.path.join(folder, f"{prefix}split.png")
-        plot_split(results, "fused", "rals", vm, path=p)
+        plot_split(results, "fused", "rals", vm, path=p, note=note)
         paths.append(p)
     return paths
 

@@ -354,12 +354,17 @@ def _yerr(mean, lo, hi):
     return [np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)]
 
 
-def plot_study(study: dict, path: str | Path) -> Path:
+def plot_study(study: dict, path: str | Path, *, note: str | None = None) -> Path:
     """Figure: success rate vs s, one panel per vmax (every method, 95 % Wilson), then the nets' test MSE.
 
-    Top row: success per method vs s at each vmax, the cross case as open
+    The title names the methods compared. Top row: success per method vs s at each vmax, the cross case as open
     squares. Bottom row: test MSE of the release position and velocity vs s
     (95 % normal intervals), the cross case marked; the last slot holds the legend.
+
+    Args:
+      study: :func:`run_study`'s result.
+      path: the PNG to write (its folder is created).
+      note: a line above the figure, e.g. :func:`rals_jax.experiments.figures.small_run_note` (None: no note).
 
     Returns:
       the written path (PNG).
@@ -367,7 +372,7 @@ def plot_study(study: dict, path: str | Path) -> Path:
     # A Figure of its own, as every figure of the package: no pyplot state, no backend switched.
     from matplotlib.figure import Figure
 
-    from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS
+    from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS, add_note
 
     rows = [r for r in study["rows"] if r["train_level"] == r["eval_level"]]
     cross = [r for r in study["rows"] if r["train_level"] != r["eval_level"]]
@@ -448,6 +453,15 @@ def plot_study(study: dict, path: str | Path) -> Path:
     for ax in axes[1, 2:]:
         ax.axis("off")
     axes[1, 2].legend(list(handles.values()), list(handles.keys()), loc="center", fontsize=9, frameon=False)
+    from rals_jax.experiments.beyond import compared
+
+    fig.suptitle(
+        f"{compared(METHODS)} vs throw variability s: success rate (top), the nets' test MSE (bottom); "
+        f"the nets retrained at each s",
+        fontsize=11,
+    )
+    # Before the layout, so that it keeps room for the note above the title.
+    add_note(fig, note)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
