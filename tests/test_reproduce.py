@@ -113,6 +113,36 @@ def test_parser_defaults():
     assert parser.parse_args(["reproduce", "--out", "d", "--no-model-studies"]).model_studies is False
 
 
+@pytest.mark.parametrize(
+    "argv, flag, accepted",
+    [
+        (["--max-iter", "0"], "--max-iter", "[1, 1,000,000]"),
+        (["--launches", "0"], "--launches", "[1, 1,000,000,000]"),
+        (["--launches", "ten"], "--launches", "[1, 1,000,000,000]"),
+        (["--seed", "-1"], "--seed", "[0, 4,294,967,295]"),
+    ],
+)
+def test_parser_refuses_bad_numbers_naming_the_flag(argv, flag, accepted, capsys):
+    """A bad --launches / --seed / --max-iter is an argparse error naming the flag and its range (nothing runs)."""
+    parser = argparse.ArgumentParser()
+    add_reproduce_parser(parser.add_subparsers(dest="cmd"))
+    with pytest.raises(SystemExit) as e:
+        parser.parse_args(["reproduce", "--out", "d", *argv])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}: must be an integer in {accepted}, got {argv[1]!r}" in err
+
+
+def test_parser_help_names_the_values_and_no_times():
+    """The help shows N / SEED / DIR placeholders and points to docs/performance.md instead of quoting times."""
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="cmd")
+    text = add_reproduce_parser(sub).format_help()
+    for shown in ("--out DIR", "--launches N", "--seed SEED", "--max-iter N", "docs/performance.md"):
+        assert shown in text
+    assert " min " not in text and " min;" not in text and " min)" not in text
+
+
 # --------------------------------------------------------------------------- tiny run
 
 
@@ -300,3 +330,51 @@ def test_model_study_figures_draw_the_data(tmp_path):
     np.testing.assert_allclose(vel["Model 2, test"].get_ydata(), mem["test"][..., 2].mean(1) / 2)
     with pytest.raises(ValueError, match="column"):
         figures.plot_mse_vs_memory(mem, column="speed")
+
+
+def test_small_run_says_so_on_every_figure(tmp_path, monkeypatch):
+    """reproduce(small=True) hands figures.small_run_note(launches) to every figure it draws; a full run none.
+
+    Everything but the wiring is stubbed (no training, simulation or drawing): the grids return synthetic
+    results, the model studies are a model_studies.json already in the folder, the plot functions record
+    the note they get.
+    """
+    from rals_jax.experiments import beyond, figures, reproduce, variability
+
+    ds = _synthetic(np.random.default_rng(3))
+    monkeypatch.setattr(reproduce, "_resolve_models", lambda *a, **k: None)
+    monkeypatch.setattr(reproduce, "evaluate_grid", lambda *a, **k: ds)
+    fig4 = {"n_launches": 4, "classes": {}, "velocities": None, "codes": None}
+    monkeypatch.setattr(reproduce, "launch_class_shares", lambda *a: fig4)
+    monkeypatch.setattr(reproduce, "build_summary", lambda *a, **k: ("", []))
+    monkeypatch.setattr(reproduce, "beyond_section", lambda found: "")
+    monkeypatch.setattr(reproduce, "variability_section", lambda study: "")
+    monkeypatch.setattr(beyond, "run_study", lambda *a, **k: {})
+    monkeypatch.setattr(variability, "run_study", lambda *a, **k: {})
+    notes = {}
+
+    def spy(name):
+        def plot(*args, note=None, **kwargs):
+            notes[name] = note
+            return tmp_path / f"{name}.png"
+
+        return plot
+
+    names = [n for n in dir(figures) if n.startswith("plot_") and n != "plot_episode"]
+    for name in names:
+        monkeypatch.setattr(figures, name, spy(name))
+    monkeypatch.setattr(beyond, "draw_figures", lambda study, folder, note=None: notes.update(beyond=note) or [])
+    monkeypatch.setattr(variability, "plot_study", spy("throw_variability"))
+    studies = {"settings": {"snr_db": 40.0, "hidden_rals": 5, "sizes": [3, 2, 1]}, "memory_rals": 20}
+    studies["studies"] = dict.fromkeys(
+        ("memory_model1", "memory_model2", "hidden_model1", "copies_model1", "copies_model2", "baselines"), {}
+    )
+    (tmp_path / MODEL_STUDIES_JSON).write_text(json.dumps(studies))
+    kw = {"log": lambda _: None, "oracle": False, "model_studies": False, "beyond": True}
+    reproduce.reproduce(tmp_path, launches=4, small=True, **kw)
+    want = figures.small_run_note(4)
+    assert set(notes) == {*names, "beyond", "throw_variability"} and len(names) == 12
+    assert all(note == want for note in notes.values()), notes
+    notes.clear()
+    reproduce.reproduce(tmp_path, launches=4, **kw)
+    assert len(notes) == 14 and all(note is None for note in notes.values()), notes

@@ -461,20 +461,25 @@ def run_model_studies(
     return state
 
 
-def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike) -> dict[str, str]:
-    """Write the PNGs of :data:`MODEL_FIGURES` from a :func:`run_model_studies` result; returns name -> path."""
+def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike, *, note: str | None = None) -> dict[str, str]:
+    """Write the PNGs of :data:`MODEL_FIGURES` from a :func:`run_model_studies` result; returns name -> path.
+
+    ``note`` (e.g. :func:`rals_jax.experiments.figures.small_run_note`) goes above every figure's title.
+    """
     from rals_jax.experiments import figures
 
     st, s = studies["settings"], studies["studies"]
     snr, h, mem = float(st["snr_db"]), int(st["hidden_rals"]), int(studies["memory_rals"])
     png = {name: os.path.join(os.fspath(out_dir), f"{name}.png") for name in MODEL_FIGURES}
-    figures.plot_mse_vs_memory(s["memory_model1"], hidden=h, snr_db=snr, path=png["fig05"])
-    figures.plot_mse_vs_hidden(s["hidden_model1"], chosen=h, memory=mem, snr_db=snr, path=png["fig06"])
+    figures.plot_mse_vs_memory(s["memory_model1"], hidden=h, snr_db=snr, path=png["fig05"], note=note)
+    figures.plot_mse_vs_hidden(s["hidden_model1"], chosen=h, memory=mem, snr_db=snr, path=png["fig06"], note=note)
     cp = {m: s[f"copies_{m}"] for m in ("model1", "model2")}
-    figures.plot_noisy_copies(cp, snr_db=snr, path=png["fig07_08"])
-    figures.plot_model_comparison(s["memory_model1"], s["memory_model2"], hidden=h, snr_db=snr, path=png["fig09_10"])
+    figures.plot_noisy_copies(cp, snr_db=snr, path=png["fig07_08"], note=note)
+    figures.plot_model_comparison(
+        s["memory_model1"], s["memory_model2"], hidden=h, snr_db=snr, path=png["fig09_10"], note=note
+    )
     figures.plot_baselines(
-        s["baselines"], memory=mem, snr_db=snr, n_test=int(st["sizes"][2]), path=png["model_baselines"]
+        s["baselines"], memory=mem, snr_db=snr, n_test=int(st["sizes"][2]), path=png["model_baselines"], note=note
     )
     return png
 
@@ -547,8 +552,8 @@ def reproduce(
       oracle: also run the oracle on the Fig. 15 slice (a dashed line in Fig. 15a).
       progress: show progress bars.
       model_studies: run the model studies of Figs. 5-10
-        (:func:`run_model_studies`; about 4 min at the paper's sizes on a
-        2-core CPU, reused from ``model_studies.json`` on a rerun). False skips
+        (:func:`run_model_studies`; see docs/performance.md for measured
+        times; reused from ``model_studies.json`` on a rerun). False skips
         them; a ``model_studies.json`` already in ``out_dir`` is still drawn
         and summarised (as :func:`summary_from_dir` does).
       studies: overrides of the model-study settings (:data:`PAPER_STUDIES`,
@@ -625,6 +630,8 @@ def reproduce(
         ms = _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
 
     png = {name: os.path.join(out_dir, f"{name}.png") for name in FIGURES}
+    # A reduced-size run says so on every figure, not only in summary.md: a PNG travels alone.
+    note = figures.small_run_note(int(launches)) if small else None
     ds15 = results["fig15"]
     if oracle:
         import xarray as xr
@@ -647,19 +654,20 @@ def reproduce(
                 velocities=fig4["velocities"],
                 codes=fig4["codes"],
                 path=p,
+                note=note,
             ),
         ),
-        ("fig11", lambda p: figures.plot_switching_time(results["fig11_12"], path=p)),
-        ("fig12", lambda p: figures.plot_failures_vs_switching(results["fig11_12"], path=p)),
-        ("fig13", lambda p: figures.plot_snr(results["fig13_14"], path=p)),
-        ("fig14", lambda p: figures.plot_failures_vs_snr(results["fig13_14"], path=p)),
-        ("fig15a", lambda p: figures.plot_joint_velocity(ds15, path=p)),
-        ("fig15b", lambda p: figures.plot_paired_split(results["fig15"], path=p)),
+        ("fig11", lambda p: figures.plot_switching_time(results["fig11_12"], path=p, note=note)),
+        ("fig12", lambda p: figures.plot_failures_vs_switching(results["fig11_12"], path=p, note=note)),
+        ("fig13", lambda p: figures.plot_snr(results["fig13_14"], path=p, note=note)),
+        ("fig14", lambda p: figures.plot_failures_vs_snr(results["fig13_14"], path=p, note=note)),
+        ("fig15a", lambda p: figures.plot_joint_velocity(ds15, path=p, note=note)),
+        ("fig15b", lambda p: figures.plot_paired_split(results["fig15"], path=p, note=note)),
     ]
     for name, fn in draw:
         fn(png[name])
     if ms is not None:
-        png |= draw_model_studies(ms, out_dir)
+        png |= draw_model_studies(ms, out_dir, note=note)
     log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
 
     text, claims = build_summary(results, fig4, cfg, ms)
@@ -669,7 +677,7 @@ def reproduce(
         found = study.run_study(
             trained, os.path.join(out_dir, "beyond"), int(launches), seed=seed, progress=progress, log=log, **kw
         )
-        for p in study.draw_figures(found, out_dir):
+        for p in study.draw_figures(found, out_dir, note=note):
             png[os.path.splitext(os.path.basename(p))[0]] = p
         text += "\n\n" + beyond_section(found)
         # Throw variability needs nets retrained per level (docs/throw_variability.md), not a grid axis.
@@ -685,7 +693,8 @@ def reproduce(
             "optimizer": "adam",
         }
         tv = variability.run_study(seed, log=log, **(small_tv if small else {"n_launches": int(launches)}))
-        png["throw_variability"] = str(variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png")))
+        tv_png = variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png"), note=note)
+        png["throw_variability"] = str(tv_png)
         text += "\n" + variability_section(tv)
         log(f"beyond the paper: {time.perf_counter() - t:.1f} s")
     summary = os.path.join(out_dir, "summary.md")
@@ -797,30 +806,48 @@ def _write(path: str, text: str) -> None:
 
 def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``reproduce`` sub-command to an argparse ``subparsers`` object (its func returns an exit code)."""
+    # The CLI's own argparse types, so a bad value names its flag and the accepted range before any work.
+    from rals_jax.cli.main import int_arg, seed_arg
+
     p = subparsers.add_parser("reproduce", help="every figure of the paper and summary.md (claims vs ours)")
-    p.add_argument("--out", required=True, help="output directory (rerun to resume)")
-    p.add_argument("--launches", type=int, default=1000, help="launches per grid cell (default 1000, the paper's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (rerun to resume)")
+    p.add_argument(
+        "--launches",
+        type=int_arg(1, 10**9),
+        default=1000,
+        metavar="N",
+        help="launches per grid cell (default 1000, the paper's)",
+    )
     p.add_argument("--models", default=None, help="model file covering SNR 30..60 dB (default: train, cache in --out)")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the launches, noise and training")
+    p.add_argument(
+        "--seed", type=seed_arg, default=0, metavar="SEED", help="PRNG seed of the launches, noise and training"
+    )
     p.add_argument(
         "--small",
         action="store_true",
-        help="reduced axes and tiny training, CI size (about 1.5 min on 2 cores; its verdicts are not meaningful)",
+        help="reduced axes and tiny training, CI size (see docs/performance.md for measured times; its verdicts "
+        "are not meaningful)",
     )
-    p.add_argument("--max-iter", type=int, default=None, help="training iteration cap (default 5000; small 30)")
+    p.add_argument(
+        "--max-iter",
+        type=int_arg(1, 1_000_000),
+        default=None,
+        metavar="N",
+        help="training iteration cap (default 5000; small 30)",
+    )
     p.add_argument("--progress", action="store_true", help="progress bars")
     p.add_argument(
         "--no-model-studies",
         dest="model_studies",
         action="store_false",
-        help="skip the model studies of Figs. 5-10 (about 4 min at full size on 2 cores; an existing "
+        help="skip the model studies of Figs. 5-10 (see docs/performance.md for measured times; an existing "
         "model_studies.json is still drawn)",
     )
     p.add_argument(
         "--beyond",
         action="store_true",
-        help="also run the studies beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB, about "
-        "3 min at full size on 2 cores plus training at 10 and 20 dB; docs/throw_variability.md, about 1.5 min)",
+        help="also run the studies beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB, plus "
+        "training at 10 and 20 dB; docs/throw_variability.md); see docs/performance.md for measured times",
     )
     p.set_defaults(func=run_reproduce)
     return p
