@@ -185,6 +185,26 @@ def test_notebook_is_committed_with_its_figures(path):
     assert path.stat().st_size < MAX_BYTES, f"{path.name} is {path.stat().st_size} bytes (limit {MAX_BYTES})"
 
 
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_tiny_runs_say_so_on_their_figures(path):
+    """Every plot call passes ``note=NOTE``, and NOTE is a small-run note under RALS_NB_SMALL only (None else).
+
+    The committed outputs are full size (no note); what a tiny run draws is checked here on the source.
+    """
+    import re
+
+    nb = _read(path)
+    code = [c.source for c in nb.cells if c.cell_type == "code"]
+    defined = [src for src in code if re.search(r"^NOTE = ", src, re.M)]
+    assert len(defined) == 1, f"{path.name}: NOTE must be defined once, next to the imports"
+    assert re.search(r"small run: .* if SMALL\s+else None", defined[0], re.S) or (
+        "figures.small_run_note(N_LAUNCHES) if SMALL else None" in defined[0]
+    ), f"{path.name}: NOTE must be a small-run note under RALS_NB_SMALL and None otherwise"
+    calls = [m for src in code for m in re.finditer(r"\b(?:figures|beyond|variability)\.plot_\w+\(", src)]
+    noted = sum(src.count("note=NOTE") for src in code)
+    assert calls and noted == len(calls), f"{path.name}: {len(calls)} plot calls, {noted} with note=NOTE"
+
+
 #: The default run executes FIRST (through run.py end to end); the others, 100 s of kernel time on 2 cores
 #: together, run with --runslow (as .ci/run does after the default run).
 EXECUTED = [pytest.param(p, id=p.name, marks=() if p == FIRST else pytest.mark.slow) for p in NOTEBOOKS]
