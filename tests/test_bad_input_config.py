@@ -45,7 +45,7 @@ def _launches(n: int = 4) -> rals_jax.Launches:
         p0=jnp.asarray(p0, dtype),
         v0=jnp.asarray(v0, dtype),
         tof=jnp.full((n,), 0.6, dtype),
-        t_ground=jnp.full((n,), 1.0, dtype),
+        t_ground=jnp.asarray((v0[:, 2] + np.sqrt(v0[:, 2] ** 2 + 2 * 9.81 * p0[:, 2])) / 9.81, dtype),
         index=jnp.arange(n, dtype=jnp.int32),
     )
 

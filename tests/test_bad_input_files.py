@@ -457,7 +457,8 @@ def fast(monkeypatch):
         p0=np.tile(np.asarray([3.6, 0.0, 1.0], f32), (n, 1)),
         v0=np.tile(np.asarray([-5.0, 0.0, 3.0], f32), (n, 1)),
         tof=np.full(n, 0.7, f32),
-        t_ground=np.full(n, 1.0, f32),
+        # The ground time of z = 1 + 3 t - g t^2 / 2 (grids check it against p0, v0).
+        t_ground=np.full(n, (3.0 + np.sqrt(9.0 + 2 * 9.81 * 1.0)) / 9.81, f32),
         index=np.arange(n, dtype=np.int32),
     )
     return {"launches": launches}

@@ -232,3 +232,56 @@ def test_a_directory_written_before_chunk_left_the_fingerprint_still_resumes(tmp
     # With another chunk size the legacy fingerprint (which held static.chunk) is another sweep's, as it was.
     with pytest.raises(ValueError, match="holds another sweep"):
         evaluate_grid(GRID, rals_jax.paper(chunk=16), 0, out_dir=out, **fast)
+
+
+# --------------------------------------------------------------------------- the same rules as simulate
+
+
+class _Reached(Exception):
+    """make_plan was reached: every check before it passed."""
+
+
+@pytest.fixture
+def stop_at_plan(monkeypatch):
+    import rals_jax.engine.grid as grid_mod
+
+    def plan(*a, **k):
+        raise _Reached
+
+    monkeypatch.setattr(grid_mod, "make_plan", plan)
+
+
+def test_grids_take_keys_and_refuse_stages_and_launches_as_simulate_does(stop_at_plan):
+    import jax
+    from test_bad_input_api import LAUNCHES, _command_two
+
+    from rals_jax.engine.grid import key_data_of
+
+    # A legacy uint32 (2,) PRNGKey is the same key as jax.random.key of its seed.
+    np.testing.assert_array_equal(key_data_of(jax.random.PRNGKey(3)), key_data_of(jax.random.key(3)))
+    with pytest.raises(TypeError, match="key must be one PRNG key"):
+        key_data_of(np.zeros(3, np.uint32))
+    grid = Grid(axes={"method": ["classical"]}, n_launches=len(LAUNCHES))
+    with pytest.raises(_Reached):
+        evaluate_grid(grid, CFG, jax.random.PRNGKey(0), launches=LAUNCHES)
+    mine = rals_jax.Method("two_joints", controller=rals_jax.Controller("two", _command_two))
+    with pytest.raises(ValueError, match=r"controller Controller\('two'\)\.command must return 3 joint velocities"):
+        evaluate_grid(Grid(axes={"method": [mine]}, n_launches=4), CFG, 0)
+    off = LAUNCHES.replace(t_ground=LAUNCHES.t_ground + 0.1)
+    with pytest.raises(ValueError, match="t_ground"):
+        evaluate_grid(grid, CFG, 0, launches=off)
+
+
+def test_one_predictor_for_a_grid_at_another_snr_warns_naming_both(stop_at_plan):
+    from test_bad_input_files import fake_trained
+
+    from rals_jax.estimate.anticipation import SNRMismatchWarning
+
+    pred = rals_jax.make_predictor(fake_trained(snrs=(40.0, 30.0)), snr_index=1)  # trained at 30 dB
+    grid = Grid(axes={"method": ["rals"], "snr_db": [30.0, 40.0]}, n_launches=4)
+    with pytest.warns(SNRMismatchWarning, match="trained at 30 dB but the run's SNR is 40 dB") as got:
+        with pytest.raises(_Reached):
+            evaluate_grid(grid, CFG, 0, pred)
+    assert len(got) == 1
+    with pytest.raises(TypeError, match="model_snr_db"):
+        evaluate_grid(grid, CFG, 0, fake_trained(snrs=(40.0, 30.0)), model_snr_db="40")

@@ -59,12 +59,20 @@ from rals_jax.engine.runner import (
     run_chunks,
 )
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir, sweep_config_hash
-from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor
+from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor, warn_snr_mismatch
 from rals_jax.keys import GRID_CALIBRATION, GRID_LAUNCHES, GRID_NOISE
 from rals_jax.sim.episode import BASE_PATHS, Cells
 from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_world, resolve_world, world_needs
 from rals_jax.sim.outcome import OUTCOME_VARS, empty_outcomes, netcdf_attrs
-from rals_jax.world.launches import EVAL_STREAM, Launches, sample_launches
+from rals_jax.sim.stages import check_outcomes_finite, check_program
+from rals_jax.world.launches import (
+    EVAL_STREAM,
+    Launches,
+    check_key,
+    check_launch_consistency,
+    sample_launches,
+    working_dtype,
+)
 
 #: The fields the predictor's release estimates depend on (the throw's noise and shape): cells that agree
 #: on them share release states.
@@ -150,7 +158,7 @@ def resolve_models(methods: Sequence[Method], snrs: Sequence[float], config: Con
             )
         fixed = None
         if model_snr_db is not None:
-            fixed = models.snr_index(model_snr_db)
+            fixed = models.snr_index(model_snr_db, name="model_snr_db")
         else:
             missing = models.missing_snrs(list(snrs))
             if missing:
@@ -183,9 +191,8 @@ def key_data_of(key) -> np.ndarray:
     if _is_number(key) or isinstance(key, (bool, np.bool_)):
         # Floats, bools and seeds past 32 bits are refused (jax.random.key wraps 2**32 to 0).
         key = jax.random.key(check_seed(key, "seed (key)"))
-    if not (isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key) and key.shape == ()):
-        raise TypeError("key must be an int seed or a scalar typed PRNG key (jax.random.key)")
-    return np.asarray(jax.random.key_data(key))
+    # A typed key or a legacy uint32 (2,) PRNGKey, as simulate and sample_launches take them.
+    return np.asarray(jax.random.key_data(check_key(key)))
 
 
 def _method_description(m: Method) -> dict:
@@ -600,6 +607,7 @@ def plan_grid(
         )
     if launches is not None:
         check_launches(launches)
+        check_launch_consistency(launches, config)
         # The grid runs in JAX's working dtype, as simulate does (float32
         # launches widen exactly in x64 mode).
         launches = launches.to_host()
@@ -609,6 +617,10 @@ def plan_grid(
         from rals_jax.engine.runner import check_predictor
 
         check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
+        for snr in sorted(set(float(v) for v in snrs)):
+            warn_snr_mismatch(models, snr, stacklevel=4)  # one Predictor for every cell: named at the caller
+    for m in grid.methods:
+        check_program(m, world, config, working_dtype())  # a user's stage of the wrong structure, named
     # Everything above is validation: nothing has been compiled yet.
     key = jax.random.wrap_key_data(jnp.asarray(key_data))
     cell_set = None
@@ -846,11 +858,23 @@ def evaluate_grid(
         bar.close()
     if procs > 1:
         _gather(flat, todo, owner)
+    _check_finite(plan, flat)
     ds = _dataset(plan, flat, note)
     if store is not None:
         store.finish(ds)
         sync("rals_jax.grid.finish")  # results.nc exists before any process returns
     return ds
+
+
+def _check_finite(plan: Plan, flat: dict) -> None:
+    """Refuse a NaN that a user's stage put in the outcomes, method by method (as simulate does)."""
+    n_l = plan.grid.n_launches
+    for m in dict.fromkeys(plan.methods):
+        cells = np.flatnonzero([pm is m for pm in plan.methods])
+        idx = (cells[:, None] * n_l + np.arange(n_l)).ravel()
+        check_outcomes_finite(
+            {f: v[idx] for f, v in flat.items()}, np.tile(plan.launches.index, cells.size), m, plan.world
+        )
 
 
 def _same_plan_everywhere(plan: Plan) -> None:

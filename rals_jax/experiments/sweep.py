@@ -74,7 +74,7 @@ from typing import Any
 import numpy as np
 
 from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
-from rals_jax.engine.axes import GRID_AXES, Grid, check_axis_name
+from rals_jax.engine.axes import GRID_AXES, MAX_GRID_EPISODES, Grid, check_axis_name
 from rals_jax.engine.store import check_sweep_dir
 from rals_jax.fileio import TMP_PREFIX, atomic_write
 from rals_jax.keys import SWEEP_TRAINING
@@ -96,8 +96,8 @@ MODEL_INT_RANGES = {"hidden": (1, 1000), "seeds": (1, 1000), "max_iter": (1, 1_0
 RUN_KEYS = ("seeds", "optimizer", "max_iter", "patience")
 #: Most values of one grid axis (a range's length is checked before it is built).
 MAX_AXIS_VALUES = 100_000
-#: Most episodes (cells x launches) of one sweep.
-MAX_EPISODES = 10**9
+#: Most episodes (cells x launches) of one sweep: the grid's own cap.
+MAX_EPISODES = MAX_GRID_EPISODES
 #: Seeds are in [0, SEED_LIMIT): jax.random.key keeps 32 bits of a seed, so 2**32 would be seed 0 again.
 SEED_LIMIT = 2**32
 #: config_to_dict fields that do not change the trained models (grid axes, evaluation-only settings).

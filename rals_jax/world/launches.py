@@ -528,7 +528,11 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
             first = start + lo + int(np.flatnonzero(status >= MAX_ATTEMPTS)[0])
             raise RuntimeError(
                 f"launch box yields (almost) no valid launches: launch {first} (stream {stream}) has none "
-                f"in its first {MAX_ATTEMPTS} attempts; check config.params.launch (acceptance below about 1 %?)"
+                f"in its first {MAX_ATTEMPTS} attempts (acceptance below about 1 %?). A launch is valid when its "
+                "apex is below launch.apex_max, its flight passes within the robot's reach and its time to that "
+                "point is within [launch.tof_min, launch.tof_max]: check config.params.launch, the robot's reach "
+                "(config.params.robot: base, links, joint limits) and gravity config.params.g; "
+                "rals_jax.classify_launches counts which test refuses them"
             )
         hi = lo + pos.size
         out["p0"][lo:hi], out["v0"][lo:hi] = p0[pos], v0[pos]
