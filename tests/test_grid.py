@@ -80,7 +80,9 @@ def test_one_fixed_model_when_asked(trained):
     key = jax.random.key(1)
     launches = rals_jax.sample_launches(jax.random.fold_in(key, 0), 60, rals_jax.paper())
     pred = rals_jax.make_predictor(trained, snr_index=trained.snr_index(40.0))
-    ref = rals_jax.simulate(jax.random.fold_in(key, 1), launches, rals_jax.paper(snr_db=30.0), "rals", pred)
+    # The same fixed model run alone at 30 dB: simulate says it was trained at another SNR.
+    with pytest.warns(rals_jax.SNRMismatchWarning, match="trained at 40 dB but the run's SNR is 30 dB"):
+        ref = rals_jax.simulate(jax.random.fold_in(key, 1), launches, rals_jax.paper(snr_db=30.0), "rals", pred)
     np.testing.assert_array_equal(ds["caught"].sel(snr_db=30.0).values.ravel(), np.asarray(ref.caught))
     assert "fixed model of 40.0 dB" in ds.attrs["models"]
 

@@ -28,7 +28,7 @@ from rals_jax.keys import PHASE_A, PHASE_B, PHASE_DROPS, PHASE_THROW
 from rals_jax.prng import normal, prefix_exact, uniform
 from rals_jax.world.flight import PARABOLA
 from rals_jax.world.launches import Launches, check_key
-from rals_jax.world.throws import SHAPE_DRAWS, _release_arrays, synthesize_throw
+from rals_jax.world.throws import SHAPE_DRAWS, release_arrays, synthesize_throw
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -280,7 +280,7 @@ def noisy_throws(key: jax.Array, launches: Launches, config: Config, snr_db=None
         raise TypeError(f"launches must be a rals_jax.Launches (from sample_launches), got {type(launches).__name__}")
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()), got {type(config).__name__}")
-    _release_arrays(launches.p0, launches.v0)  # (n, 3) real arrays of one shape
+    release_arrays(launches.p0, launches.v0)  # (n, 3) real arrays of one shape
     n = jnp.shape(launches.p0)[0]
     index = launches.index
     if not hasattr(index, "dtype") or jnp.shape(index) != (n,) or not jnp.issubdtype(index.dtype, jnp.integer):

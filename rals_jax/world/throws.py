@@ -155,7 +155,7 @@ def synthesize_throw(
     return jnp.concatenate([pos, vel], axis=-1)
 
 
-def _release_arrays(p0, v0) -> tuple[jnp.ndarray, jnp.ndarray]:
+def release_arrays(p0, v0) -> tuple[jnp.ndarray, jnp.ndarray]:
     """p0, v0 as (n, 3) real arrays of one shape (integers as JAX's default float); else TypeError / ValueError."""
     out = []
     for name, a, unit in (("p0", p0, "m"), ("v0", v0, "m/s")):
@@ -186,7 +186,7 @@ def synthesize_throws(p0: jnp.ndarray, v0: jnp.ndarray, config: Config) -> jnp.n
     """
     if not isinstance(config, Config):
         raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()), got {type(config).__name__}")
-    p0, v0 = _release_arrays(p0, v0)
+    p0, v0 = release_arrays(p0, v0)
     return _synth_batch(p0, v0, config.static)
 
 
