@@ -156,9 +156,8 @@ class ChunkKernel(NamedTuple):
         longest, is lowered, and the scoring compiles beside the loop. What is
         compiled is exactly what the calls compile (they then hit the jit
         cache; tests/test_traced_predictor.py counts the lowerings), so no
-        outcome changes. On the 2-core machine a first call's compile takes
-        2.7-3.2 s (median 2.9 s) instead of 3.3-3.5 s one program after
-        another (docs/performance.md). A no-op for inputs compiled before
+        outcome changes; docs/performance.md times it against compiling one
+        program after another. A no-op for inputs compiled before
         (after ``jax.clear_caches()`` the calls compile lazily again, one by one).
         """
         sig = (self, _signature((key_data, p0, v0, t_ground, index, release_est, cells, params)))

@@ -23,11 +23,10 @@ residuals against a fixed reference, solved by a row-scaled 2 x 2 system.
   prior mean where the variance is finite, else (as in least squares) at
   the first received observation and zero velocity, and stays there: the
   update is a handful of multiply-adds, no solve. (Moving the reference to
-  the estimate after every sample keeps the residuals at the noise level
-  and halves the float32 error, 3e-6 instead of 8e-6 m/s against the
-  float64 posterior, but costs a 2 x 2 solve per sample: the fused method
-  ran 1.74x the classical one's time instead of 1.58x; both errors are far
-  below any noise the camera has.) A zero-variance component keeps the
+  the estimate after every sample would keep the residuals at the noise
+  level and shrink the float32 error further, but costs a 2 x 2 solve per
+  sample, for an error already far below any noise the camera has;
+  docs/performance.md compares the two.) A zero-variance component keeps the
   prior mean as reference, so it is the prior to the last bit.
 - **Estimate**: the normal equations times ``sigma^2``, row i then scaled
   by ``w_i = rho_i / (1 + rho_i)`` with ``rho_i = P_i / sigma^2``, so the

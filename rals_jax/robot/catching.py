@@ -20,11 +20,11 @@ When the reachable instants form one interval at least s long and the
 distance to the end effector is unimodal on it (a parabola arc against a
 point: the normal case), the answer equals the full search whenever
 s - 1 <= (fine - 1)/2, i.e. N <= 48 with the defaults (N <= 16 is tested
-exhaustively). Measured: 3 of 3000 outcomes differ from the full search
-(0.1 %), for classical and for oracle. It can differ when the
-reachable set is thinner than the stride, or split in two (a ball through
-the hole of the reach shell); tests measure how often against the full
-search and the numpy reference.
+exhaustively). It can differ when the reachable set is thinner than the
+stride, or split in two (a ball through the hole of the reach shell): rare
+on the paper's throws; tests/test_rollout.py and
+tests/test_rollout_reference.py bound how often against the full search
+and the numpy reference.
 
 :func:`select_time_aware_xyz` (:data:`TIME_AWARE`, docs/model.md §11.6)
 ranks the same candidates by the time margin ``T_ball - T_arm`` instead,
@@ -86,9 +86,8 @@ def window_search(p, v, k, params: Params, static: StaticConfig, candidate: Call
     m_b = jnp.minimum(jnp.floor(jnp.clip(t_b / dt, -big, big) + 1e-4).astype(jnp.int32), m_hi)
     n = m_b - m_a + 1
     stride = jnp.maximum((n + static.coarse - 1) // static.coarse, 1)
-    # Candidates along a small array axis, reduced with argmin. (Unrolling
-    # them as a chain of scalar selects looks cheaper but lets XLA duplicate
-    # the chain into every consumer: 100x slower.)
+    # Candidates along a small array axis, reduced with argmin: unrolled as a
+    # chain of scalar selects, XLA would duplicate the chain into every consumer.
     mc = m_a + stride * jnp.arange(static.coarse, dtype=jnp.int32)
     _, cc, _ = candidate(mc, mc <= m_b)
     jc = jnp.argmin(cc)

@@ -327,8 +327,7 @@ def noisy_first_samples(key, p0, v0, index, params: Params, static: StaticConfig
     the observation ``throw + sigma z`` is formed on flat (6 rows,) arrays and
     reshaped at the end. Why: formed as (rows, 6) inside a larger program, the
     normal transform is vectorised over the trailing axis of 6, which XLA CPU
-    does about five times worse (release states of 1e5 launches took 0.39 s
-    that way and take 0.17 s this way: docs/performance.md). The two forms agree to float32
+    does poorly (docs/performance.md has the timings). The two forms agree to float32
     rounding: on the paper's throws, 1.4 % of the elements differ by one ulp,
     where XLA contracts the fused (rows, 6) form's arithmetic differently
     (tests/test_prng.py checks both against float64 numpy on the same draws).
