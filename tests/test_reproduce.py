@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rals_jax.cli.reproduce import add_reproduce_parser
 from rals_jax.experiments.claims import CLAIMS_JSON, by_id, load_claims
 from rals_jax.experiments.reproduce import (
     FIGURES,
     MODEL_FIGURES,
     MODEL_STUDIES_JSON,
     SMALL_STUDIES,
-    add_reproduce_parser,
     claims_from_dir,
     small_grids,
     summary_from_dir,
@@ -152,7 +152,7 @@ def tiny_run(tmp_path_factory):
     script = textwrap.dedent(
         f"""
         import argparse, sys
-        from rals_jax.experiments.reproduce import add_reproduce_parser
+        from rals_jax.cli.reproduce import add_reproduce_parser
         p = argparse.ArgumentParser()
         add_reproduce_parser(p.add_subparsers(dest="cmd"))
         args = p.parse_args(["reproduce", "--out", {str(out)!r}, "--launches", "{N_TINY}", "--small"])

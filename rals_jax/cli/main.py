@@ -42,7 +42,7 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return f"{text} (default: %(default)s)"
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line (no usage block), as the library's are; help shows defaults."""
 
     def __init__(self, *args, **kwargs) -> None:
@@ -359,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     from rals_jax.config import StaticConfig
 
     horizon = StaticConfig().horizon_steps
-    parser = _Parser(prog="rals-jax", description=DESCRIPTION)
+    parser = Parser(prog="rals-jax", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     d = _command(sub, "demo", "classical vs oracle on the paper's defaults, plus one episode as a PNG")
     d.add_argument(
@@ -488,8 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds to wait for every process",
     )
     w.set_defaults(func=_sweep)
+    from rals_jax.cli.reproduce import add_reproduce_parser
     from rals_jax.cli.train import add_train_parser
-    from rals_jax.experiments.reproduce import add_reproduce_parser
 
     for p in (add_train_parser(sub), add_reproduce_parser(sub)):
         if p.description is None:  # made by other modules: the summary line they gave, as _command does

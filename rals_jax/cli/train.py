@@ -23,7 +23,7 @@ import time
 import jax
 import numpy as np
 
-from rals_jax.cli.main import _Parser, check_out_file, int_arg, seed_arg, traced_arg
+from rals_jax.cli.main import Parser, check_out_file, int_arg, seed_arg, traced_arg
 from rals_jax.config import StaticConfig, paper
 from rals_jax.estimate.anticipation import MODELS
 from rals_jax.estimate.datasets import PAPER_SPLITS, make_splits
@@ -193,7 +193,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 def main(argv=None) -> int:
     """Stand-alone entry point (``python -m rals_jax.cli.train ...``)."""
-    parser = _Parser(prog="rals-jax")
+    parser = Parser(prog="rals-jax")
     add_train_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     return args.func(args)
