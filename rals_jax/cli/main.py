@@ -158,19 +158,12 @@ def _check_json_out(path: str | None) -> None:
         check_out_file("--json", path)
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion k/n (see :func:`rals_jax.engine.results.wilson_interval`)."""
-    from rals_jax.engine.results import wilson_interval
-
-    lo, hi = wilson_interval(k, n, z)
-    return float(lo), float(hi)
-
-
 def _demo(args: argparse.Namespace) -> int:
     import jax
 
     import rals_jax
     from rals_jax.engine.simulate import trace_episodes
+    from rals_jax.engine.stats import wilson_interval
     from rals_jax.experiments.figures import plot_episode
     from rals_jax.fileio import atomic_write
     from rals_jax.sim.outcome import CAUSES
@@ -190,7 +183,7 @@ def _demo(args: argparse.Namespace) -> int:
         out = jax.tree_util.tree_map(np.asarray, rals_jax.simulate(key, launches, cfg, method))
         outs[method] = out
         n, k = len(out.caught), int(out.caught.sum())
-        lo, hi = wilson(k, n)
+        lo, hi = wilson_interval(k, n)
         causes = ", ".join(f"{c} {np.mean(out.cause == i):6.1%}" for i, c in enumerate(CAUSES) if i)
         print(
             f"{method:>9}: success {k / n:6.1%} [95% CI {lo:.1%}-{hi:.1%}]  failures: {causes}  "

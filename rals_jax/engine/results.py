@@ -15,38 +15,12 @@ import os
 import numpy as np
 
 from rals_jax.engine.axes import METHOD_DIM
+from rals_jax.engine.stats import wilson_interval
 from rals_jax.fileio import atomic_write, hash_array
 from rals_jax.sim.outcome import BAD_PREDICTION, NO_TIME
 
 FORMAT = "rals_jax.grid"
 FORMAT_VERSION = 1
-
-
-def wilson_interval(k, n, z: float = 1.96):
-    """Wilson score interval of the proportion k/n (elementwise).
-
-    Args:
-      k: successes, array-like of ints. n: trials (> 0), broadcastable to k.
-      z: normal quantile (1.96 for 95 %).
-
-    Returns:
-      (low, high) arrays in [0, 1].
-
-    >>> lo, hi = wilson_interval(50, 100)
-    >>> round(float(lo), 4), round(float(hi), 4)
-    (0.4038, 0.5962)
-    """
-    k = np.asarray(k, np.float64)
-    n = np.asarray(n, np.float64)
-    if np.any(n <= 0):
-        raise ValueError("n must be > 0")
-    if np.any((k < 0) | (k > n)):
-        raise ValueError("k must satisfy 0 <= k <= n")
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
 
 def _check_result(ds, fn: str, needs: tuple[str, ...] = ("caught", "cause")) -> None:

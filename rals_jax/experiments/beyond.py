@@ -29,14 +29,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import types
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
 from rals_jax.config import Config, paper
 from rals_jax.engine.axes import METHOD_DIM, Grid
-from rals_jax.engine.results import paired_split, summarize, wilson_interval
+from rals_jax.engine.results import paired_split, summarize
+from rals_jax.engine.stats import ceiling_successes, wilson_interval
 from rals_jax.experiments import figures
 
 #: The methods of the study, in drawing and table order (presets, docs/model.md §11.7).
@@ -299,16 +299,9 @@ def ceiling_rates(ds, config: Config, vmax_deg_s: Sequence[float] = STUDY_VMAX) 
       "rate": [...], "low": [...], "high": [...]}}`` for start in
       ``anticipating`` / ``classical`` (fractions, Wilson 95 %).
     """
-    from rals_jax.robot.ceiling import any_policy_ceiling
-
-    launches = types.SimpleNamespace(
-        p0=np.asarray(ds["p0"].values, np.float64),
-        v0=np.asarray(ds["v0"].values, np.float64),
-        t_ground=np.asarray(ds["t_ground"].values, np.float64),
-    )
     starts = start_times(config)
     vm = [float(v) for v in vmax_deg_s]
-    ok = any_policy_ceiling(launches, config, [starts["anticipating"], starts["classical"]], vm)  # (2, nv, n)
+    ok = ceiling_successes(ds, config, [starts["anticipating"], starts["classical"]], vm)  # (2, nv, n)
     n = ok.shape[-1]
     out: dict = {"n": int(n), "vmax_deg_s": vm}
     for i, name in enumerate(("anticipating", "classical")):

@@ -28,7 +28,6 @@ training seeds as ``{"mean", "min", "max"}``.
 from __future__ import annotations
 
 import json
-import math
 import os
 import string
 from collections.abc import Iterable, Mapping, Sequence
@@ -38,8 +37,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rals_jax.engine import stats
 from rals_jax.engine.axes import METHOD_DIM
-from rals_jax.engine.results import wilson_interval
+from rals_jax.engine.stats import ceiling_successes, wilson_interval
 from rals_jax.estimate.anticipation import HEADS
 from rals_jax.fileio import write_json
 
@@ -103,15 +103,8 @@ def ceiling_rates(ds: xr.Dataset, config: Config, start_times_s, vmax_deg_s: flo
     launches for which some joint-velocity-bounded motion from q0, starting
     at that time, reaches a point of the true path in time.
     """
-    from rals_jax.robot.ceiling import any_policy_ceiling
-
-    class _Launches:  # the result's launch variables, as the ceiling reads them
-        p0 = np.asarray(ds["p0"].values)
-        v0 = np.asarray(ds["v0"].values)
-        t_ground = np.asarray(ds["t_ground"].values)
-
     starts = [float(t) for t in start_times_s]
-    ok = np.asarray(any_policy_ceiling(_Launches, config, np.asarray(starts), float(vmax_deg_s)))
+    ok = ceiling_successes(ds, config, np.asarray(starts), float(vmax_deg_s))
     v = float(vmax_deg_s)
     return [rate(int(row.sum()), int(row.size), start_s=t, vmax_deg_s=v) for t, row in zip(starts, ok, strict=True)]
 
@@ -275,13 +268,9 @@ def _cell_rate(ds: xr.Dataset, method: str, **at: float) -> dict:
 
 
 def paired_gain(ca: np.ndarray, cb: np.ndarray) -> tuple[float, float, float]:
-    """(gain, low, high) in points of success(a) - success(b), paired 95 % normal interval over launches."""
-    ca, cb = np.asarray(ca, bool), np.asarray(cb, bool)
-    n = ca.size
-    d = ca.astype(np.float64) - cb.astype(np.float64)
-    mean = d.mean()
-    half = 1.96 * d.std(ddof=1) / math.sqrt(n) if n > 1 else float("nan")
-    return 100 * mean, 100 * (mean - half), 100 * (mean + half)
+    """(gain, low, high) in points of success(a) - success(b): :func:`rals_jax.engine.stats.paired_gain`, ddof 1."""
+    gain, low, high = stats.paired_gain(ca, cb, ddof=1)
+    return 100 * gain, 100 * low, 100 * high
 
 
 def cell_gains(ds: xr.Dataset, slice_name: str | None = None) -> list[dict]:

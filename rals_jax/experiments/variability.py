@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rals_jax.config import Config, paper
+from rals_jax.engine import stats
 from rals_jax.engine.axes import METHOD_DIM, Grid
 from rals_jax.engine.grid import evaluate_grid
 from rals_jax.engine.results import paired_split, summarize
@@ -121,15 +122,14 @@ def paired_gain(ds, a: str, b: str) -> dict:
     Returns:
       dict: ``counts`` (``only_<a>``, ``only_<b>``, ``both``, ``neither``),
       ``gain`` a's minus b's success rate (fraction) and ``gain_ci`` its 95 %
-      paired (normal, McNemar-type) interval (b_ − c_)/n ± 1.96·√(b_ + c_ − (b_ − c_)²/n)/n.
+      paired (normal, McNemar-type) interval (b_ − c_)/n ± 1.96·√(b_ + c_ − (b_ − c_)²/n)/n:
+      :func:`rals_jax.engine.stats.paired_gain` with ddof 0, as docs/throw_variability.md states it.
     """
     split = paired_split(ds, a, b).squeeze()
     counts = {k: int(split[k]) for k in (f"only_{a}", f"only_{b}", "both", "neither")}
-    n = int(split["n"])
-    wa, wb = counts[f"only_{a}"], counts[f"only_{b}"]
-    gain = (wa - wb) / n
-    half = 1.96 * np.sqrt(max(wa + wb - (wa - wb) ** 2 / n, 0.0)) / n
-    return {"counts": counts, "gain": gain, "gain_ci": (gain - half, gain + half)}
+    caught = ds["caught"].squeeze()
+    gain, low, high = stats.paired_gain(caught.sel({METHOD_DIM: a}).values, caught.sel({METHOD_DIM: b}).values, ddof=0)
+    return {"counts": counts, "gain": gain, "gain_ci": (low, high)}
 
 
 def level_grid(level: float, n_launches: int = 1000, vmaxes: Sequence[float] = VMAXES) -> Grid:
