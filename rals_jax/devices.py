@@ -2,8 +2,8 @@
 
 XLA's CPU backend parallelises one small fusion poorly across cores; the
 chunk runner shards each chunk's episodes over ``jax.local_devices()``, so
-separate host devices running separate shards use every core (about 1.5x
-the episodes/s of one device on the 2-core machine). The library never does
+separate host devices running separate shards use every core (the gain is
+in docs/performance.md). The library never does
 this on import (it changes process-wide JAX state); the command line, the
 README snippets and the notebooks call :func:`use_all_cores` first.
 """
@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["available_cores", "backend_started", "use_all_cores"]
+__all__ = ["MAX_DEVICES", "available_cores", "backend_started", "use_all_cores"]
+
+#: The most CPU devices :func:`use_all_cores` gives XLA (far above any machine's core count).
+MAX_DEVICES = 65_536
 
 
 def available_cores() -> int:
@@ -42,14 +45,14 @@ def use_all_cores(n: int | None = None) -> int:
     they are). Outcomes never depend on the device count (tested).
 
     Args:
-      n: number of CPU devices (>= 1); default :func:`available_cores`.
+      n: number of CPU devices, 1 .. :data:`MAX_DEVICES`; default :func:`available_cores`.
 
     Returns:
       The number of CPU devices JAX will use.
 
     Raises:
       TypeError: ``n`` is not an integer.
-      ValueError: ``n`` < 1.
+      ValueError: ``n`` outside [1, MAX_DEVICES].
       RuntimeError: JAX's backend already started with another CPU device
         count (restart the interpreter and call this first).
     """
@@ -57,10 +60,9 @@ def use_all_cores(n: int | None = None) -> int:
 
     if n is None:
         n = available_cores()
-    if isinstance(n, bool) or not isinstance(n, int):
-        raise TypeError(f"n must be an integer number of CPU devices, got {n!r}")
-    if n < 1:
-        raise ValueError(f"n must be >= 1 CPU device, got {n}")
+    from rals_jax.config import check_int
+
+    n = check_int("n", n, 1, MAX_DEVICES, "CPU devices")
     if backend_started():
         have = len(jax.devices("cpu"))
         if have == n:

@@ -6,7 +6,7 @@ import glob
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 #: Prefix of :func:`atomic_write`'s temporary files (hidden, so a half-written file never looks like a result).
@@ -81,6 +81,25 @@ def hash_array(h: Any, name: str, a: Any) -> None:
     a = np.ascontiguousarray(a)
     h.update(f"{name}:{a.dtype.str}:{a.shape}:".encode())
     h.update(a.reshape(-1).view(np.uint8))
+
+
+def to_json(value: Any, *, key: Callable[[Any], Any] = str, drop: Iterable[str] = ()) -> Any:
+    """``value`` with NumPy / JAX arrays and scalars as lists and Python numbers, tuples as lists, at any depth.
+
+    The one sanitiser of the JSON files and records (claims, model studies,
+    throw variability), so a record equals its JSON copy. ``key`` maps each
+    mapping key (default ``str``); keys in ``drop`` are left out at every
+    depth. NaN and inf stay floats (``json.dumps`` writes them as ``NaN`` /
+    ``Infinity``).
+    """
+    drop = frozenset(drop)
+    if isinstance(value, Mapping):
+        return {key(k): to_json(v, key=key, drop=drop) for k, v in value.items() if k not in drop}
+    if isinstance(value, (list, tuple)):
+        return [to_json(v, key=key, drop=drop) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return to_json(value.tolist(), key=key, drop=drop)
+    return value
 
 
 def write_json(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:

@@ -41,7 +41,7 @@ from rals_jax.engine import stats
 from rals_jax.engine.axes import METHOD_DIM
 from rals_jax.engine.stats import ceiling_successes, wilson_interval
 from rals_jax.estimate.anticipation import HEADS
-from rals_jax.fileio import write_json
+from rals_jax.fileio import to_json, write_json
 
 if TYPE_CHECKING:  # only for the annotations: xarray is imported by the results the callers pass
     import xarray as xr
@@ -222,19 +222,6 @@ def load_claims(path: str | os.PathLike) -> list[Claim]:
 # --------------------------------------------------------------------------- numbers from the data
 
 
-def _plain(value: Any) -> Any:
-    """NumPy arrays and scalars, tuples, in nested dicts -> JSON types (so a record equals its JSON copy)."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 def cell_counts(ds: xr.Dataset, method: str, **at: float) -> tuple[int, int]:
     """(successes, launches) of one cell; ``at`` selects axis values (other axes must have one value)."""
     c = ds["caught"].sel({METHOD_DIM: method} | at)
@@ -248,7 +235,7 @@ def cell_counts(ds: xr.Dataset, method: str, **at: float) -> tuple[int, int]:
 def rate(k: int, n: int, **coords: Any) -> dict:
     """``{"k", "n", "rate", "low", "high"}`` (percent, 95 % Wilson interval) plus ``coords``."""
     lo, hi = wilson_interval(k, n)
-    return _plain(coords) | {
+    return to_json(coords) | {
         "k": int(k),
         "n": int(n),
         "rate": 100 * k / n,
@@ -284,7 +271,7 @@ def cell_gains(ds: xr.Dataset, slice_name: str | None = None) -> list[dict]:
         g, lo, hi = paired_gain(a, b)
         cell = {d: ds[d].values[i].item() for d, i in zip(rest, idx, strict=True)}
         cell |= {"gain": g, "low": lo, "high": hi, "rals": a.mean(), "classical": b.mean(), "n": a.size}
-        out.append(_plain(({} if slice_name is None else {"slice": slice_name}) | cell))
+        out.append(to_json(({} if slice_name is None else {"slice": slice_name}) | cell))
     return out
 
 
@@ -330,7 +317,7 @@ def _claim(
     """A record of ``kind`` (:data:`CLAIM_TEXT`), its texts filled from ``evidence``; ``qualifier`` a key of
     :data:`QUALIFIERS`; ``suffix`` appended to the id (``fig04_<class>``)."""
     section, figure, statement, paper, unit = CLAIM_TEXT[kind]
-    ev = _plain(evidence)
+    ev = to_json(evidence)
 
     def f(template: str, default: str = "") -> str:
         return _fill(template, ev) or default

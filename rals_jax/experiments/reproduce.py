@@ -55,7 +55,7 @@ from rals_jax.experiments.claims import (
     write_claims,
 )
 from rals_jax.experiments.sweep import models_for, paper_grids
-from rals_jax.fileio import atomic_write
+from rals_jax.fileio import atomic_write, to_json
 from rals_jax.sim.outcome import CAUSES
 
 #: Every PNG a reproduce run writes from the grids and Fig. 4.
@@ -351,17 +351,6 @@ def summarize_claims(
 # --------------------------------------------------------------------------- model studies (Figs. 5-10)
 
 
-def _jsonable(value):
-    """NumPy / JAX arrays and scalars in nested dicts -> lists and Python numbers."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return value
-
-
 def _read_json(path: str) -> dict | None:
     if not os.path.exists(path):
         return None
@@ -409,7 +398,7 @@ def run_model_studies(
     unknown = set(st) - set(PAPER_STUDIES) - {"seed"}
     if unknown:
         raise ValueError(f"unknown model-study setting(s) {sorted(unknown)}; settings are {sorted(PAPER_STUDIES)}")
-    st = _jsonable(st)
+    st = to_json(st)
     final = os.path.join(out_dir, MODEL_STUDIES_JSON)
     partial = final.replace(".json", ".partial.json")
     done = _read_json(final)
@@ -450,7 +439,7 @@ def run_model_studies(
             log(f"model studies: {name} reused from {partial}")
             continue
         t = time.perf_counter()
-        result = _jsonable(job())
+        result = to_json(job())
         state["studies"][name] = result | {"seconds": time.perf_counter() - t}
         atomic_write(partial, lambda tmp: _write(tmp, json.dumps(state)), ".json")
         log(f"model studies: {name} in {time.perf_counter() - t:.1f} s")

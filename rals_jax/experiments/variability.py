@@ -33,6 +33,7 @@ from rals_jax.engine.results import paired_split, summarize
 from rals_jax.estimate.anticipation import TrainedModels, predict_release
 from rals_jax.estimate.datasets import make_splits
 from rals_jax.estimate.training import PAPER_SPLITS, train_models
+from rals_jax.fileio import to_json
 from rals_jax.version import __version__
 
 #: Variability levels of the study (0 the template, 1 medium, 2 high).
@@ -252,7 +253,7 @@ def run_study(
             "eval_s": eval_s,
             **ev,
         }
-        say(f"{label}: {json.dumps(_jsonable(r))}")
+        say(f"{label}: {json.dumps(to_json(r, key=_json_key, drop=('models',)))}")
         rows.append(r)
 
     train_s = {}
@@ -285,17 +286,12 @@ def run_study(
 
 def study_json(study: dict) -> dict:
     """:func:`run_study`'s result as plain JSON data (the models left out; float keys as text)."""
-    return _jsonable(study)
+    return to_json(study, key=_json_key, drop=("models",))
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {(f"{k:g}" if isinstance(k, float) else k): _jsonable(v) for k, v in obj.items() if k != "models"}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
+def _json_key(k):
+    """A float key as text (``0.5`` -> ``"0.5"``, ``1.0`` -> ``"1"``), as the study's JSON has always named levels."""
+    return f"{k:g}" if isinstance(k, float) else k
 
 
 def table_markdown(study: dict) -> str:
