@@ -126,14 +126,14 @@ MAX_REPEATS = 1000
 
 def _out_path(out: str, default_name: str) -> str:
     """The image file ``--out`` names: inside it if it is a directory, ``.png`` added if it has no extension."""
-    from matplotlib.figure import Figure
+    from rals_jax.experiments.figures import image_formats
 
     if os.path.isdir(out):
         out = os.path.join(out, default_name)
     root, ext = os.path.splitext(out)
     if not ext:
         out, ext = out + ".png", ".png"
-    formats = Figure().canvas.get_supported_filetypes()
+    formats = image_formats()
     if ext[1:].lower() not in formats:
         raise ValueError(f"--out {out!r}: unknown image format {ext!r}; use one of {sorted(formats)}")
     check_out_file("--out", out)

@@ -120,6 +120,16 @@ def _new_figure(n_panels: int, width: float = 5.2, height: float = 4.0):
     return fig, list(axes)
 
 
+def image_formats() -> dict[str, str]:
+    """The image formats a figure can be saved in: ``{extension (no dot): description}``, from matplotlib.
+
+    Here so that the command line checks an output name without importing matplotlib itself.
+    """
+    from matplotlib.figure import Figure
+
+    return Figure().canvas.get_supported_filetypes()
+
+
 def small_run_note(n_launches: int | None = None) -> str:
     """The note a reduced-size run (``rals-jax reproduce --small``, CI) puts on every figure it draws.
 
