@@ -632,16 +632,29 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     ``studies``: a :func:`rals_jax.experiments.reproduce.run_model_studies` result.
     """
     st, s = studies["settings"], studies["studies"]
-    m1, m2, hid = s["memory_model1"], s["memory_model2"], s["hidden_model1"]
+    m1, m2 = s["memory_model1"], s["memory_model2"]
     L = [int(v) for v in m1["memory"]]
     t1 = np.asarray(m1["test"], np.float64)  # (n_L, seeds, 3)
     t2 = np.asarray(m2["test"], np.float64)
     tr1, va1 = np.asarray(m1["train"], np.float64), np.asarray(m1["val"], np.float64)
     h_rals, mem = int(st["hidden_rals"]), int(studies["memory_rals"])
-    n_L = len(L)
-    i_ref = L.index(mem) if mem in L else n_L - 1
-    out = []
+    i_ref = L.index(mem) if mem in L else len(L) - 1
+    return [
+        *_fig05_claims(L, t1, tr1, va1),
+        _fig06_claim(s["hidden_model1"], h_rals),
+        _fig07_08_claim(s["copies_model1"], s["copies_model2"], float(st["snr_db"])),
+        *_fig09_10_claims(L, t1, t2, i_ref, h_rals),
+        _baselines_claim(s["baselines"], mem),
+    ]
 
+
+#: Model 1's linear outputs (one net, all 6): the rank its hidden width H limits.
+_MODEL1_OUTPUTS = HEADS["model1"][0][1] - HEADS["model1"][0][0]
+
+
+def _fig05_claims(L: list[int], t1: np.ndarray, tr1: np.ndarray, va1: np.ndarray) -> list[Claim]:
+    """Fig. 5 (Model 1, test / train / validation MSE (n_L, seeds, 3)): the MSE falls with L; no over-fitting."""
+    out = []
     # Fig. 5: Model 1's MSE falls with L.
     ev = _trend_evidence(L, t1[..., _ALL].mean(1)) | {
         "by_L": [{"L": x} | _spread(t1[i, :, _ALL]) for i, x in enumerate(L)]
@@ -664,14 +677,17 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     ev |= {"L": L, "test_gap": gap_t, "val_gap": gap_v}
     verdict, q = (Verdict.YES, None) if worst <= OVERFIT_GAP else (Verdict.NO, "over_fitting")
     out.append(_claim("fig05_no_overfitting", verdict, ev, 100 * worst, qualifier=q))
+    return out
 
-    # Fig. 6: H = 5 is a trade-off; the error hardly improves beyond it.
+
+def _fig06_claim(hid: Mapping, h_rals: int) -> Claim:
+    """Fig. 6 (Model 1's MSE vs H): H = ``h_rals`` is a trade-off; the error hardly improves beyond it."""
     H = [int(v) for v in hid["hidden"]]
     th = np.asarray(hid["test"], np.float64)[..., _ALL]  # (n_H, seeds)
     mh = th.mean(1)
     best = int(np.argmin(mh))
     knee = H[int(np.argmax(mh <= KNEE_FACTOR * mh.min()))]
-    n_out1 = HEADS["model1"][0][1] - HEADS["model1"][0][0]  # Model 1's linear outputs (one net, all 6)
+    n_out1 = _MODEL1_OUTPUTS
     ev = {"h_rals": h_rals, "H": H, "H_best": H[best], "best": _spread(th[best]), "knee": knee}
     ev |= {"knee_factor": KNEE_FACTOR, "by_H": [{"H": h} | _spread(th[i]) for i, h in enumerate(H)]}
     ev |= {"paper_hidden_range": list(PAPER_HIDDEN_RANGE), "model1_outputs": n_out1}
@@ -688,16 +704,16 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
             verdict, q = Verdict.YES, None
         else:
             verdict, q = Verdict.NO, "past_knee"
-        out.append(_claim("fig06_h5_tradeoff", verdict, ev, ratio, qualifier=q))
-    else:
-        out.append(_claim("fig06_h5_tradeoff", Verdict.NOT_RUN, ev))
+        return _claim("fig06_h5_tradeoff", verdict, ev, ratio, qualifier=q)
+    return _claim("fig06_h5_tradeoff", Verdict.NOT_RUN, ev)
 
-    # Figs. 7, 8: velocity much more affected by the noise than position, particularly x and z (Model 1).
-    c1, c2 = s["copies_model1"], s["copies_model2"]
+
+def _fig07_08_claim(c1: Mapping, c2: Mapping, snr_db: float) -> Claim:
+    """Figs. 7, 8 (noisy copies): velocity much more affected by the noise than position, mostly x and z (Model 1)."""
     sd1, sd2 = np.asarray(c1["std"], np.float64), np.asarray(c2["std"], np.float64)
     more = bool(np.all(sd1[3:] > sd1[:3]))
     xz = int(np.argmin(sd1[3:])) == 1  # y is the least affected velocity axis, i.e. x and z the most
-    ev = {"snr_db": float(st["snr_db"]), "n_copies": int(np.shape(c1["pred"])[0]), "velocity_more": more}
+    ev = {"snr_db": snr_db, "n_copies": int(np.shape(c1["pred"])[0]), "velocity_more": more}
     ev |= {"x_and_z_most": xz, "model1_std": sd1, "model2_std": sd2}
     # The sds in mm and mm/s, as the table quotes them (std is in m and m/s).
     for k, sd in (("model1", sd1), ("model2", sd2)):
@@ -705,14 +721,20 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     verdict, q = (
         (Verdict.YES, None) if more and xz else ((Verdict.PARTLY, "not_x_and_z") if more else (Verdict.NO, None))
     )
-    out.append(_claim("fig07_08_velocity_noise", verdict, ev, qualifier=q))
+    return _claim("fig07_08_velocity_noise", verdict, ev, qualifier=q)
 
+
+def _below(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per L: every seed of ``a`` (n_L, seeds) below every seed of ``b``."""
+    return a.max(1) < b.min(1)
+
+
+def _fig09_10_claims(L: list[int], t1: np.ndarray, t2: np.ndarray, i_ref: int, h_rals: int) -> list[Claim]:
+    """Figs. 9, 10 (Model 2 vs Model 1 test MSE (n_L, seeds, 3)): below Model 1; position falls with L, velocity not."""
+    out = []
+    n_L, n_out1 = len(L), _MODEL1_OUTPUTS
     # Figs. 9, 10: Model 2's position and velocity MSE below Model 1's overall MSE (every seed below every seed).
-    def below(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Per L: every seed of ``a`` (n_L, seeds) below every seed of ``b``."""
-        return a.max(1) < b.min(1)
-
-    pos_all, vel_all = below(t2[..., _POS], t1[..., _ALL]), below(t2[..., _VEL], t1[..., _ALL])
+    pos_all, vel_all = _below(t2[..., _POS], t1[..., _ALL]), _below(t2[..., _VEL], t1[..., _ALL])
     misses = [
         {"output": what, "L": [x for x, ok in zip(L, ok_L, strict=True) if not ok]}
         for what, ok_L in (("position", pos_all), ("velocity", vel_all))
@@ -727,7 +749,7 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
     ev |= {"velocity_only": True if (vel_all.all() and not pos_all.all()) else None}
     verdict, q = (Verdict.YES, None) if not misses else (Verdict.NO, "misses")
     out.append(_claim("fig09_10_model2_below_model1", verdict, ev, int(pos_all.sum() + vel_all.sum()), qualifier=q))
-    pos_own, vel_own = below(t2[..., _POS], t1[..., _POS]), below(t2[..., _VEL], t1[..., _VEL])
+    pos_own, vel_own = _below(t2[..., _POS], t1[..., _POS]), _below(t2[..., _VEL], t1[..., _VEL])
     ev = {"n_L": n_L, "position_below": int(pos_own.sum()), "velocity_below": int(vel_own.sum()), "L_ref": L[i_ref]}
     ev |= {"model1_position_ref": _spread(t1[i_ref, :, _POS]), "model1_velocity_ref": _spread(t1[i_ref, :, _VEL])}
     ev |= {"n_pairs": 2 * n_L}
@@ -744,9 +766,11 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
         else:
             verdict, q = (Verdict.NO, "falls_too") if ev["falls"] else (Verdict.YES, None)
         out.append(_claim(kind, verdict, ev, last["mean"], last["min"], last["max"], q))
+    return out
 
-    # Baselines: not in the paper.
-    b = s["baselines"]
+
+def _baselines_claim(b: Mapping, mem: int) -> Claim:
+    """The MLP next to simple baselines at L = ``mem`` (not in the paper)."""
     mlp, ridge, mean = (np.asarray(b[k], np.float64) for k in ("mlp_best_val", "ridge", "mean"))
     ev = {
         "L": mem,
@@ -755,8 +779,7 @@ def model_study_claims(studies: Mapping) -> list[Claim]:
         "mean": mean,
         "ridge_over_mlp_velocity": ridge[_VEL] / mlp[_VEL],
     }
-    out.append(_claim("baselines", Verdict.NONE, ev, ridge[_VEL] / mlp[_VEL]))
-    return out
+    return _claim("baselines", Verdict.NONE, ev, ridge[_VEL] / mlp[_VEL])
 
 
 # --------------------------------------------------------------------------- all records

@@ -259,7 +259,22 @@ def build_summary(
     """
     claims = build_claims(results, fig4, config, model_studies)
     ds11, ds13, ds15 = (results[k] for k in SLICES)
-    oracle = results.get("fig15_oracle")
+    lines = _headline_lines(ds15, claims)
+    # Details per figure: the rates of every cell (the Fig. 15 gains are the gain_over_vmax record's cells).
+    lines += _fig15_lines(ds15, results.get("fig15_oracle"), claims, config)
+    lines += _fig13_lines(ds13)
+    lines += _fig11_lines(ds11, claims)
+    if fig4 is not None:
+        release = ", ".join(f"{x:g}" for x in FIG4_RELEASE_M)
+        lines += ["", f"## Fig. 4: launch classes ({fig4['n_launches']} launches, release at ({release}) m)", ""]
+        lines += render_table(in_section(claims, "fig04"), header=("class", "paper", "ours"), verdicts=False)
+    if model_studies is not None:
+        lines += ["", _model_studies_section(model_studies, in_section(claims, "model_studies")).rstrip("\n")]
+    return "\n".join(lines) + "\n", claims
+
+
+def _headline_lines(ds15, claims: list[Claim]) -> list[str]:
+    """summary.md's title, what the numbers are, the headline claims and the explained disagreements."""
     n = ds15.sizes["launch"]
     lines = [
         "# Reproduction of the paper's results",
@@ -279,9 +294,12 @@ def build_summary(
     explained = render_paragraphs(in_section(claims, "explanation"))
     if explained:
         lines.append("\n\n".join(explained))
+    return lines
 
-    # Details per figure: the rates of every cell (the Fig. 15 gains are the gain_over_vmax record's cells).
-    lines += ["", f"## Fig. 15: success vs joint-velocity limit ({_fixed_axes(ds15, 'vmax_deg_s')})", ""]
+
+def _fig15_lines(ds15, oracle, claims: list[Claim], config: Config) -> list[str]:
+    """The Fig. 15 table: per vmax the rates, the paired gain and split, the bad-prediction shares (and the oracle)."""
+    lines = ["", f"## Fig. 15: success vs joint-velocity limit ({_fixed_axes(ds15, 'vmax_deg_s')})", ""]
     head = (
         "| vmax (deg/s) | classical | RALS | gain (points) | only RALS | only classical | both | neither | "
         "bad pred. classical | bad pred. RALS |"
@@ -310,16 +328,24 @@ def build_summary(
     note = bad_prediction_note(ds15, config)
     if note is not None:
         lines += ["", note]
+    return lines
 
-    lines += ["", f"## Fig. 13: success vs SNR ({_fixed_axes(ds13, 'snr_db', 'vmax_deg_s')})", ""]
+
+def _fig13_lines(ds13) -> list[str]:
+    """The Fig. 13 table: success of both methods per SNR and vmax."""
+    lines = ["", f"## Fig. 13: success vs SNR ({_fixed_axes(ds13, 'snr_db', 'vmax_deg_s')})", ""]
     vms = [float(v) for v in ds13["vmax_deg_s"].values]
     head = "| SNR (dB) | " + " | ".join(f"classical {v:g} deg/s | RALS {v:g} deg/s" for v in vms) + " |"
     lines += [head, "|" + "---|" * (1 + 2 * len(vms))]
     for s in np.asarray(ds13["snr_db"].values, np.float64):
         cells_txt = [_pct(*cell_counts(ds13, m, snr_db=s, vmax_deg_s=v)) for v in vms for m in ("classical", "rals")]
         lines.append(f"| {s:g} | " + " | ".join(cells_txt) + " |")
+    return lines
 
-    lines += ["", f"## Fig. 11: success vs switching time S ({_fixed_axes(ds11, 'switch_samples', 'vmax_deg_s')})", ""]
+
+def _fig11_lines(ds11, claims: list[Claim]) -> list[str]:
+    """The Fig. 11 table: success of both methods per S (at most nine of them) and vmax, and its claims' text."""
+    lines = ["", f"## Fig. 11: success vs switching time S ({_fixed_axes(ds11, 'switch_samples', 'vmax_deg_s')})", ""]
     vms = [float(v) for v in ds11["vmax_deg_s"].values]
     S_all = [int(v) for v in ds11["switch_samples"].values]
     shown = S_all if len(S_all) <= 9 else [s for s in S_all if s in (1, 5, 10, 15, 20, 25, 30, 35, 40)]
@@ -331,14 +357,7 @@ def build_summary(
         ]
         lines.append(f"| {S} | " + " | ".join(cells_txt) + " |")
     lines += ["\n" + p for p in render_paragraphs(in_section(claims, "fig11"))]
-
-    if fig4 is not None:
-        release = ", ".join(f"{x:g}" for x in FIG4_RELEASE_M)
-        lines += ["", f"## Fig. 4: launch classes ({fig4['n_launches']} launches, release at ({release}) m)", ""]
-        lines += render_table(in_section(claims, "fig04"), header=("class", "paper", "ours"), verdicts=False)
-    if model_studies is not None:
-        lines += ["", _model_studies_section(model_studies, in_section(claims, "model_studies")).rstrip("\n")]
-    return "\n".join(lines) + "\n", claims
+    return lines
 
 
 def summarize_claims(
@@ -388,11 +407,6 @@ def run_model_studies(
       :mod:`rals_jax.experiments.studies`; the copies' ``true`` (6,) and ``pred``
       (copies, 6) in m and m/s.
     """
-    import jax
-
-    from rals_jax.estimate.training import train_models
-    from rals_jax.experiments.studies import compare_baselines, mse_vs_hidden, mse_vs_memory, noisy_copies_prediction
-
     out_dir = os.fspath(out_dir)
     st = dict(PAPER_STUDIES if settings is None else settings) | {"seed": int(seed)}
     unknown = set(st) - set(PAPER_STUDIES) - {"seed"}
@@ -411,30 +425,7 @@ def run_model_studies(
     state = _read_json(partial)
     if state is None or state.get("settings") != st:
         state = {"settings": st, "memory_rals": int(cfg.static.memory), "studies": {}}
-    key = jax.random.key(int(seed))
-    snr, h, seeds = float(st["snr_db"]), int(st["hidden_rals"]), int(st["seeds"])
-    kw = {"sizes": tuple(st["sizes"]), "max_iter": st["max_iter"], "patience": st["patience"]}
-    kw["optimizer"] = st["optimizer"]
-
-    def copies(model: str) -> dict:
-        # The predictor uses, per head, the restart with the lowest validation loss.
-        t = train_models(key, cfg, snr, hidden=h, seeds=seeds, model=model, **kw)
-        c = noisy_copies_prediction(jax.random.key(int(seed) + 1), t, n_copies=st["copies"], snr_db=snr)
-        return c | {"noise": "uniform"}
-
-    jobs = {
-        "memory_model1": lambda: mse_vs_memory(
-            key, cfg, st["memories"], model="model1", snr_db=snr, hidden=h, seeds=seeds, **kw
-        ),
-        "memory_model2": lambda: mse_vs_memory(
-            key, cfg, st["memories"], model="model2", snr_db=snr, hidden=h, seeds=seeds, **kw
-        ),
-        "hidden_model1": lambda: mse_vs_hidden(key, cfg, st["hidden"], model="model1", snr_db=snr, seeds=seeds, **kw),
-        "copies_model1": lambda: copies("model1"),
-        "copies_model2": lambda: copies("model2"),
-        "baselines": lambda: compare_baselines(key, cfg, snr, model="model2", hidden=h, seeds=seeds, **kw),
-    }
-    for name, job in jobs.items():
+    for name, job in _study_jobs(st, cfg, int(seed)).items():
         if name in state["studies"]:
             log(f"model studies: {name} reused from {partial}")
             continue
@@ -446,6 +437,38 @@ def run_model_studies(
     atomic_write(final, lambda tmp: _write(tmp, json.dumps(state)), ".json")
     os.remove(partial)
     return state
+
+
+def _study_jobs(st: Mapping, cfg: Config, seed: int) -> dict[str, Callable[[], dict]]:
+    """The six model studies of :func:`run_model_studies` as calls, by name, with the settings ``st``."""
+    import jax
+
+    from rals_jax.estimate.training import train_models
+    from rals_jax.experiments.studies import compare_baselines, mse_vs_hidden, mse_vs_memory, noisy_copies_prediction
+
+    key = jax.random.key(seed)
+    snr, h, seeds = float(st["snr_db"]), int(st["hidden_rals"]), int(st["seeds"])
+    kw = {"sizes": tuple(st["sizes"]), "max_iter": st["max_iter"], "patience": st["patience"]}
+    kw["optimizer"] = st["optimizer"]
+
+    def copies(model: str) -> dict:
+        # The predictor uses, per head, the restart with the lowest validation loss.
+        t = train_models(key, cfg, snr, hidden=h, seeds=seeds, model=model, **kw)
+        c = noisy_copies_prediction(jax.random.key(seed + 1), t, n_copies=st["copies"], snr_db=snr)
+        return c | {"noise": "uniform"}
+
+    return {
+        "memory_model1": lambda: mse_vs_memory(
+            key, cfg, st["memories"], model="model1", snr_db=snr, hidden=h, seeds=seeds, **kw
+        ),
+        "memory_model2": lambda: mse_vs_memory(
+            key, cfg, st["memories"], model="model2", snr_db=snr, hidden=h, seeds=seeds, **kw
+        ),
+        "hidden_model1": lambda: mse_vs_hidden(key, cfg, st["hidden"], model="model1", snr_db=snr, seeds=seeds, **kw),
+        "copies_model1": lambda: copies("model1"),
+        "copies_model2": lambda: copies("model2"),
+        "baselines": lambda: compare_baselines(key, cfg, snr, model="model2", hidden=h, seeds=seeds, **kw),
+    }
 
 
 def draw_model_studies(studies: Mapping, out_dir: str | os.PathLike, *, note: str | None = None) -> dict[str, str]:
@@ -539,7 +562,7 @@ def reproduce(
       oracle: also run the oracle on the Fig. 15 slice (a dashed line in Fig. 15a).
       progress: show progress bars.
       model_studies: run the model studies of Figs. 5-10
-        (:func:`run_model_studies`; see docs/performance.md for measured
+        (:func:`run_model_studies`; see docs/performance.md for run
         times; reused from ``model_studies.json`` on a rerun). False skips
         them; a ``model_studies.json`` already in ``out_dir`` is still drawn
         and summarised (as :func:`summary_from_dir` does).
@@ -559,10 +582,44 @@ def reproduce(
       path, "claims": the :class:`rals_jax.experiments.claims.Claim` records written to
       claims.json, "seconds": wall time}``.
     """
-    from rals_jax.experiments import figures
-
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
+    chosen = _checked_slices(out_dir, launches, small, grids, log)
+    cfg = paper()
+    os.makedirs(out_dir, exist_ok=True)
+    train = (dict(SMALL_TRAINING) if small else {}) | dict(training or {})
+    trained = _resolve_models(models, _needed_snrs(chosen, small, beyond), cfg, out_dir, seed, train, log)
+    results = _evaluate_slices(chosen, cfg, seed, trained, out_dir, oracle=oracle, progress=progress, log=log)
+    n4 = fig4_launches if fig4_launches is not None else (2000 if small else 100_000)
+    fig4 = _fig4(cfg, int(n4), seed, out_dir)
+    if model_studies:
+        ms = _model_studies(out_dir, seed, small, studies, log)
+    else:  # an earlier run's studies are still drawn and summarised
+        ms = _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
+    # A reduced-size run says so on every figure, not only in summary.md: a PNG travels alone.
+    note = _figure_note(int(launches), small)
+    png = _draw_paper_figures(results, fig4, ms, out_dir, oracle=oracle, note=note)
+    log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
+    text, claims = build_summary(results, fig4, cfg, ms)
+    if beyond:
+        text += _run_beyond(trained, out_dir, int(launches), seed, small, png, progress=progress, log=log, note=note)
+    summary = os.path.join(out_dir, "summary.md")
+    write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
+    atomic_write(summary, lambda tmp: _write(tmp, size_banner(results) + text), ".md")
+    log(f"wrote {summary} and {CLAIMS_JSON}")
+    return {
+        "results": results,
+        "fig4": fig4,
+        "model_studies": ms,
+        "figures": png,
+        "summary": summary,
+        "claims": claims,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _checked_slices(out_dir: str, launches, small: bool, grids: Mapping | None, log) -> dict[str, Grid]:
+    """The three slices' grids at ``launches`` per cell, refused before any work if a request is bad."""
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         # Before any work (training, grids): os.makedirs would fail with a FileExistsError much later.
         raise ValueError(f"--out {out_dir!r} is an existing file, not a directory; give a directory (it is created)")
@@ -579,17 +636,22 @@ def reproduce(
     for k, g in chosen.items():
         if set(g.method) != {"classical", "rals"}:
             raise ValueError(f"slice {k} must compare the methods classical and rals, got {g.method}")
-    cfg = paper()
-    os.makedirs(out_dir, exist_ok=True)
+    return chosen
+
+
+def _needed_snrs(chosen: Mapping[str, Grid], small: bool, beyond: bool) -> list[float]:
+    """The SNRs (dB) the models must cover: the slices', and the study beyond the paper's when it runs."""
     snrs = sorted({s for g in chosen.values() for s in g.snr_db})
     if beyond:
         from rals_jax.experiments import beyond as study
 
         extra = SMALL_BEYOND_LEVELS["snr_db"] if small else study.KNOBS["snr_db"].levels
         snrs = sorted(set(snrs) | set(extra))
-    train = (dict(SMALL_TRAINING) if small else {}) | dict(training or {})
-    trained = _resolve_models(models, snrs, cfg, out_dir, seed, train, log)
+    return snrs
 
+
+def _evaluate_slices(chosen, cfg: Config, seed: int, trained, out_dir: str, *, oracle: bool, progress: bool, log):
+    """Each slice's result (resumable in ``out_dir/<slice>``), and the oracle on the Fig. 15 slice if asked."""
     results = {}
     for name in SLICES:
         g = chosen[name]
@@ -601,48 +663,59 @@ def reproduce(
         g = Grid(("oracle",), g15.snr_db, g15.vmax_deg_s, g15.switch_samples, g15.n_launches)
         results["fig15_oracle"] = evaluate_grid(g, cfg, seed, out_dir=os.path.join(out_dir, "fig15_oracle"))
         log(f"fig15_oracle: {g.n_episodes} episodes")
+    return results
 
-    n4 = fig4_launches if fig4_launches is not None else (2000 if small else 100_000)
-    fig4 = launch_class_shares(cfg, int(n4), seed)
+
+def _fig4(cfg: Config, n_launches: int, seed: int, out_dir: str) -> dict:
+    """:func:`launch_class_shares`, saved (without the per-launch arrays) as ``out_dir/fig04.json``."""
+    fig4 = launch_class_shares(cfg, n_launches, seed)
     saved = {k: v for k, v in fig4.items() if k not in ("velocities", "codes")}
     atomic_write(os.path.join(out_dir, "fig04.json"), lambda tmp: _write(tmp, json.dumps(saved, indent=1)), ".json")
+    return fig4
 
-    ms = None
-    if model_studies:
-        t = time.perf_counter()
-        settings = dict(SMALL_STUDIES if small else PAPER_STUDIES) | dict(studies or {})
-        ms = run_model_studies(out_dir, seed, settings, log)
-        log(f"model studies: {time.perf_counter() - t:.1f} s")
-    else:
-        ms = _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
+
+def _model_studies(out_dir: str, seed: int, small: bool, studies: Mapping | None, log) -> dict:
+    """:func:`run_model_studies` with the paper's (or the small run's) settings and the caller's overrides."""
+    t = time.perf_counter()
+    settings = dict(SMALL_STUDIES if small else PAPER_STUDIES) | dict(studies or {})
+    ms = run_model_studies(out_dir, seed, settings, log)
+    log(f"model studies: {time.perf_counter() - t:.1f} s")
+    return ms
+
+
+def _figure_note(launches: int, small: bool) -> str | None:
+    from rals_jax.experiments import figures
+
+    return figures.small_run_note(launches) if small else None
+
+
+def _fig15_with_oracle(results: Mapping, oracle: bool):
+    """The Fig. 15 slice, with the oracle's method row appended when it ran (Fig. 15a draws it dashed)."""
+    if not oracle:
+        return results["fig15"]
+    import xarray as xr
+
+    return xr.concat(
+        [results["fig15"], results["fig15_oracle"]],
+        dim=METHOD_DIM,
+        data_vars="minimal",
+        coords="minimal",
+        compat="override",
+        join="exact",
+    )
+
+
+def _draw_paper_figures(results, fig4, ms, out_dir: str, *, oracle: bool, note: str | None) -> dict[str, str]:
+    """Draw Figs. 4 and 11-15 (and Figs. 5-10 when the model studies are there); returns {name: png path}."""
+    from rals_jax.experiments import figures
 
     png = {name: os.path.join(out_dir, f"{name}.png") for name in FIGURES}
-    # A reduced-size run says so on every figure, not only in summary.md: a PNG travels alone.
-    note = figures.small_run_note(int(launches)) if small else None
-    ds15 = results["fig15"]
-    if oracle:
-        import xarray as xr
-
-        ds15 = xr.concat(
-            [results["fig15"], results["fig15_oracle"]],
-            dim=METHOD_DIM,
-            data_vars="minimal",
-            coords="minimal",
-            compat="override",
-            join="exact",
-        )
+    ds15 = _fig15_with_oracle(results, oracle)
+    fig4_kw = {"paper": PAPER_FIG4, "velocities": fig4["velocities"], "codes": fig4["codes"]}
     draw = [
         (
             "fig04",
-            lambda p: figures.plot_launch_classes(
-                fig4["classes"],
-                fig4["n_launches"],
-                paper=PAPER_FIG4,
-                velocities=fig4["velocities"],
-                codes=fig4["codes"],
-                path=p,
-                note=note,
-            ),
+            lambda p: figures.plot_launch_classes(fig4["classes"], fig4["n_launches"], **fig4_kw, path=p, note=note),
         ),
         ("fig11", lambda p: figures.plot_switching_time(results["fig11_12"], path=p, note=note)),
         ("fig12", lambda p: figures.plot_failures_vs_switching(results["fig11_12"], path=p, note=note)),
@@ -655,48 +728,41 @@ def reproduce(
         fn(png[name])
     if ms is not None:
         png |= draw_model_studies(ms, out_dir, note=note)
-    log(f"figures: {', '.join(os.path.basename(p) for p in png.values())}")
+    return png
 
-    text, claims = build_summary(results, fig4, cfg, ms)
-    if beyond:
-        t = time.perf_counter()
-        kw = {"levels": SMALL_BEYOND_LEVELS, "vmax_deg_s": (135.0,), "chunk": 64} if small else {}
-        found = study.run_study(
-            trained, os.path.join(out_dir, "beyond"), int(launches), seed=seed, progress=progress, log=log, **kw
-        )
-        for p in study.draw_figures(found, out_dir, note=note):
-            png[os.path.splitext(os.path.basename(p))[0]] = p
-        text += "\n\n" + beyond_section(found)
-        # Throw variability needs nets retrained per level (docs/throw_variability.md), not a grid axis.
-        from rals_jax.experiments import variability
 
-        small_tv = {
-            "max_iter": 20,
-            "n_launches": int(launches),
-            "sizes": (60, 40, 20),
-            "vmaxes": (135.0,),
-            # As the beyond study's small run: a chunk that pads a tiny batch less, Adam that compiles faster.
-            "chunk": 64,
-            "optimizer": "adam",
-        }
-        tv = variability.run_study(seed, log=log, **(small_tv if small else {"n_launches": int(launches)}))
-        tv_png = variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png"), note=note)
-        png["throw_variability"] = str(tv_png)
-        text += "\n" + variability_section(tv)
-        log(f"beyond the paper: {time.perf_counter() - t:.1f} s")
-    summary = os.path.join(out_dir, "summary.md")
-    write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
-    atomic_write(summary, lambda tmp: _write(tmp, size_banner(results) + text), ".md")
-    log(f"wrote {summary} and {CLAIMS_JSON}")
-    return {
-        "results": results,
-        "fig4": fig4,
-        "model_studies": ms,
-        "figures": png,
-        "summary": summary,
-        "claims": claims,
-        "seconds": time.perf_counter() - t0,
-    }
+#: The small (CI) throw-variability study: few iterations and launches, one vmax.
+SMALL_VARIABILITY = {
+    "max_iter": 20,
+    "sizes": (60, 40, 20),
+    "vmaxes": (135.0,),
+    # As the beyond study's small run: a chunk that pads a tiny batch less, Adam that compiles faster.
+    "chunk": 64,
+    "optimizer": "adam",
+}
+
+
+def _run_beyond(trained, out_dir: str, launches: int, seed: int, small: bool, png: dict, *, progress, log, note) -> str:
+    """The studies beyond the paper (knobs, then throw variability): figures added to ``png``; summary sections."""
+    from rals_jax.experiments import beyond as study
+    from rals_jax.experiments import variability
+
+    t = time.perf_counter()
+    kw = {"levels": SMALL_BEYOND_LEVELS, "vmax_deg_s": (135.0,), "chunk": 64} if small else {}
+    found = study.run_study(
+        trained, os.path.join(out_dir, "beyond"), launches, seed=seed, progress=progress, log=log, **kw
+    )
+    for p in study.draw_figures(found, out_dir, note=note):
+        png[os.path.splitext(os.path.basename(p))[0]] = p
+    text = "\n\n" + beyond_section(found)
+    # Throw variability needs nets retrained per level (docs/throw_variability.md), not a grid axis.
+    tv_kw = (dict(SMALL_VARIABILITY) if small else {}) | {"n_launches": launches}
+    tv = variability.run_study(seed, log=log, **tv_kw)
+    tv_png = variability.plot_study(tv, os.path.join(out_dir, "throw_variability.png"), note=note)
+    png["throw_variability"] = str(tv_png)
+    text += "\n" + variability_section(tv)
+    log(f"beyond the paper: {time.perf_counter() - t:.1f} s")
+    return text
 
 
 #: The levels of the small (CI) study beyond the paper: the default and the hardest of each knob.
