@@ -9,6 +9,13 @@ choices) is pytree aux-data: changing it compiles a new program.
 All values are SI (m, s, rad) inside; degrees appear only in :func:`paper`'s
 keyword arguments (``vmax_deg_s``, ``*_deg``), as in the paper.
 
+Every traced field's name, units, range, default and place in the
+configuration hash come from one table, :data:`rals_jax.registry.FIELDS`
+(static fields: :data:`rals_jax.registry.STATIC`): :class:`Params`,
+:func:`paper`'s keywords, :func:`check_params` and the configuration's
+plain-dict form (:func:`config_to_dict`, :func:`config_hash`, which model
+files and sweep directories record) are derived from it here.
+
 Every value is checked where it enters (:class:`StaticConfig`,
 :func:`make_params`, :func:`make_robot`, :func:`make_launch_box`,
 :meth:`Config.replace_params`): a wrong type raises :class:`ConfigTypeError`
@@ -21,12 +28,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import inspect
+import json
 import math
 import operator
 from typing import Any
 
 import numpy as np
 from flax import struct
+
+from rals_jax import registry
 
 NOISE_KINDS = ("gaussian", "uniform")
 NOISE_MODES = ("snr", "absolute")
@@ -57,36 +69,11 @@ MAX_ATTEMPTS_X_REACH_GRID = 2**18
 #: (chunk, lookahead) candidates per instant: 2**25 (55 x the paper's
 #: 4096 x 150) keeps them near 1 GB in float64.
 MAX_CHUNK_X_HORIZON = 2**25
-#: Accepted ranges of the traced scalars, in :func:`paper`'s units:
-#: name: (unit, low, high, low end excluded). The bounds are physical, far
-#: outside any meaningful value, and keep every derived quantity finite.
-TRACED_RANGES = {
-    # Noise 1e5 x the signal rms .. 1e-15 of it (float64 resolution).
-    "snr_db": ("dB", -100.0, 300.0, False),
-    # Up to 100 turns per second.
-    "vmax_deg_s": ("deg/s", 0.0, 36_000.0, True),
-    # The scene is a few metres and release speeds about 6 m/s.
-    "noise_pos_m": ("m", 0.0, 10.0, False),
-    "noise_vel_m_s": ("m/s", 0.0, 100.0, False),
-    # Above 1 m (the paper's arm reaches 0.6 m) a "catch" means nothing.
-    "catch_radius_m": ("m", 0.0, 1.0, True),
-    "hold_tol_m": ("m", 0.0, 1.0, True),
-    # Up to 10 earth gravities.
-    "g": ("m/s^2", 0.0, 100.0, True),
-    # docs/model.md §11. Quadratic drag: a ping-pong ball is about 0.13 1/m, 10 is a feather.
-    "drag_k": ("1/m", 0.0, 10.0, False),
-    # The flight lasts at most 1.5 s.
-    "latency_s": ("s", 0.0, 1.0, False),
-    # A frame-drop probability; 1 would leave no sample at all.
-    "drop_p": ("", 0.0, 1.0, False),
-    # 0 trusts the predictor exactly; 1e6 is as good as no prior.
-    "prior_scale": ("", 0.0, 1e6, False),
-    # Spreads are per unit of throw_var (docs/model.md §11.9); beyond 2 the speed profile of many
-    # swings reverses the hand before release (alpha > 1.5), which no thrower does.
-    "throw_var": ("", 0.0, 2.0, False),
-}
+#: Accepted ranges of the traced scalars, in :func:`paper`'s units, from :data:`rals_jax.registry.FIELDS`
+#: (where each bound's reason is given): name: (unit, low, high, low end excluded).
+TRACED_RANGES = {f.arg: (f.paper_unit, f.lo, f.hi, f.lo_open) for f in registry.scalars() if not f.integer}
 #: Fields of TRACED_RANGES whose high end is excluded.
-HI_OPEN = frozenset({"drop_p"})
+HI_OPEN = frozenset(f.arg for f in registry.scalars() if f.hi_open)
 #: Sub-steps of the drag integration per control period (docs/model.md §11.1).
 MAX_DRAG_SUBSTEPS = 64
 
@@ -311,43 +298,28 @@ class LaunchBox:
     tof_max: Any
 
 
-@struct.dataclass
-class Params:
-    """Traced parameters: everything a sweep may vary without recompiling.
+def _params_class() -> type:
+    """:class:`Params`, built from :data:`rals_jax.registry.FIELDS` so that a new traced scalar is one entry there.
 
-    Attributes:
-      snr_db: signal-to-noise ratio, dB (noise_mode "snr").
-      vmax: joint-velocity limit, rad/s, the same for every joint.
-      switch_samples: S, flight samples before the switch to least squares.
-      noise_pos_m, noise_vel_m_s: noise std in absolute mode.
-      catch_radius: ball-to-end-effector distance that counts as a catch, m.
-      hold_tol: target distance under which the arm holds still, m.
-      g: gravity, m/s^2 (along -z).
-      robot: the arm.
-      launch: the launch box.
-      drag_k: quadratic-drag constant k of ``a = -g z - k |v| v``, 1/m
-        (docs/model.md §11.1; 0: the paper's drag-free ball).
-      latency_s: sensing latency of the flight samples, s (§11.2).
-      drop_p: probability that a flight sample is lost (§11.3).
-      prior_scale: factor on the fused estimator's prior variances (§11.5).
-      throw_var: throw variability level (§11.9; 0: every throw is the template).
+    Layout (the pytree's leaf order): the first-format scalars (required),
+    ``robot``, ``launch``, then the later scalars with their SI defaults (so
+    code that builds a Params without them still works).
     """
+    top = registry.scalars()
+    first = [f for f in top if f.since == registry.FIRST]
+    later = [f for f in top if f.since != registry.FIRST]
+    ann = {f.path: "Any" for f in first} | {"robot": "RobotParams", "launch": "LaunchBox"}
+    ann |= {f.path: "Any" for f in later}
+    lines = [f"  {f.path}: {f.doc}." for f in first] + ["  robot: the arm.", "  launch: the launch box."]
+    lines += [f"  {f.path}: {f.doc}." for f in later]
+    doc = "Traced parameters: everything a sweep may vary without recompiling.\n\nAttributes:\n" + "\n".join(lines)
+    ns = {"__annotations__": ann, "__doc__": doc, "__module__": __name__, "__qualname__": "Params"}
+    ns |= {f.path: f.si_default for f in later}
+    return struct.dataclass(type("Params", (), ns))
 
-    snr_db: Any
-    vmax: Any
-    switch_samples: Any
-    noise_pos_m: Any
-    noise_vel_m_s: Any
-    catch_radius: Any
-    hold_tol: Any
-    g: Any
-    robot: RobotParams
-    launch: LaunchBox
-    drag_k: Any = 0.0
-    latency_s: Any = 0.0
-    drop_p: Any = 0.0
-    prior_scale: Any = 1.0
-    throw_var: Any = 0.0
+
+#: Traced parameters: everything a sweep may vary without recompiling (fields: :data:`rals_jax.registry.FIELDS`).
+Params = _params_class()
 
 
 @struct.dataclass
@@ -495,71 +467,51 @@ def make_launch_box(
 
 
 _STATIC_FIELDS = {f.name for f in dataclasses.fields(StaticConfig)}
+#: First-format scalars: ``robot`` and ``launch`` follow them in Params, paper()'s signature and its table.
+_N_FIRST = sum(f.since == registry.FIRST for f in registry.scalars())
+#: How a keyword's type reads in paper()'s signature and table (the sweep file's [config] reads the signature).
+_KIND = {True: "int", False: "float"}
 
 
-def paper(
-    *,
-    snr_db: float = 40.0,
-    vmax_deg_s: float = 135.0,
-    switch_samples: int = 20,
-    noise_pos_m: float = 0.0,
-    noise_vel_m_s: float = 0.0,
-    catch_radius_m: float = 0.02,
-    hold_tol_m: float = 0.002,
-    g: float = 9.81,
-    robot: RobotParams | None = None,
-    launch: LaunchBox | None = None,
-    drag_k: float = 0.0,
-    latency_s: float = 0.0,
-    drop_p: float = 0.0,
-    prior_scale: float = 1.0,
-    throw_var: float = 0.0,
-    **static_overrides: Any,
-) -> Config:
+def _accepted(f: registry.Field) -> str:
+    """The 'accepted' column of :func:`paper`'s table for a traced scalar."""
+    if f.integer:
+        return f"int in [{f.lo}, {f.hi_static}]"
+    return "number in " + _interval(f.lo, f.hi, f.lo_open, "", f.hi_open)
+
+
+def _table() -> str:
+    """:func:`paper`'s table of fields, units, defaults and accepted values, from the registry."""
+    rows = [(f.arg, f.paper_unit or "-", f"{f.default:g}", _accepted(f)) for f in registry.scalars()]
+    rows[_N_FIRST:_N_FIRST] = [
+        ("robot", "-", "paper arm", "a :class:`RobotParams` (:func:`make_robot`)"),
+        ("launch", "-", "paper box", "a :class:`LaunchBox` (:func:`make_launch_box`)"),
+    ]
+    defaults = StaticConfig()
+    for s in registry.STATIC:
+        d = getattr(defaults, s.name)
+        rows.append((s.name, s.unit, f'"{d}"' if isinstance(d, str) else f"{d:g}", s.accepted))
+    widths = [max(len(r[i]) for r in rows) for i in range(3)] + [44]
+    rule = "  ".join("=" * w for w in widths)
+    fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()  # noqa: E731
+    # The docstring indents the first line; the others get its four spaces here.
+    return "\n    ".join([rule, fmt(("field", "unit", "default", "accepted")), rule, *map(fmt, rows), rule])
+
+
+def paper(*, robot: RobotParams | None = None, launch: LaunchBox | None = None, **overrides: Any) -> Config:
     """The paper's configuration, with optional overrides.
 
     Traced values are given in the paper's units (``vmax_deg_s`` in deg/s,
     ``snr_db`` in dB, ``switch_samples`` in samples); any
     :class:`StaticConfig` field (``memory``, ``horizon_steps``, ``noise``,
-    ...) may be overridden by name.
+    ...) may be overridden by name. The keywords, their defaults and ranges
+    are those of :data:`rals_jax.registry.FIELDS` (the signature says so).
 
     Accepted values (a wrong type raises :class:`ConfigTypeError`, a value
     outside its range ``ValueError``; "int" means an integer, not a bool nor
     20.0; "number" a finite real, not a bool):
 
-    ===============  ========  ==========  ===========================================
-    field            unit      default     accepted
-    ===============  ========  ==========  ===========================================
-    snr_db           dB        40          number in [-100, 300]
-    vmax_deg_s       deg/s     135         number in (0, 36000]
-    switch_samples   samples   20          int S in [1, horizon_steps]
-    noise_pos_m      m         0           number in [0, 10] (noise_mode "absolute")
-    noise_vel_m_s    m/s       0           number in [0, 100] (noise_mode "absolute")
-    catch_radius_m   m         0.02        number in (0, 1]
-    hold_tol_m       m         0.002       number in (0, 1]
-    g                m/s^2     9.81        number in (0, 100]
-    robot            -         paper arm   a :class:`RobotParams` (:func:`make_robot`)
-    launch           -         paper box   a :class:`LaunchBox` (:func:`make_launch_box`)
-    drag_k           1/m       0           number in [0, 10] (docs/model.md §11.1)
-    latency_s        s         0           number in [0, 1] (§11.2)
-    drop_p           -         0           number in [0, 1) (§11.3)
-    prior_scale      -         1           number in [0, 1e6] (§11.5)
-    throw_var        -         0           number in [0, 2] (§11.9)
-    dt               s         0.01        number in [1e-4, 1]
-    throw_samples    samples   36          int T in [2, 1000]
-    memory           samples   20          int L in [1, T - 1]
-    horizon_steps    samples   150         int H in [2, 10000]
-    lookahead_steps  instants  120         int in [1, H]
-    reach_grid       points    512         int in [16, 65536]
-    noise            -         "gaussian"  "gaussian" or "uniform"
-    noise_mode       -         "snr"       "snr" or "absolute"
-    search           -         "fast"      "fast" or "full"
-    coarse           -         16          int in [2, 256]
-    fine             -         5           odd int in [1, 255]
-    attempts         -         8           int in [1, 1024]
-    chunk            episodes  4096        int in [1, 2**20]
-    drag_substeps    sub-steps 4           int in [1, 64] (§11.1)
-    ===============  ========  ==========  ===========================================
+    {table}
 
     Jointly, ``attempts * reach_grid <= 2**18`` (the launch sampler holds
     that many time points per launch) and ``chunk * horizon_steps <= 2**25``
@@ -572,100 +524,54 @@ def paper(
     >>> round(float(cfg.params.vmax), 4), cfg.static.memory
     (1.5708, 20)
     """
-    unknown = set(static_overrides) - _STATIC_FIELDS
+    traced = {k: overrides.pop(k) for k in list(overrides) if k in registry.BY_ARG}
+    unknown = set(overrides) - _STATIC_FIELDS
     _check(not unknown, f"unknown configuration field(s): {sorted(unknown)}")
-    static = StaticConfig(**static_overrides)
-    params = make_params(
-        static,
-        snr_db=snr_db,
-        vmax_deg_s=vmax_deg_s,
-        switch_samples=switch_samples,
-        noise_pos_m=noise_pos_m,
-        noise_vel_m_s=noise_vel_m_s,
-        catch_radius_m=catch_radius_m,
-        hold_tol_m=hold_tol_m,
-        g=g,
-        robot=robot,
-        launch=launch,
-        drag_k=drag_k,
-        latency_s=latency_s,
-        drop_p=drop_p,
-        prior_scale=prior_scale,
-        throw_var=throw_var,
-    )
-    return Config(static=static, params=params)
+    static = StaticConfig(**overrides)
+    return Config(static=static, params=make_params(static, robot=robot, launch=launch, **traced))
 
 
 def make_params(
-    static: StaticConfig,
-    *,
-    snr_db: float,
-    vmax_deg_s: float,
-    switch_samples: int,
-    noise_pos_m: float = 0.0,
-    noise_vel_m_s: float = 0.0,
-    catch_radius_m: float = 0.02,
-    hold_tol_m: float = 0.002,
-    g: float = 9.81,
-    robot: RobotParams | None = None,
-    launch: LaunchBox | None = None,
-    drag_k: float = 0.0,
-    latency_s: float = 0.0,
-    drop_p: float = 0.0,
-    prior_scale: float = 1.0,
-    throw_var: float = 0.0,
+    static: StaticConfig, *, robot: RobotParams | None = None, launch: LaunchBox | None = None, **values: Any
 ) -> Params:
-    """Validated traced parameters for a given static configuration (ranges: the table in :func:`paper`)."""
+    """Validated traced parameters for a given static configuration (keywords and ranges: :func:`paper`'s table)."""
     if not isinstance(static, StaticConfig):
         raise ConfigTypeError(f"static must be a rals_jax.StaticConfig, got {type(static).__name__}")
-    snr_db, vmax_deg_s = check_value("snr_db", snr_db), check_value("vmax_deg_s", vmax_deg_s)
-    noise_pos_m, noise_vel_m_s = check_value("noise_pos_m", noise_pos_m), check_value("noise_vel_m_s", noise_vel_m_s)
-    catch_radius_m, hold_tol_m = check_value("catch_radius_m", catch_radius_m), check_value("hold_tol_m", hold_tol_m)
-    g = check_value("g", g)
-    world = {n: check_value(n, v) for n, v in (("drag_k", drag_k), ("latency_s", latency_s), ("drop_p", drop_p))}
-    prior_scale = check_value("prior_scale", prior_scale)
-    throw_var = check_value("throw_var", throw_var)
-    switch_samples = _integer("switch_samples", switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
+    unknown = sorted(set(values) - set(registry.BY_ARG))
+    if unknown:
+        raise TypeError(f"make_params() got unexpected keyword argument(s) {unknown}")
+    si = {}
+    for f in registry.scalars():
+        v = values.get(f.arg, f.default)
+        if f.integer:
+            hi = getattr(static, f.hi_static)
+            si[f.path] = _integer(f.arg, v, f.lo, hi, f"{f.paper_unit} (<= {f.hi_static})")
+        else:
+            si[f.path] = check_value(f.arg, v) * f.scale
     if robot is not None and not isinstance(robot, RobotParams):
         raise ConfigTypeError(f"robot must be a rals_jax.RobotParams (make_robot), got {type(robot).__name__}")
     if launch is not None and not isinstance(launch, LaunchBox):
         raise ConfigTypeError(f"launch must be a rals_jax.LaunchBox (make_launch_box), got {type(launch).__name__}")
-    return Params(
-        snr_db=float(snr_db),
-        vmax=math.radians(float(vmax_deg_s)),
-        switch_samples=int(switch_samples),
-        noise_pos_m=float(noise_pos_m),
-        noise_vel_m_s=float(noise_vel_m_s),
-        catch_radius=float(catch_radius_m),
-        hold_tol=float(hold_tol_m),
-        g=float(g),
-        robot=paper_robot() if robot is None else robot,
-        launch=make_launch_box() if launch is None else launch,
-        **world,
-        prior_scale=prior_scale,
-        throw_var=throw_var,
-    )
+    robot = paper_robot() if robot is None else robot
+    return Params(robot=robot, launch=make_launch_box() if launch is None else launch, **si)
 
 
-# (paper() name, Params field, factor paper units -> SI, SI unit)
-_SI_SCALARS = (
-    ("snr_db", "snr_db", 1.0, "dB"),
-    ("vmax_deg_s", "vmax", math.pi / 180.0, "rad/s"),
-    ("noise_pos_m", "noise_pos_m", 1.0, "m"),
-    ("noise_vel_m_s", "noise_vel_m_s", 1.0, "m/s"),
-    ("catch_radius_m", "catch_radius", 1.0, "m"),
-    ("hold_tol_m", "hold_tol", 1.0, "m"),
-    ("g", "g", 1.0, "m/s^2"),
-    ("drag_k", "drag_k", 1.0, "1/m"),
-    ("latency_s", "latency_s", 1.0, "s"),
-    ("drop_p", "drop_p", 1.0, ""),
-    ("prior_scale", "prior_scale", 1.0, ""),
-    ("throw_var", "throw_var", 1.0, ""),
+def _signature(fn, first: list[inspect.Parameter]) -> inspect.Signature:
+    """``fn``'s signature with the registry's keywords (and defaults) in place of ``**values`` / ``**overrides``."""
+    kw = inspect.Parameter.KEYWORD_ONLY
+    traced = [inspect.Parameter(f.arg, kw, default=f.default, annotation=_KIND[f.integer]) for f in registry.scalars()]
+    parts = [inspect.Parameter(n, kw, default=None, annotation=f"{c} | None") for n, c in _PARTS]
+    old = inspect.signature(fn)
+    rest = [p for p in old.parameters.values() if p.kind is inspect.Parameter.VAR_KEYWORD and p.name != "values"]
+    return old.replace(parameters=[*first, *traced[:_N_FIRST], *parts, *traced[_N_FIRST:], *rest])
+
+
+_PARTS = (("robot", "RobotParams"), ("launch", "LaunchBox"))
+paper.__signature__ = _signature(paper, [])
+paper.__doc__ = paper.__doc__.replace("{table}", _table())
+make_params.__signature__ = _signature(
+    make_params, [inspect.Parameter("static", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation="StaticConfig")]
 )
-_ROBOT_SHAPES = {"base": (3,), "links": (3,), "lower": (3,), "upper": (3,), "q0": (3,), "dls_lambda": (), "dls_w0": ()}
-_BOX_SHAPES = {"release_lo": (3,), "release_hi": (3,), "landing_lo": (2,), "landing_hi": (2,)} | {
-    f: () for f in ("tf_lo", "tf_hi", "apex_max", "tof_min", "tof_max")
-}
 
 
 def check_params(params: Params, static: StaticConfig) -> None:
@@ -678,13 +584,88 @@ def check_params(params: Params, static: StaticConfig) -> None:
     """
     if not isinstance(params, Params):
         raise TypeError(f"config.params must be a rals_jax.Params, got {type(params).__name__}")
-    for name, field, factor, unit in _SI_SCALARS:
-        _, lo, hi, lo_open = TRACED_RANGES[name]
-        _real(f"params.{field}", getattr(params, field), lo * factor, hi * factor, lo_open, unit, name in HI_OPEN)
-    _integer("params.switch_samples", params.switch_samples, 1, static.horizon_steps, "samples (<= horizon_steps)")
-    for part, cls, shapes in (("robot", RobotParams, _ROBOT_SHAPES), ("launch", LaunchBox, _BOX_SHAPES)):
+    top = registry.scalars()
+    for f in top:
+        if not f.integer:
+            lo, hi, v = f.lo * f.scale, f.hi * f.scale, getattr(params, f.path)
+            _real(f"params.{f.path}", v, lo, hi, f.lo_open, f.si_unit, f.hi_open)
+    for f in top:
+        if f.integer:
+            hi = getattr(static, f.hi_static)
+            _integer(f"params.{f.path}", getattr(params, f.path), f.lo, hi, f"{f.si_unit} (<= {f.hi_static})")
+    for part, cls in (("robot", RobotParams), ("launch", LaunchBox)):
         obj = getattr(params, part)
         if not isinstance(obj, cls):
             raise TypeError(f"params.{part} must be a rals_jax.{cls.__name__}, got {type(obj).__name__}")
-        for field, shape in shapes.items():
-            _arr(getattr(obj, field), shape, f"params.{part}.{field}")
+        for f in registry.leaves(part):
+            _arr(getattr(obj, f.leaf), f.shape, f"params.{f.path}")
+
+
+# --------------------------------------------------------------------------- the configuration as a plain dict
+
+
+def config_to_dict(config: Config) -> dict:
+    """Plain-JSON form of a configuration: static fields, scalar params, robot, launch box (SI).
+
+    What model files and sweep manifests record, and what :func:`config_hash`
+    hashes. A field the registry marks ``since=LATER`` is written only away
+    from its default: a configuration that leaves it there keeps the bytes
+    and the hash it had before the field existed, so every existing model
+    file and results directory still matches.
+    """
+    p = config.params
+    defaults = StaticConfig()
+    static = {
+        s.name: getattr(config.static, s.name)
+        for s in registry.STATIC
+        if s.since == registry.FIRST or getattr(config.static, s.name) != getattr(defaults, s.name)
+    }
+    params = {}
+    for f in registry.scalars():
+        v = float(getattr(p, f.path))  # S too: the first format wrote it as a float
+        if f.since == registry.FIRST or v != f.si_default:
+            params[f.path] = v
+    out = {"static": static, "params": params}
+    for part in ("robot", "launch"):
+        obj = getattr(p, part)
+        out[part] = {f.leaf: _plain(getattr(obj, f.leaf), f.json_list) for f in registry.leaves(part)}
+    return out
+
+
+def _plain(value: Any, as_list: bool) -> float | list[float]:
+    """A leaf as JSON numbers: a flat list of floats (vectors, the launch box's scalars) or a float."""
+    return [float(v) for v in np.asarray(value).reshape(-1)] if as_list else float(value)
+
+
+def config_hash(cfg_dict: dict) -> str:
+    """SHA-256 of the canonical JSON of :func:`config_to_dict`'s output."""
+    return hashlib.sha256(json.dumps(cfg_dict, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def outcome_config_hash(config: Config) -> str:
+    """:func:`config_hash` less the static fields no outcome depends on (``static.chunk``): a sweep's identity."""
+    d = config_to_dict(config)
+    free = {s.name for s in registry.STATIC if s.outcome_free}
+    d["static"] = {k: v for k, v in d["static"].items() if k not in free}
+    return config_hash(d)
+
+
+def config_from_dict(d: dict) -> Config:
+    """Inverse of :func:`config_to_dict` (every value checked as :func:`paper` checks it)."""
+    r, lb, p = d["robot"], d["launch"], d["params"]
+    robot = make_robot(
+        base=r["base"],
+        links=r["links"],
+        lower_deg=np.rad2deg(r["lower"]),
+        upper_deg=np.rad2deg(r["upper"]),
+        q0_deg=np.rad2deg(r["q0"]),
+        dls_lambda=r["dls_lambda"],
+        dls_w0=r["dls_w0"],
+    )
+    launch = make_launch_box(**{k: (v[0] if len(v) == 1 else v) for k, v in lb.items()})
+    traced = {}
+    for f in registry.scalars():
+        if f.since == registry.FIRST or f.path in p:  # a first-format field is required
+            v = f.from_si(p[f.path])
+            traced[f.arg] = int(v) if f.integer else v
+    return paper(robot=robot, launch=launch, **traced, **d["static"])

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from rals_jax import registry
 from rals_jax.config import (
-    MAX_HORIZON_STEPS,
     Config,
     RobotParams,
     StaticConfig,
@@ -56,55 +56,11 @@ MAX_GRID_EPISODES = 10**9
 #: xarray's inexact selection, so ``ds.sel(method="rals")`` would silently select nothing and return
 #: every method; ``ds.sel(method_name="rals")`` selects one.
 METHOD_DIM = "method_name"
-#: Axes whose values are given in other units than their field: name -> (field path, factor to SI, unit).
-ALIASES = {"vmax_deg_s": ("vmax", math.pi / 180.0, "deg/s")}
-#: Units of the fields (SI), for the result's coordinate attributes.
-UNITS = {
-    "snr_db": "dB",
-    "vmax": "rad/s",
-    "switch_samples": "samples",
-    "noise_pos_m": "m",
-    "noise_vel_m_s": "m/s",
-    "catch_radius": "m",
-    "hold_tol": "m",
-    "robot.base": "m",
-    "robot.links": "m",
-    "robot.lower": "rad",
-    "robot.upper": "rad",
-    "robot.q0": "rad",
-    "robot.dls_lambda": "m",
-    "robot.dls_w0": "m^3",
-    "g": "m/s^2",
-    "launch.release_lo": "m",
-    "launch.release_hi": "m",
-    "launch.landing_lo": "m",
-    "launch.landing_hi": "m",
-    "launch.tf_lo": "s",
-    "launch.tf_hi": "s",
-    "launch.apex_max": "m",
-    "launch.tof_min": "s",
-    "launch.tof_max": "s",
-    "drag_k": "1/m",
-    "latency_s": "s",
-    "drop_p": "1",
-    "prior_scale": "1",
-    "throw_var": "1",
-}
-#: The paper() range name of each scalar field (config.TRACED_RANGES).
-_RANGE_NAME = {
-    "snr_db": "snr_db",
-    "vmax": "vmax_deg_s",
-    "noise_pos_m": "noise_pos_m",
-    "noise_vel_m_s": "noise_vel_m_s",
-    "catch_radius": "catch_radius_m",
-    "hold_tol": "hold_tol_m",
-    "g": "g",
-    "drag_k": "drag_k",
-    "latency_s": "latency_s",
-    "drop_p": "drop_p",
-    "prior_scale": "prior_scale",
-    "throw_var": "throw_var",
-}
+#: Axes whose values are given in other units than their field (the ``paper()`` keyword of a field stored in
+#: other units, :data:`rals_jax.registry.FIELDS`): name -> (field path, factor to SI, unit).
+ALIASES = {f.arg: (f.path, f.scale, f.paper_unit) for f in registry.FIELDS if f.arg is not None and f.scale != 1.0}
+#: Units of the fields (SI; "1" for a pure number), for the result's coordinate attributes.
+UNITS = {f.path: f.si_unit or "1" for f in registry.FIELDS}
 
 
 @functools.cache
@@ -114,13 +70,14 @@ def _paths() -> dict[str, tuple[int, ...]]:
 
 
 def axis_names() -> tuple[str, ...]:
-    """Every valid axis name: ``method``, ``vmax_deg_s`` and every traced Params path."""
-    return ("method", *ALIASES, *_paths())
+    """Every valid axis name: ``method``, ``vmax_deg_s`` and every sweepable traced Params path."""
+    return ("method", *ALIASES, *(p for p in _paths() if registry.BY_PATH[p].sweepable))
 
 
 def sets_launches(name: str) -> bool:
     """Whether axis ``name`` changes how launches are drawn (gravity, the launch box)."""
-    return name == "g" or name.startswith("launch.")
+    f = registry.BY_PATH.get(field_of(name))
+    return f is not None and f.sets_launches
 
 
 def launch_axes(grid: Grid) -> tuple[str, ...]:
@@ -153,7 +110,7 @@ def to_si(name: str, value):
 def with_value(params, name: str, value):
     """``params`` with axis ``name`` set to one of its values, in SI as the field holds it (float, int S or array)."""
     field = field_of(name)
-    if field == "switch_samples":
+    if registry.BY_PATH[field].integer:
         return replace_path(params, field, value)
     si = np.asarray(to_si(name, np.asarray(value, float)))
     return replace_path(params, field, float(si) if si.ndim == 0 else si)
@@ -205,12 +162,13 @@ def _values(name: str, values) -> tuple:
             raise ValueError(f"grid axis 'method' has repeated method names: {names}")
         return tuple(out)
     shape = _paths()[field_of(name)]
+    entry = registry.BY_PATH[field_of(name)]
     for v in values:
         if shape == ():
-            if name == "switch_samples":
+            if entry.integer:
                 # paper()'s rule (config.check_int): an int, not 20.0, nan or a bool; the horizon is checked
                 # against the configuration later (Grid.check).
-                out.append(check_int(f"grid axis {name!r}", v, 1, MAX_HORIZON_STEPS, "samples"))
+                out.append(check_int(f"grid axis {name!r}", v, entry.lo, entry.hi, entry.si_unit))
             else:
                 if not _is_number(v) or not math.isfinite(float(v)):
                     raise ValueError(f"grid axis {name!r} needs finite numbers, got {v!r}")
@@ -419,9 +377,10 @@ class Grid:
 def check_axis_value(name: str, value, config: Config) -> None:
     """Refuse one axis value as :func:`rals_jax.paper` / :func:`~rals_jax.config.make_robot` would."""
     field = field_of(name)
-    if field in _RANGE_NAME:
-        # paper()'s ranges are in its units: vmax in deg/s.
-        check_value(_RANGE_NAME[field], math.degrees(value) if name == "vmax" else value)
+    f = registry.BY_PATH[field]
+    if f.arg is not None and not f.integer:
+        # paper()'s ranges are in its units: an axis by its SI path (vmax, rad/s) is converted (to deg/s).
+        check_value(f.arg, f.from_si(value) if name == field else value)
     params = with_value(config.params, name, value)
     check_params(params, config.static)
     if field.startswith("robot."):
@@ -452,7 +411,7 @@ def _check_box(box) -> None:
 
 def cell_value(name: str, value, dtype):
     """One cell's value of axis ``name`` as the SI array its field takes."""
-    if field_of(name) == "switch_samples":
+    if registry.BY_PATH[field_of(name)].integer:
         return np.asarray(value, np.int32)
     return np.asarray(to_si(name, np.asarray(value, np.float64)), dtype)
 

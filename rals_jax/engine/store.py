@@ -35,18 +35,17 @@ def sweep_config_hash(config) -> str:
     so a sweep resumed with another one is the same sweep. Resuming then just
     works: every chunk file stores the ids of its episodes, so files of any
     chunk boundaries merge, and only the episodes none holds run, in chunks
-    of the new size.
+    of the new size. Which static fields are left out: ``outcome_free`` in
+    :data:`rals_jax.registry.STATIC`.
     """
-    from rals_jax.estimate.model_io import config_hash, config_to_dict
+    from rals_jax.config import outcome_config_hash
 
-    d = config_to_dict(config)
-    d["static"] = {k: v for k, v in d["static"].items() if k != "chunk"}
-    return config_hash(d)
+    return outcome_config_hash(config)
 
 
 def _legacy_config_hash(config) -> str:
     """The configuration's hash as manifests recorded it before ``static.chunk`` was left out."""
-    from rals_jax.estimate.model_io import config_hash, config_to_dict
+    from rals_jax.config import config_hash, config_to_dict
 
     return config_hash(config_to_dict(config))
 

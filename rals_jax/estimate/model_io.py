@@ -35,7 +35,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 from typing import Any
 
@@ -43,7 +42,7 @@ import jax
 import numpy as np
 from flax import serialization
 
-from rals_jax.config import MAX_THROW_SAMPLES, Config, check_int, make_launch_box, make_robot, paper
+from rals_jax.config import MAX_THROW_SAMPLES, Config, check_int, config_from_dict, config_hash, config_to_dict
 from rals_jax.estimate.anticipation import HEADS, Scaler, TrainedModels
 from rals_jax.fileio import atomic_write
 
@@ -53,65 +52,8 @@ VERSION = 1
 MAX_HIDDEN = 10_000
 #: Static fields that fix what the model's inputs mean; a file must match them.
 COMPAT_FIELDS = ("dt", "throw_samples", "memory")
-_SCALARS = ("snr_db", "vmax", "switch_samples", "noise_pos_m", "noise_vel_m_s", "catch_radius", "hold_tol", "g")
-
-
-_NO = object()
-#: Static and traced fields newer than the file format, with their defaults.
-_LATER_STATIC = {"drag_substeps": 4}
-_LATER_PARAMS = {"drag_k": 0.0, "latency_s": 0.0, "drop_p": 0.0, "prior_scale": 1.0, "throw_var": 0.0}
-
-
-def config_to_dict(config: Config) -> dict:
-    """Plain-JSON form of a configuration: static fields, scalar params, robot, launch box (SI)."""
-    p = config.params
-    as_list = lambda a: [float(v) for v in np.asarray(a).reshape(-1)]  # noqa: E731
-    # Fields added after the format was fixed (docs/model.md §11) are written
-    # only away from their defaults: a paper configuration keeps its bytes and
-    # its hash, so every existing model file and sweep directory still matches.
-    static = {k: v for k, v in dataclasses.asdict(config.static).items() if _LATER_STATIC.get(k, _NO) != v}
-    later = {k: float(getattr(p, k)) for k, d in _LATER_PARAMS.items() if float(getattr(p, k)) != d}
-    return {
-        "static": static,
-        "params": {k: float(getattr(p, k)) for k in _SCALARS} | later,
-        "robot": {k: as_list(getattr(p.robot, k)) for k in ("base", "links", "lower", "upper", "q0")}
-        | {"dls_lambda": float(p.robot.dls_lambda), "dls_w0": float(p.robot.dls_w0)},
-        "launch": {f.name: as_list(getattr(p.launch, f.name)) for f in dataclasses.fields(p.launch)},
-    }
-
-
-def config_hash(cfg_dict: dict) -> str:
-    """SHA-256 of the canonical JSON of :func:`config_to_dict`'s output."""
-    return hashlib.sha256(json.dumps(cfg_dict, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
-
-def config_from_dict(d: dict) -> Config:
-    """Inverse of :func:`config_to_dict`."""
-    r, lb, p = d["robot"], d["launch"], d["params"]
-    robot = make_robot(
-        base=r["base"],
-        links=r["links"],
-        lower_deg=np.rad2deg(r["lower"]),
-        upper_deg=np.rad2deg(r["upper"]),
-        q0_deg=np.rad2deg(r["q0"]),
-        dls_lambda=r["dls_lambda"],
-        dls_w0=r["dls_w0"],
-    )
-    launch = make_launch_box(**{k: (v[0] if len(v) == 1 else v) for k, v in lb.items()})
-    return paper(
-        snr_db=p["snr_db"],
-        vmax_deg_s=math.degrees(p["vmax"]),
-        switch_samples=int(p["switch_samples"]),
-        noise_pos_m=p["noise_pos_m"],
-        noise_vel_m_s=p["noise_vel_m_s"],
-        catch_radius_m=p["catch_radius"],
-        hold_tol_m=p["hold_tol"],
-        g=p["g"],
-        robot=robot,
-        launch=launch,
-        **{k: p[k] for k in _LATER_PARAMS if k in p},
-        **d["static"],
-    )
+# config_to_dict, config_hash and config_from_dict (imported above) live in rals_jax.config, derived from
+# rals_jax.registry: the engine needs them before any model file. They stay importable from here.
 
 
 def _np_tree(t):

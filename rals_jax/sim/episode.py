@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rals_jax import registry
 from rals_jax.config import Params, StaticConfig, get_path, replace_path
 from rals_jax.estimate.least_squares import Prior
 from rals_jax.robot.control import integrate
@@ -81,32 +82,18 @@ class Cells:
 
 
 #: Fields every batch carries per episode, swept or not (every traced scalar
-#: but gravity): one compiled program serves ``simulate`` and every grid
-#: over them. Sweeping a vector field (``robot.links``, ...) adds it to the
-#: per-episode pytree, so that set of fields compiles once more.
-BASE_PATHS = (
-    "snr_db",
-    "vmax",
-    "switch_samples",
-    "noise_pos_m",
-    "noise_vel_m_s",
-    "catch_radius",
-    "hold_tol",
-    "robot.dls_lambda",
-    "robot.dls_w0",
-    "drag_k",
-    "latency_s",
-    "drop_p",
-    "prior_scale",
-    "throw_var",
-)
+#: but gravity, :data:`rals_jax.registry.FIELDS` ``per_episode``): one compiled
+#: program serves ``simulate`` and every grid over them. Sweeping a vector field
+#: (``robot.links``, ...) adds it to the per-episode pytree, so that set of
+#: fields compiles once more.
+BASE_PATHS = tuple(f.path for f in registry.FIELDS if f.per_episode)
 
 
 def uniform_cells(n: int, params: Params, anticipate, dtype, paths=BASE_PATHS) -> Cells:
     """The same cell for all n episodes: ``params``' own values of ``paths`` (traced inputs are fine)."""
     values = {}
     for p in paths:
-        v = jnp.asarray(get_path(params, p), np.int32 if p == "switch_samples" else dtype)
+        v = jnp.asarray(get_path(params, p), np.int32 if registry.BY_PATH[p].integer else dtype)
         values[p] = jnp.broadcast_to(v, (n, *v.shape))
     return Cells(values=values, anticipate=jnp.full((n,), anticipate, bool))
 
