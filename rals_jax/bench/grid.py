@@ -106,7 +106,6 @@ def run_grid_bench(
 ) -> dict:
     """Time the figure slices (median of ``repeats``) and optionally the full grid; print and return the numbers."""
     from rals_jax.config import paper
-    from rals_jax.engine.grid import evaluate_grid
     from rals_jax.engine.results import summarize
     from rals_jax.experiments.sweep import paper_grids
 
@@ -122,6 +121,24 @@ def run_grid_bench(
         f"rals-jax bench --grid: {n_dev} device(s) ({jax.devices()[0].platform}), compile {res['compile_s']:.1f} s, "
         f"model training {t_train:.1f} s"
     )
+    res["slices"], ds15 = _time_slices(slices, cfg, trained, repeats, log)
+    s = summarize(ds15)
+    log(
+        "  fig15 check: success at 135 deg/s, classical "
+        f"{float(s.success_rate.sel({'method_name': 'classical', 'vmax_deg_s': 135.0}).squeeze()):.1%}, rals "
+        f"{float(s.success_rate.sel({'method_name': 'rals', 'vmax_deg_s': 135.0}).squeeze()):.1%}"
+    )
+    if full:
+        res["full"] = _time_full(grids["full"], cfg, trained, log)
+    if json_out:
+        write_json(json_out, res)
+    return res
+
+
+def _time_slices(slices: dict, cfg, trained, repeats: int, log):
+    """The figure slices' wall time, median of ``repeats`` after a warm-up; also the last slice's result."""
+    from rals_jax.engine.grid import evaluate_grid
+
     n_slices = sum(g.n_episodes for g in slices.values())
     # Warm-up: compiles the kernel and each slice's release-state table.
     for g in slices.values():
@@ -136,7 +153,7 @@ def run_grid_bench(
             per[name] = time.perf_counter() - t1
         runs.append((time.perf_counter() - t, per))
     wall = float(np.median([r[0] for r in runs]))
-    res["slices"] = {
+    out = {
         "episodes": n_slices,
         "runs_s": [r[0] for r in runs],
         "median_s": wall,
@@ -147,30 +164,27 @@ def run_grid_bench(
     log(
         f"figure slices (Figs. 11-15): {n_slices} episodes in {wall:.2f} s (median of {repeats}: "
         f"{', '.join(f'{r[0]:.2f}' for r in runs)}) = {n_slices / wall:,.0f} episodes/s; "
-        f"peak RSS {res['slices']['peak_rss_mib']:.0f} MiB"
+        f"peak RSS {out['peak_rss_mib']:.0f} MiB"
     )
-    s = summarize(ds)
+    return out, ds
+
+
+def _time_full(g, cfg, trained, log) -> dict:
+    """One run of the full Cartesian grid ``g``: wall time, episodes/s, peak memory."""
+    from rals_jax.engine.grid import evaluate_grid
+
+    log(f"full grid: {g.n_cells} cells x {g.n_launches} launches = {g.n_episodes:,} episodes ...")
+    t = time.perf_counter()
+    evaluate_grid(g, cfg, 0, trained, progress=True)
+    t_full = time.perf_counter() - t
+    out = {
+        "episodes": g.n_episodes,
+        "wall_s": t_full,
+        "episodes_per_s": g.n_episodes / t_full,
+        "peak_rss_mib": peak_rss_mib(),
+    }
     log(
-        "  fig15 check: success at 135 deg/s, classical "
-        f"{float(s.success_rate.sel({'method_name': 'classical', 'vmax_deg_s': 135.0}).squeeze()):.1%}, rals "
-        f"{float(s.success_rate.sel({'method_name': 'rals', 'vmax_deg_s': 135.0}).squeeze()):.1%}"
+        f"full grid: {g.n_episodes:,} episodes in {t_full:.1f} s = {g.n_episodes / t_full:,.0f} episodes/s; "
+        f"peak RSS {out['peak_rss_mib']:.0f} MiB"
     )
-    if full:
-        g = grids["full"]
-        log(f"full grid: {g.n_cells} cells x {launches} launches = {g.n_episodes:,} episodes ...")
-        t = time.perf_counter()
-        evaluate_grid(g, cfg, 0, trained, progress=True)
-        t_full = time.perf_counter() - t
-        res["full"] = {
-            "episodes": g.n_episodes,
-            "wall_s": t_full,
-            "episodes_per_s": g.n_episodes / t_full,
-            "peak_rss_mib": peak_rss_mib(),
-        }
-        log(
-            f"full grid: {g.n_episodes:,} episodes in {t_full:.1f} s = {g.n_episodes / t_full:,.0f} episodes/s; "
-            f"peak RSS {res['full']['peak_rss_mib']:.0f} MiB"
-        )
-    if json_out:
-        write_json(json_out, res)
-    return res
+    return out

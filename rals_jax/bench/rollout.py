@@ -140,11 +140,8 @@ def run_bench(
     """
     from rals_jax.bench.grid import compile_times
     from rals_jax.config import paper
-    from rals_jax.engine.simulate import simulate
     from rals_jax.sim.methods import as_method
-    from rals_jax.testing import reference_world
     from rals_jax.world.launches import sample_launches
-    from rals_jax.world.sensing import drop_uniforms, unit_noise
 
     world = dict(world or {})
     cfg = paper(**world)
@@ -169,6 +166,22 @@ def run_bench(
     times = compile_times(cfg, method=method, models=pred)
     results["compile_s"] = times["rollout_s"]
     results["compile"] = times
+    _print_compile_times(times)
+    results["sizes"] = _time_sizes(base, key, cfg, method, pred, sizes, repeats)
+    ref_rate = _reference_rate(base, key, cfg, method, m.anticipates, ref_episodes, world)
+    results["reference_episodes_per_s"] = ref_rate
+    best = max(r["episodes_per_s"] for r in results["sizes"])
+    results["speedup_vs_reference"] = best / ref_rate
+    print(
+        f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); JAX/reference = {best / ref_rate:,.0f}x"
+    )
+    results |= _roofline(cfg, method, results["sizes"])
+    if json_out:
+        write_json(json_out, results)
+    return results
+
+
+def _print_compile_times(times: dict) -> None:
     print(
         f"rollout (the method's loop program) compile, serves every batch size: {times['rollout_s']:.2f} s "
         f"(lower {times['rollout_lower_s']:.2f} s, XLA {times['rollout_xla_s']:.2f} s); shared by every "
@@ -176,8 +189,15 @@ def run_bench(
         f"whole chunk kernel {times['serial_s']:.2f} s one program after another, {times['chunk_s']:.2f} s "
         "compiled concurrently (a first call)"
     )
+
+
+def _time_sizes(base, key, cfg, method: str, pred, sizes, repeats: int) -> list[dict]:
+    """Per batch size: the first call (s), the median of ``repeats`` runs (s), episodes/s and memory; printed."""
+    from rals_jax.engine.simulate import simulate
+
     print(f"{'batch':>8} {'first s':>9} {'run s':>8} {'episodes/s':>11} {'ep-steps/s':>11} {'peak RSS MiB':>12}")
     rss0 = peak_rss_mib()
+    rows = []
     for n in sizes:
         la = _tile(base, n)
         t = time.perf_counter()
@@ -201,21 +221,30 @@ def run_bench(
             "peak_rss_mib": peak_rss_mib(),
             "rss_growth_mib": peak_rss_mib() - rss0,
         }
-        results["sizes"].append(row)
+        rows.append(row)
         print(
             f"{n:>8} {t_first:>9.2f} {run:>8.3f} {n / run:>11.0f} {n * mean_steps / run:>11.3g} "
             f"{row['peak_rss_mib']:>12.0f}"
         )
-    # The numpy reference on the same launches and noise draws (its release
-    # estimate is the truth for every anticipating method: its speed does not
-    # depend on it; the fused prior gets a nominal variance).
+    return rows
+
+
+def _reference_rate(base, key, cfg, method: str, anticipates: bool, ref_episodes: int, world: dict) -> float:
+    """Episodes/s of the numpy reference on the first ``ref_episodes`` launches of ``base`` and their noise draws.
+
+    Its release estimate is the truth for every anticipating method (its
+    speed does not depend on it); the fused prior gets a nominal variance.
+    """
+    from rals_jax.testing import reference_world
+    from rals_jax.world.sensing import drop_uniforms, unit_noise
+
     idx = base.index[:ref_episodes]
     z_b = np.asarray(jax.vmap(lambda i: unit_noise(key, i, cfg.static)[1])(idx))
     u = np.asarray(jax.vmap(lambda i: drop_uniforms(key, i, cfg.static))(idx))
     p0, v0 = np.asarray(base.p0, np.float64), np.asarray(base.v0, np.float64)
     t = time.perf_counter()
     for i in range(ref_episodes):
-        est = None if not m.anticipates else np.concatenate([p0[i], v0[i]])
+        est = None if not anticipates else np.concatenate([p0[i], v0[i]])
         reference_world.simulate_episode_world(
             p0[i],
             v0[i],
@@ -229,35 +258,26 @@ def run_bench(
             release_var=np.full(6, 1e-3),
             **world,
         )
-    ref_rate = ref_episodes / (time.perf_counter() - t)
-    results["reference_episodes_per_s"] = ref_rate
-    best = max(r["episodes_per_s"] for r in results["sizes"])
-    results["speedup_vs_reference"] = best / ref_rate
-    print(
-        f"numpy reference: {ref_rate:.2f} episodes/s ({ref_episodes} episodes); JAX/reference = {best / ref_rate:,.0f}x"
-    )
+    return ref_episodes / (time.perf_counter() - t)
+
+
+def _roofline(cfg, method: str, sizes: list[dict]) -> dict:
+    """XLA's cost per episode-step, this machine's ceiling and what the fastest batch size achieved; printed."""
     cost = cost_per_episode_step(cfg, method=method)
     ceil = machine_ceiling()
-    results.update(cost)
-    results["machine"] = ceil
-    top = max(results["sizes"], key=lambda r: r["episodes_per_s"])
-    top_steps = top["mean_steps"]
+    top = max(sizes, key=lambda r: r["episodes_per_s"])
     achieved_flops = cost["flops_per_episode_step"] * top["episode_steps_per_s"] / 1e9
     achieved_bw = cost["bytes_per_episode_step"] * top["episode_steps_per_s"] / 1e9
-    results["achieved_gflops"] = achieved_flops
-    results["achieved_gbytes_s"] = achieved_bw
     print(
         f"XLA cost: {cost['flops_per_episode_step']:.0f} flops and {cost['bytes_per_episode_step']:.0f} bytes "
-        f"per episode-step; an episode needs {top_steps:.0f} control instants on average"
+        f"per episode-step; an episode needs {top['mean_steps']:.0f} control instants on average"
     )
     print(
         f"machine ceiling (measured): {ceil['gflops']:.1f} GFLOP/s fused FMA, {ceil['gbytes_s']:.1f} GB/s stream; "
         f"achieved {achieved_flops:.2f} GFLOP/s ({achieved_flops / ceil['gflops']:.0%}), "
         f"{achieved_bw:.2f} GB/s ({achieved_bw / ceil['gbytes_s']:.0%})"
     )
-    if json_out:
-        write_json(json_out, results)
-    return results
+    return cost | {"machine": ceil, "achieved_gflops": achieved_flops, "achieved_gbytes_s": achieved_bw}
 
 
 if __name__ == "__main__":

@@ -351,9 +351,23 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``rals-jax`` argument parser, every sub-command included (nothing runs)."""
     from rals_jax.config import StaticConfig
 
-    horizon = StaticConfig().horizon_steps
     parser = Parser(prog="rals-jax", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    _add_demo(sub, StaticConfig().horizon_steps)
+    _add_bench(sub)
+    _add_sweep(sub)
+    from rals_jax.cli.reproduce import add_reproduce_parser
+    from rals_jax.cli.train import add_train_parser
+
+    for p in (add_train_parser(sub), add_reproduce_parser(sub)):
+        if p.description is None:  # made by other modules: the summary line they gave, as _command does
+            summary = next(a.help for a in sub._choices_actions if a.dest == p.prog.split()[-1])
+            p.description = summary[0].upper() + summary[1:] + "."
+    return parser
+
+
+def _add_demo(sub, horizon: int) -> None:
+    """``rals-jax demo``; ``horizon``: the largest switching time S, samples."""
     d = _command(sub, "demo", "classical vs oracle on the paper's defaults, plus one episode as a PNG")
     d.add_argument(
         "--launches", type=int_arg(1, MAX_LAUNCHES), default=1000, metavar="N", help="valid launches to simulate"
@@ -381,6 +395,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="image file (.png added if there is no extension; a directory: demo_episode.png in it)",
     )
     d.set_defaults(func=_demo)
+
+
+def _add_bench(sub) -> None:
+    """``rals-jax bench``: the rollout benchmark, or with ``--grid`` the grid engine's."""
     b = _command(sub, "bench", "episodes/s of the JAX rollout vs the numpy reference")
     b.add_argument(
         "--sizes",
@@ -435,6 +453,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--models", default=None, metavar="FILE", help="with --grid: model file (default: train them first)")
     b.set_defaults(func=_bench)
+
+
+def _add_sweep(sub) -> None:
+    """``rals-jax sweep``: a sweep file into a resumable results directory, over one or several processes."""
     w = _command(sub, "sweep", "evaluate a sweep file's grid into a (resumable) results directory")
     w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/README.md)")
     w.add_argument("--out", required=True, metavar="DIR", help="results directory (rerun to resume)")
@@ -481,14 +503,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds to wait for every process",
     )
     w.set_defaults(func=_sweep)
-    from rals_jax.cli.reproduce import add_reproduce_parser
-    from rals_jax.cli.train import add_train_parser
-
-    for p in (add_train_parser(sub), add_reproduce_parser(sub)):
-        if p.description is None:  # made by other modules: the summary line they gave, as _command does
-            summary = next(a.help for a in sub._choices_actions if a.dest == p.prog.split()[-1])
-            p.description = summary[0].upper() + summary[1:] + "."
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
