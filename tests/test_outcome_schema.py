@@ -1,4 +1,4 @@
-"""The outcome schema is declared once; the Outcome class, stored arrays, file attributes and README follow it."""
+"""The outcome schema is declared once; the Outcome class, stored arrays, file attributes and docs/api.md follow it."""
 
 import dataclasses
 import pathlib
@@ -9,13 +9,22 @@ import numpy as np
 import rals_jax
 from rals_jax.sim.outcome import CAUSES, OUTCOME_VARS, SCHEMA, Outcome, empty_outcomes, markdown_table, netcdf_attrs
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+#: The page whose ``outcome-table`` markers hold the table :func:`markdown_table` generates.
+API_DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 
-def test_readme_table_is_the_schemas():
-    text = README.read_text()
+def test_api_doc_table_is_the_schemas():
+    text = API_DOC.read_text(encoding="utf-8")
     start, end = text.index("<!-- outcome-table -->"), text.index("<!-- /outcome-table -->")
     assert text[start:end].split("\n", 1)[1].strip() == markdown_table().strip()
+
+
+def test_the_table_has_one_home():
+    """No other page carries a copy of the table, which no test would keep in step."""
+    root = API_DOC.parents[1]
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    copies = [p.name for p in pages if p != API_DOC and "<!-- outcome-table -->" in p.read_text(encoding="utf-8")]
+    assert copies == []
 
 
 def test_outcome_class_and_arrays_follow_the_schema():

@@ -1,30 +1,33 @@
-"""Every ```python block of the README runs, and prints what the README shows after it.
+"""Every ```python block of the README and of the docs pages that show code runs, and prints what the page shows.
 
-How a block is tested. Each ```python block of README.md follows an HTML
-comment ``<!-- readme-test: NAME -->`` (invisible on GitHub) that names it in
+How a block is tested. Each ```python block of the pages in :data:`PAGES`
+(README.md, docs/api.md, docs/grids.md) follows an HTML comment
+``<!-- readme-test: NAME -->`` (invisible on GitHub) that names it in
 :data:`BLOCKS` below; a block without one fails
 :func:`test_every_python_block_is_named`, so a new example cannot slip in
-untested. The ```text block right after a python block is what it prints.
+untested, and a page with such a comment that is not in :data:`PAGES` fails
+:func:`test_every_page_with_blocks_is_listed`. The ```text block right after
+a python block is what it prints.
 
 - Default tier: every block compiles (:func:`test_every_block_is_python`),
   and the blocks marked ``tiny=True`` run (:func:`test_blocks_run_at_a_tiny_size`)
   in one fresh interpreter (``use_all_cores`` must come before any JAX
-  computation, so not in pytest's process), in README order, with the
+  computation, so not in pytest's process), in page order, with the
   substitutions of :data:`BLOCKS` applied to their text (16 launches
-  instead of 1000). Their output must have the README's shape: the same
+  instead of 1000). Their output must have the page's shape: the same
   lines once every number is replaced by ``#``. Every substitution must
-  match the block's text, so a README edit that breaks one fails here.
-  Only the custom-method block is tiny: it compiles one method's programs
-  (a few seconds); the others train nets or compile several methods, and
-  cost tens of seconds even at 16 launches.
+  match the block's text, so an edit that breaks one fails here.
+  Only the custom-method block is tiny: it compiles one method's programs;
+  the others train nets or compile several methods, which a default-tier
+  check cannot afford even at 16 launches.
 - Slow tier (``--runslow``, :func:`test_blocks_print_what_the_readme_shows`):
-  every block as written, at the README's sizes (about 40 s in all); its
-  output must equal the README's, line for line (a ``...`` line there
-  stands for any lines).
+  every block as written, at the pages' sizes; its output must equal the
+  page's, line for line (a ``...`` line there stands for any lines).
 
 A block that needs names from an earlier one (its prose says so) lists it
 in ``continues``: it runs in that block's namespace. Blocks run in a
-temporary directory (the grid example writes ``grid.nc``).
+temporary directory (the grid example writes ``grid.nc``), in the order of
+:data:`PAGES`, then of each page.
 """
 
 from __future__ import annotations
@@ -39,14 +42,15 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+#: The pages whose python blocks run, in the order they run (README first: its example calls use_all_cores).
+PAGES = ("README.md", "docs/api.md", "docs/grids.md")
 MARK = re.compile(r"<!-- readme-test: (\w+) -->\s*\n```python\n(.*?)\n```\n", re.S)
 OUTPUT = re.compile(r"\s*```text\n(.*?)\n```\n", re.S)
 
 
 @dataclasses.dataclass(frozen=True)
 class Block:
-    """How one README block is tested: ``tiny`` (its tiny form runs in the default tier), ``continues``
+    """How one block is tested: ``tiny`` (its tiny form runs in the default tier), ``continues``
     (the block whose namespace it runs in), ``subs`` (text -> replacement pairs of the tiny form)."""
 
     tiny: bool
@@ -54,17 +58,17 @@ class Block:
     subs: tuple[tuple[str, str], ...] = ()
 
 
-#: Every python block of the README, by the name of its ``readme-test`` comment.
+#: Every python block of :data:`PAGES`, by the name of its ``readme-test`` comment (names are unique across pages).
 BLOCKS = {
     "api": Block(tiny=False),
     "method": Block(tiny=True, subs=(("jax.random.key(0), 1000, cfg)", "jax.random.key(0), 16, cfg)"),)),
-    "world": Block(tiny=False, continues="api"),
+    "world": Block(tiny=False),
     "grid": Block(tiny=False),
 }
 
 
 def readme_blocks(text: str) -> list[tuple[str, str, str | None]]:
-    """(name, code, printed output or None) of each named ```python block of a README text, in order."""
+    """(name, code, printed output or None) of each named ```python block of a markdown text, in order."""
     found = []
     for m in MARK.finditer(text):
         out = OUTPUT.match(text, m.end())
@@ -75,7 +79,7 @@ def readme_blocks(text: str) -> list[tuple[str, str, str | None]]:
 def tiny_form(name: str, code: str) -> str:
     """The block's text with the substitutions of :data:`BLOCKS` (each must occur in it)."""
     for old, new in BLOCKS[name].subs:
-        assert old in code, f"README block {name!r}: the tiny-size substitution {old!r} no longer matches its text"
+        assert old in code, f"block {name!r}: the tiny-size substitution {old!r} no longer matches its text"
         code = code.replace(old, new)
     return code
 
@@ -88,7 +92,7 @@ for name, continues, code in blocks:
     ns = spaces[continues] if continues else {"__name__": "__main__"}
     spaces[name] = ns
     print(f"=== readme-block {name} ===", flush=True)
-    exec(compile(code, f"README.md block {name}", "exec"), ns)
+    exec(compile(code, f"block {name}", "exec"), ns)
     sys.stdout.flush()
 """
 
@@ -103,7 +107,7 @@ def run_blocks(blocks: list[tuple[str, str]], cwd: pathlib.Path, timeout: float)
     printed = dict(zip(parts[1::2], parts[2::2], strict=True))
     if proc.returncode != 0:
         last = list(printed)[-1] if printed else "(before the first block)"
-        pytest.fail(f"README block {last!r} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+        pytest.fail(f"block {last!r} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
     return printed
 
 
@@ -119,22 +123,36 @@ def matches(expected: str, got: str) -> bool:
     return re.fullmatch(pattern, "\n".join(line.rstrip() for line in got.strip("\n").splitlines()), re.S) is not None
 
 
+def page_text(page: str) -> str:
+    return (ROOT / page).read_text(encoding="utf-8")
+
+
 @pytest.fixture(scope="module")
 def blocks():
-    return readme_blocks(README.read_text(encoding="utf-8"))
+    """(name, code, printed output or None) of every named block of :data:`PAGES`, in running order."""
+    return [b for page in PAGES for b in readme_blocks(page_text(page))]
 
 
 def test_every_python_block_is_named(blocks):
-    text = README.read_text(encoding="utf-8")
-    n_python = len(re.findall(r"^```python$", text, flags=re.M))
+    for page in PAGES:
+        text = page_text(page)
+        n_python = len(re.findall(r"^```python$", text, flags=re.M))
+        assert len(readme_blocks(text)) == n_python, f"every ```python block of {page} needs a readme-test line above"
     names = [name for name, _, _ in blocks]
-    assert len(names) == n_python, "every ```python block of README.md needs a <!-- readme-test: NAME --> line above"
-    assert sorted(names) == sorted(BLOCKS), f"README blocks {names}, tested blocks {sorted(BLOCKS)}"
+    assert len(set(names)) == len(names), f"block names repeat across pages: {names}"
+    assert sorted(names) == sorted(BLOCKS), f"page blocks {names}, tested blocks {sorted(BLOCKS)}"
     for name, _, out in blocks:
-        assert out is not None, f"README block {name!r}: show what it prints in a ```text block right after it"
-        assert "OUT" not in out, f"README block {name!r}: its output block is a placeholder"
+        assert out is not None, f"block {name!r}: show what it prints in a ```text block right after it"
+        assert "OUT" not in out, f"block {name!r}: its output block is a placeholder"
         cont = BLOCKS[name].continues
         assert cont is None or names.index(cont) < names.index(name), f"{name!r} continues a later block"
+
+
+def test_every_page_with_blocks_is_listed():
+    """A ``readme-test`` comment on a page outside :data:`PAGES` would never run."""
+    pages = [ROOT / "README.md", ROOT / "CONTRIBUTING.md", *sorted((ROOT / "docs").glob("*.md"))]
+    marked = {p.relative_to(ROOT).as_posix() for p in pages if p.is_file() and MARK.search(p.read_text("utf-8"))}
+    assert marked <= set(PAGES), f"pages with readme-test blocks that do not run: {sorted(marked - set(PAGES))}"
 
 
 def test_the_helpers():
@@ -157,12 +175,12 @@ def test_blocks_run_at_a_tiny_size(blocks, tmp_path):
 def test_every_block_is_python(blocks):
     """The blocks the default tier does not run at least parse; the tiny forms too."""
     for name, code, _ in blocks:
-        compile(code, f"README.md block {name}", "exec")
-        compile(tiny_form(name, code), f"README.md block {name}, tiny", "exec")
+        compile(code, f"block {name}", "exec")
+        compile(tiny_form(name, code), f"block {name}, tiny", "exec")
 
 
 @pytest.mark.slow
 def test_blocks_print_what_the_readme_shows(blocks, tmp_path):
     printed = run_blocks([(n, c) for n, c, _ in blocks], tmp_path, timeout=1800)
     for name, _, out in blocks:
-        assert matches(out, printed[name]), f"README block {name!r} printed:\n{printed[name]}\nREADME shows:\n{out}"
+        assert matches(out, printed[name]), f"block {name!r} printed:\n{printed[name]}\nthe page shows:\n{out}"
