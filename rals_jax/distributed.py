@@ -136,51 +136,69 @@ def _rendezvous(host: str, port: int, n: int, pid: int, timeout_s: int, job: str
     where = f"{host}:{port}"
     deadline = time.monotonic() + timeout_s
     if pid == 0:
-        try:
-            srv = socket.create_server(("", port))
-        except OSError as e:
-            raise _fail(pid, n, where, f"cannot listen on port {port} ({e})") from None
-        peers: dict[int, socket.socket] = {}
-        error = None
-        with srv:
-            while len(peers) < n - 1 and error is None:
-                srv.settimeout(max(deadline - time.monotonic(), 0.01))
-                try:
-                    conn, _ = srv.accept()
-                except TimeoutError:
-                    missing = sorted(set(range(1, n)) - set(peers))
-                    error = f"process(es) {missing} did not join within {timeout_s} s"
-                    break
-                try:
-                    hello = _read_line(conn, deadline).split()
-                except OSError:
-                    conn.close()
-                    continue
-                if len(hello) != 4 or hello[0] != "rals_jax":
-                    conn.close()  # not one of ours
-                    continue
-                their_n, their_id, their_job = int(hello[1]), int(hello[2]), hello[3]
-                if their_job != job:
-                    error = f"process {their_id} was started for other work (job {their_job}, process 0: {job})"
-                elif their_n != n:
-                    error = f"process {their_id} was started with --num-processes {their_n}, process 0 with {n}"
-                elif their_id in peers or not 0 < their_id < n:
-                    error = f"process id {their_id} repeated or out of range [1, {n})"
-                peers.setdefault(their_id, conn)
-                if error is not None and peers.get(their_id) is not conn:
-                    conn.sendall(f"error {error}\n".encode())
-                    conn.close()
-            reply = "ok\n" if error is None else f"error {error}\n"
-            for conn in peers.values():
-                try:
-                    conn.sendall(reply.encode())
-                    _read_line(conn, time.monotonic() + 5)  # the peer closes first (no TIME_WAIT on this port)
-                except OSError:
-                    pass
-                conn.close()
+        error = _gather(port, n, job, deadline, timeout_s, where)
         if error is not None:
             raise _fail(pid, n, where, error)
         return
+    _join(host, port, n, pid, job, deadline, timeout_s, where)
+
+
+def _gather(port: int, n: int, job: str, deadline: float, timeout_s: int, where: str) -> str | None:
+    """Process 0's side: accept the n - 1 others, check their (count, id, job), tell all; the error, if any."""
+    try:
+        srv = socket.create_server(("", port))
+    except OSError as e:
+        raise _fail(0, n, where, f"cannot listen on port {port} ({e})") from None
+    peers: dict[int, socket.socket] = {}
+    error = None
+    with srv:
+        while len(peers) < n - 1 and error is None:
+            srv.settimeout(max(deadline - time.monotonic(), 0.01))
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                missing = sorted(set(range(1, n)) - set(peers))
+                error = f"process(es) {missing} did not join within {timeout_s} s"
+                break
+            try:
+                hello = _read_line(conn, deadline).split()
+            except OSError:
+                conn.close()
+                continue
+            if len(hello) != 4 or hello[0] != "rals_jax":
+                conn.close()  # not one of ours
+                continue
+            their_id = int(hello[2])
+            error = _hello_error(hello, n, job, peers)
+            peers.setdefault(their_id, conn)
+            if error is not None and peers.get(their_id) is not conn:
+                conn.sendall(f"error {error}\n".encode())
+                conn.close()
+        reply = "ok\n" if error is None else f"error {error}\n"
+        for conn in peers.values():
+            try:
+                conn.sendall(reply.encode())
+                _read_line(conn, time.monotonic() + 5)  # the peer closes first (no TIME_WAIT on this port)
+            except OSError:
+                pass
+            conn.close()
+    return error
+
+
+def _hello_error(hello: list[str], n: int, job: str, peers: dict) -> str | None:
+    """Why a joining process's hello (``rals_jax N ID JOB``) does not fit this run; None if it does."""
+    their_n, their_id, their_job = int(hello[1]), int(hello[2]), hello[3]
+    if their_job != job:
+        return f"process {their_id} was started for other work (job {their_job}, process 0: {job})"
+    if their_n != n:
+        return f"process {their_id} was started with --num-processes {their_n}, process 0 with {n}"
+    if their_id in peers or not 0 < their_id < n:
+        return f"process id {their_id} repeated or out of range [1, {n})"
+    return None
+
+
+def _join(host: str, port: int, n: int, pid: int, job: str, deadline: float, timeout_s: int, where: str) -> None:
+    """A process other than 0: say hello to process 0 and wait for its verdict."""
     while True:
         try:
             conn = socket.create_connection((host, port), timeout=max(min(deadline - time.monotonic(), 2.0), 0.01))

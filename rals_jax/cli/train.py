@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -29,13 +28,21 @@ from rals_jax.estimate.anticipation import MODELS
 from rals_jax.estimate.datasets import PAPER_SPLITS, make_splits
 from rals_jax.estimate.model_io import save_models
 from rals_jax.estimate.training import OPTIMIZERS, check_train_args, train_models
-from rals_jax.fileio import atomic_write
+from rals_jax.fileio import write_json
 
 
 def add_train_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``train`` sub-command to an argparse ``subparsers`` object."""
     summary = "train the anticipation model(s) (docs/model.md §6)"
     p = subparsers.add_parser("train", help=summary, description=summary[0].upper() + summary[1:] + ".")
+    _add_model_options(p)
+    _add_data_options(p)
+    p.set_defaults(func=run_train)
+    return p
+
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    """What is trained: SNRs, widths, memory, restarts, the model, the optimizer and its stopping rule."""
     p.add_argument(
         "--snr",
         type=traced_arg("snr_db", 40),
@@ -69,6 +76,10 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="early stop this many iterations after the best validation loss",
     )
+
+
+def _add_data_options(p: argparse.ArgumentParser) -> None:
+    """What it is trained on and where it goes: noise, throw variability, splits, key, output file."""
     p.add_argument(
         "--noise", choices=("gaussian", "uniform"), default="gaussian", help="distribution of the sensing noise"
     )
@@ -96,8 +107,6 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         metavar="FILE",
         help="output model file (and FILE's name with .metrics.json)",
     )
-    p.set_defaults(func=run_train)
-    return p
 
 
 def metrics_path(out: str) -> str:
@@ -135,37 +144,51 @@ def run_train(args: argparse.Namespace) -> int:
         check_train_args(
             snrs, hidden, args.seeds, args.model, args.optimizer, args.max_iter, args.patience, 1e-2, 10, None
         )
-        cfg = paper(memory=args.memory, noise=args.noise, throw_var=args.throw_var)
-        key = jax.random.key(args.key)
-        t0 = time.perf_counter()
-        print(
-            f"[1/3] dataset: {sum(args.splits)} training-stream launches, L = {args.memory}, SNR {snrs} dB", flush=True
-        )
-        splits = make_splits(key, cfg, snrs, args.splits)
-        t1 = time.perf_counter()
-        n = len(snrs) * len(hidden) * args.seeds
-        print(f"[2/3] training {n} {args.model} model(s) ({args.optimizer}) ... ({t1 - t0:.1f} s)", flush=True)
-        trained = train_models(
-            key,
-            cfg,
-            snrs,
-            hidden,
-            args.seeds,
-            args.model,
-            args.optimizer,
-            args.max_iter,
-            args.patience,
-            splits=splits,
-        )
-        # The key, so a sweep can tell these models from others (rals_jax.estimate.model_io: options["key_data"]).
-        key_data = [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
-        trained = dataclasses.replace(trained, options=trained.options | {"key_data": key_data})
-        t2 = time.perf_counter()
-        print(f"[3/3] writing {args.out} ... (training {t2 - t1:.1f} s)", flush=True)
-        save_models(args.out, trained)
+        trained = _train_and_save(args, snrs, hidden)
     except (ValueError, TypeError) as e:
         print(f"rals-jax train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    mpath = _write_metrics(args.out, trained)
+    for i, s in enumerate(trained.snr_db):
+        _, pos, vel = np.asarray(trained.metrics["test_mse"])[i].min(axis=(0, 1))
+        print(f"  {s:g} dB: best test MSE position {pos:.3g} m^2, velocity {vel:.3g} (m/s)^2")
+    print(f"done: {args.out}, {mpath}")
+    return 0
+
+
+def _train_and_save(args: argparse.Namespace, snrs: list[float], hidden: list[int]):
+    """Draw the splits, train every (SNR, H, seed) cell and save the models to ``args.out``; returns them."""
+    cfg = paper(memory=args.memory, noise=args.noise, throw_var=args.throw_var)
+    key = jax.random.key(args.key)
+    t0 = time.perf_counter()
+    print(f"[1/3] dataset: {sum(args.splits)} training-stream launches, L = {args.memory}, SNR {snrs} dB", flush=True)
+    splits = make_splits(key, cfg, snrs, args.splits)
+    t1 = time.perf_counter()
+    n = len(snrs) * len(hidden) * args.seeds
+    print(f"[2/3] training {n} {args.model} model(s) ({args.optimizer}) ... ({t1 - t0:.1f} s)", flush=True)
+    trained = train_models(
+        key,
+        cfg,
+        snrs,
+        hidden,
+        args.seeds,
+        args.model,
+        args.optimizer,
+        args.max_iter,
+        args.patience,
+        splits=splits,
+    )
+    # The key, so a sweep can tell these models from others (rals_jax.estimate.model_io: options["key_data"]).
+    key_data = [int(v) for v in np.asarray(jax.random.key_data(key)).reshape(-1)]
+    trained = dataclasses.replace(trained, options=trained.options | {"key_data": key_data})
+    t2 = time.perf_counter()
+    print(f"[3/3] writing {args.out} ... (training {t2 - t1:.1f} s)", flush=True)
+    save_models(args.out, trained)
+    return trained
+
+
+def _write_metrics(out: str, trained) -> str:
+    """The training summary (cells, stop iterations, MSEs per split) as JSON beside the model file; its path."""
     summary = {
         "model": trained.model,
         "memory": trained.memory,
@@ -176,19 +199,9 @@ def run_train(args: argparse.Namespace) -> int:
         "stop_iter": np.asarray(trained.curves["stop_iter"]).tolist(),
     }
     summary |= {k: np.asarray(v).tolist() for k, v in trained.metrics.items()}
-    mpath = metrics_path(args.out)
-    text = json.dumps(summary, indent=1)
-
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as f:
-            f.write(text)
-
-    atomic_write(mpath, write, ".json")
-    for i, s in enumerate(trained.snr_db):
-        _, pos, vel = np.asarray(trained.metrics["test_mse"])[i].min(axis=(0, 1))
-        print(f"  {s:g} dB: best test MSE position {pos:.3g} m^2, velocity {vel:.3g} (m/s)^2")
-    print(f"done: {args.out}, {mpath}")
-    return 0
+    mpath = metrics_path(out)
+    write_json(mpath, summary, indent=1)
+    return mpath
 
 
 def main(argv=None) -> int:

@@ -304,7 +304,39 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
             raise ValueError(f"{where}: {k} must be a string, got {d[k]!r}")
     if "grid" not in d or not isinstance(d["grid"], dict):
         raise ValueError(f"{where}: a [grid] table is required")
-    g = dict(d["grid"])
+    grid = _parse_grid(d["grid"], where)
+    _check_size(grid, where)
+    m = d.get("model", {})
+    model = check_model_table(m, f"{where}: [model]")
+    if model["file"] is not None and path is not None and not os.path.isabs(model["file"]):
+        model["file"] = os.path.join(os.path.dirname(os.path.abspath(path)), model["file"])
+    seed = d.get("seed", 0)
+    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{where}: seed must be an integer in [0, 2**32 - 1], got {seed!r}")
+    sweep = Sweep(
+        name=str(d.get("name", os.path.splitext(os.path.basename(where))[0])),
+        description=str(d.get("description", "")),
+        grid=grid,
+        seed=seed,
+        model=model,
+        config_overrides=_check_config_table(d.get("config", {}), where),
+        path=path,
+        model_keys=tuple(sorted(m)),
+    )
+    try:
+        cfg = sweep.config()
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: [config]: {e}") from None
+    try:
+        grid.check(cfg)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+    return sweep
+
+
+def _parse_grid(table: dict, where: str) -> Grid:
+    """The [grid] table: the paper's four axes by name, or any axes in a [grid.axes] table; and n_launches."""
+    g = dict(table)
     n_launches = g.get("n_launches", 1000)
     if not _is_int(n_launches) or not 1 <= n_launches <= MAX_EPISODES:
         raise ValueError(f"{where}: [grid] n_launches must be an integer in [1, {MAX_EPISODES:,}], got {n_launches!r}")
@@ -337,33 +369,7 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
             grid = Grid(**axes, n_launches=n_launches)
         except ValueError as e:
             raise ValueError(f"{where}: {e}") from None
-    _check_size(grid, where)
-    m = d.get("model", {})
-    model = check_model_table(m, f"{where}: [model]")
-    if model["file"] is not None and path is not None and not os.path.isabs(model["file"]):
-        model["file"] = os.path.join(os.path.dirname(os.path.abspath(path)), model["file"])
-    seed = d.get("seed", 0)
-    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
-        raise ValueError(f"{where}: seed must be an integer in [0, 2**32 - 1], got {seed!r}")
-    sweep = Sweep(
-        name=str(d.get("name", os.path.splitext(os.path.basename(where))[0])),
-        description=str(d.get("description", "")),
-        grid=grid,
-        seed=seed,
-        model=model,
-        config_overrides=_check_config_table(d.get("config", {}), where),
-        path=path,
-        model_keys=tuple(sorted(m)),
-    )
-    try:
-        cfg = sweep.config()
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{where}: [config]: {e}") from None
-    try:
-        grid.check(cfg)
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
-    return sweep
+    return grid
 
 
 def load_sweep(path: str | os.PathLike) -> Sweep:

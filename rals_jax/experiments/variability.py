@@ -264,7 +264,13 @@ def run_study(
         row(s, s, f"s = {s:g}")
     if cross is not None:
         row(cross[0], cross[1], f"net of s = {cross[0]:g} on s = {cross[1]:g}")
-    setup = {
+    setup = _study_setup(levels, vmaxes, max_iter, optimizer, sizes, seed, eval_seed, n_launches)
+    return {"setup": setup, "rows": rows, "models": models}
+
+
+def _study_setup(levels, vmaxes, max_iter, optimizer, sizes, seed, eval_seed, n_launches) -> dict:
+    """The settings of a :func:`run_study` run, as its result's ``setup`` records them."""
+    return {
         "levels": [float(s) for s in levels],
         "methods": list(METHODS),
         "snr_db": SNR_DB,
@@ -281,7 +287,6 @@ def run_study(
         "n_launches": int(n_launches),
         "version": __version__,
     }
-    return {"setup": setup, "rows": rows, "models": models}
 
 
 def study_json(study: dict) -> dict:
