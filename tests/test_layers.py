@@ -2,7 +2,8 @@
 
 Layers, lowest first (a module may import its own layer and those below):
 
-    base         config, keys, prng, ballistics, fileio, devices, distributed, version, testing (the numpy reference)
+    base         config, registry, keys, prng, ballistics, fileio, devices, distributed, version,
+                 testing (the numpy reference)
     robot        kinematics, control, catch rules
     world        launches, throws, the ball's flight, the camera
     estimate     least squares, anticipation nets, datasets, training, model files
@@ -26,7 +27,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
 LAYERS = (
-    ("config", "keys", "prng", "ballistics", "fileio", "devices", "distributed", "version", "testing"),
+    ("config", "registry", "keys", "prng", "ballistics", "fileio", "devices", "distributed", "version", "testing"),
     ("robot",),
     ("world",),
     ("estimate",),
@@ -57,6 +58,12 @@ def _imports(path: pathlib.Path):
             yield node.module, tuple(a.name for a in node.names)
 
 
+def _is_module(module: str) -> bool:
+    """``module`` (dotted) is a file or package of the source tree."""
+    path = ROOT.parent / module.replace(".", "/")
+    return path.with_suffix(".py").exists() or (path / "__init__.py").exists()
+
+
 def _layer(module: str) -> int | None:
     parts = module.split(".")
     if parts[0] != "rals_jax" or len(parts) < 2:
@@ -78,16 +85,17 @@ def test_imports_go_down_the_layers_and_skip_private_names(mod, path):
     for target, names in _imports(path):
         if not target.startswith("rals_jax"):
             continue
-        assert target != "rals_jax" or mod.startswith("rals_jax.cli"), (
-            f"{mod} imports the top-level package rals_jax (it imports every layer); import the module it needs"
-        )
-        if target == "rals_jax":
-            continue
-        # ``from rals_jax.world import sensing``: the imported name may be the module itself.
-        full = [
-            f"{target}.{n}" if (ROOT.parent / f"{target}.{n}".replace(".", "/")).with_suffix(".py").exists() else target
-            for n in names
-        ] or [target]
+        if target == "rals_jax" and names and all(_is_module(f"rals_jax.{n}") for n in names):
+            # ``from rals_jax import registry`` imports that module, as ``import rals_jax.registry`` would.
+            full = [f"rals_jax.{n}" for n in names]
+        else:
+            assert target != "rals_jax" or mod.startswith("rals_jax.cli"), (
+                f"{mod} imports the top-level package rals_jax (it imports every layer); import the module it needs"
+            )
+            if target == "rals_jax":
+                continue
+            # ``from rals_jax.world import sensing``: the imported name may be the module itself.
+            full = [f"{target}.{n}" if _is_module(f"{target}.{n}") else target for n in names] or [target]
         for t in full:
             theirs = _layer(t)
             assert theirs is not None and theirs <= mine, (

@@ -19,8 +19,10 @@ import numpy as np
 
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
-from rals_jax.engine.grid import cell_prior_variance, make_plan, resolve_models
-from rals_jax.engine.runner import check_launches, check_predictor, check_release_states, chunk_size, release_states
+from rals_jax.engine.checks import check_launches, check_predictor
+from rals_jax.engine.chunks import chunk_size, release_states  # noqa: F401  (tests patch it here)
+from rals_jax.engine.grid import make_plan, resolve_models
+from rals_jax.engine.run_keys import simulate_keys
 from rals_jax.estimate.anticipation import Predictor, TrainedModels, make_predictor, warn_snr_mismatch
 from rals_jax.sim.episode import Trace, rollout_batch, uniform_cells
 from rals_jax.sim.methods import (
@@ -183,21 +185,9 @@ def simulate(
     if chunk is not None:
         chunk_size(config.static, None, chunk)  # refuses a bad value
     host = launches.to_host()  # one working dtype: JAX's default float (Launches.cast), numpy leaves
-    n = host.index.shape[0]
-    error = _release_error(release_error, method, n)
-    key_data = np.asarray(jax.random.key_data(key))
-    plan = make_plan(
-        _one_cell(method, n),
-        config,
-        key_data,
-        noise_key_data=key_data,
-        launches=host,
-        models=models,
-        world=world,
-        release_error=error,
-        chunk=chunk,
-    )
-    flat = empty_outcomes(n, host.p0.dtype)
+    error = _release_error(release_error, method, len(host))
+    plan = _plan(key, host, config, method, models, world, error, chunk)
+    flat = empty_outcomes(len(host), host.p0.dtype)
     for idx, out in plan.run(plan.order):
         for v in OUTCOME_VARS:
             flat[v][idx] = out[v]
@@ -208,7 +198,28 @@ def simulate(
     return Outcome(**{v: jax.device_put(a.astype(kinds.get(v, a.dtype))) for v, a in flat.items()})
 
 
-def _trace_kernel(prog, key, p0, v0, t_ground, index, est, cells, params, static):
+def _plan(key, host: Launches, config: Config, method: Method, models, world: World, error=None, chunk=None):
+    """The one-cell plan of :func:`simulate` and :func:`trace_episodes`: release states, prior, world, cells.
+
+    ``host``: the launches with numpy leaves in the working dtype (:meth:`Launches.to_host`).
+    Keys as :func:`rals_jax.engine.run_keys.simulate_keys`: ``key`` is the noise key.
+    """
+    keys = simulate_keys(np.asarray(jax.random.key_data(key)))
+    return make_plan(
+        _one_cell(method, len(host)),
+        config,
+        keys.run,
+        noise_key_data=keys.noise,
+        launches=host,
+        models=models,
+        world=world,
+        release_error=error,
+        chunk=chunk,
+    )
+
+
+def _trace_kernel(prog, key_data, p0, v0, t_ground, index, est, cells, params, static):
+    key = jax.random.wrap_key_data(key_data)
     z_b = jax.vmap(lambda i: flight_draws(key, i, static, prog.world.observer.drops, p0.dtype))(index)
     return rollout_batch(prog, p0, v0, t_ground, z_b, est, cells, params, static, record=True)
 
@@ -234,24 +245,14 @@ def trace_episodes(
     """
     world = PAPER_WORLD if world is None else world
     method, models = _check_call(key, launches, config, method, predictor, world)
+    # simulate's plan (release states, prior variance, world, cells), recorded in one program in launch order.
     host = launches.to_host()
-    params, static = config.params, config.static
-    if method.needs_predictor:
-        row = models.row(float(params.snr_db))
-        est = release_states(
-            jax.random.key_data(key), host.p0, host.v0, host.index, params, static, models.predictor, row
-        )
-        check_release_states(est, host.index)
-    else:
-        est = np.concatenate([host.p0, host.v0], axis=-1)
-    if method.needs_prior_variance:
-        # The same prior as simulate's (stored with the models, or measured on this key's calibration launches).
-        var = cell_prior_variance(models, row, np.asarray(jax.random.key_data(key)), config)
-        est = np.concatenate([est, np.broadcast_to(var.astype(est.dtype), (len(est), 6))], axis=-1)
-    cells = uniform_cells(len(host), params, method.anticipates, host.p0.dtype)
-    prog = method.program(resolve_world(world, *world_needs(cells.values)))
-    out, trace = _trace_jit(prog, key, host.p0, host.v0, host.t_ground, host.index, est, cells, params, static)
-    check_outcomes_finite({v: getattr(out, v) for v in OUTCOME_VARS}, host.index, method, world)
+    plan = _plan(key, host, config, method, models, world)
+    p0, v0, t_ground, index, est, cells = plan.inputs(np.arange(len(host)))
+    (prog,) = plan.programs
+    args = (p0, v0, t_ground, index, est, cells, config.params, config.static)
+    out, trace = _trace_jit(prog, jnp.asarray(plan.noise_key_data), *args)
+    check_outcomes_finite({v: getattr(out, v) for v in OUTCOME_VARS}, index, method, world)
     return out, trace
 
 
@@ -341,8 +342,7 @@ def simulate_episode(
     _check_episode_shapes(p0, v0, t_ground, z_b, release_est, static, world)
     one = lambda a: jnp.asarray(a)[None]  # noqa: E731
     p0 = jnp.asarray(p0)
-    cells = uniform_cells(1, params, False, p0.dtype)
-    cells = cells.replace(anticipate=one(jnp.asarray(anticipate, bool)))
+    cells = uniform_cells(1, params, False, p0.dtype).replace(anticipate=one(jnp.asarray(anticipate, bool)))
     out = rollout_batch(
         method.program(world),
         one(p0),

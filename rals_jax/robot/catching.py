@@ -144,6 +144,16 @@ def _nearest(p, v, k, ee, params: Params, static: StaticConfig):
 NEAREST_REACHABLE = CatchRule("nearest_reachable", _nearest)
 
 
+def call_catch_rule(rule: CatchRule, p, v, k, ee, params: Params, static: StaticConfig, q):
+    """``rule.select`` as the simulator calls it: ``q`` (joints, rad) passed only where ``rule.uses_joints``.
+
+    The one place the declared need turns into a call, for the rollout and
+    for the check of a user's rule (:func:`rals_jax.sim.stages.check_program`).
+    """
+    extra = (q,) if rule.uses_joints else ()
+    return rule.select(p, v, k, ee, params, static, *extra)
+
+
 def select_catch_point(p_hat0, v_hat0, k, ee, params: Params, static: StaticConfig):
     """:func:`select_catch_point_xyz` for (3,) arrays of one episode.
 

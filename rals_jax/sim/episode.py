@@ -32,6 +32,7 @@ from flax import struct
 from rals_jax import registry
 from rals_jax.config import Params, StaticConfig, get_path, replace_path
 from rals_jax.estimate.least_squares import Prior
+from rals_jax.robot.catching import call_catch_rule
 from rals_jax.robot.control import integrate
 from rals_jax.robot.kinematics import ArmKin, arm_kin
 from rals_jax.sim.methods import Program, World
@@ -162,6 +163,21 @@ def _check_pending(world: World, ep: _Episode, c: _Carry, k, params: Params, sta
     )
 
 
+def _observe(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig):
+    """Steps 2 and 3: the sample arriving at instant k, and the estimator's state once it is taken in."""
+    observer = prog.world.observer
+    if observer.delay is None:
+        j = k
+    else:
+        # The sample that arrives now left the camera d instants ago (docs/model.md §11.2).
+        j = k - observer.delay(ep.observer, params, static)
+        z = _noise_at(z, j)
+    ball, _ = prog.world.ball.at(ep.ball, j, params, static)
+    y, seen = observer.observe(ep.observer, ball, z, j, params)
+    fresh = prog.estimator.update(c.est, j, y, params, static)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where((j >= 1) & seen, a, b), fresh, c.est)
+
+
 def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: StaticConfig, need_search=None):
     """One control instant k of one episode: the chain of stages of the module docstring.
 
@@ -179,25 +195,12 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
     """
     dt = static.dt
     c = _check_pending(prog.world, ep, c, k, params, static)
-    t = k.astype(ep.t_ground.dtype) * dt
-    observer = prog.world.observer
-    if observer.delay is None:
-        j = k
-    else:
-        # The sample that arrives now left the camera d instants ago (docs/model.md §11.2).
-        j = k - observer.delay(ep.observer, params, static)
-        z = _noise_at(z, j)
-    ball, _ = prog.world.ball.at(ep.ball, j, params, static)
-    y, seen = observer.observe(ep.observer, ball, z, j, params)
-    fresh = prog.estimator.update(c.est, j, y, params, static)
-    est = jax.tree_util.tree_map(lambda a, b: jnp.where((j >= 1) & seen, a, b), fresh, c.est)
+    est = _observe(prog, ep, c, k, z, params, static)
     flight = prog.estimator.estimate(est, k, params, static)
     p_hat, v_hat, has_est = prog.switch.select(flight, (ep.release_p, ep.release_v), ep.anticipate, k, params)
 
     def search(args):
-        if getattr(prog.catch_rule, "uses_joints", False):
-            return prog.catch_rule.select(*args, params, static, c.q)
-        return prog.catch_rule.select(*args, params, static)
+        return call_catch_rule(prog.catch_rule, *args, params, static, c.q)
 
     def skip(args):
         return args[3], jnp.zeros_like(has_est)
@@ -215,7 +218,7 @@ def step(prog: Program, ep: _Episode, c: _Carry, k, z, params: Params, static: S
     q_next = integrate(c.q, qd, params, dt)
     kin_next = arm_kin(q_next, params.robot)
     # The ball is in the hand before release and gone after landing.
-    check = (k >= 0) & (t < ep.t_ground) & ~c.done & _active(ep, k, dt)
+    check = (k >= 0) & (k.astype(ep.t_ground.dtype) * dt < ep.t_ground) & ~c.done & _active(ep, k, dt)
     moving = (qd[0] != 0) | (qd[1] != 0) | (qd[2] != 0)
     new = _Carry(
         q=q_next,
@@ -404,6 +407,28 @@ def rollout_batch(
     return (outcome, *trace) if record else outcome
 
 
+def _recorded_loop(advance, init, n: int, dtype, static: StaticConfig):
+    """A ``scan`` of ``advance(k, carry)`` over every instant, recording the :class:`Trace` (n, K)."""
+    dt = static.dt
+
+    def body(c, k):
+        out, (p_hat, v_hat, has_est) = advance(k, c)
+        row = Trace(
+            t=jnp.broadcast_to(k.astype(dtype) * dt, (n,)),
+            q=jnp.stack(out.q, axis=-1),
+            target=jnp.stack(out.target, axis=-1),
+            has_target=out.has_target,
+            p_hat=jnp.stack(p_hat, axis=-1),
+            v_hat=jnp.stack(v_hat, axis=-1),
+            has_estimate=has_est,
+        )
+        return out, row
+
+    ks = jnp.arange(static.first_step, static.horizon_steps, dtype=jnp.int32)
+    c, rows = jax.lax.scan(body, init, ks)
+    return c, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), rows)
+
+
 def run_loop(prog: Program, eps, init, z_b, cells: Cells, params: Params, static: StaticConfig, record: bool = False):
     """The control loop of a batch from its constants and initial state: :func:`step` at every instant.
 
@@ -438,24 +463,8 @@ def run_loop(prog: Program, eps, init, z_b, cells: Cells, params: Params, static
         return one_step(eps, c, draws(k), cells, k, need)
 
     if record:
-
-        def body(c, k):
-            out, (p_hat, v_hat, has_est) = advance(k, c)
-            row = Trace(
-                t=jnp.broadcast_to(k.astype(dtype) * dt, (n,)),
-                q=jnp.stack(out.q, axis=-1),
-                target=jnp.stack(out.target, axis=-1),
-                has_target=out.has_target,
-                p_hat=jnp.stack(p_hat, axis=-1),
-                v_hat=jnp.stack(v_hat, axis=-1),
-                has_estimate=has_est,
-            )
-            return out, row
-
-        ks = jnp.arange(static.first_step, static.horizon_steps, dtype=jnp.int32)
-        c, rows = jax.lax.scan(body, init, ks)
+        c, trace = _recorded_loop(advance, init, n, dtype, static)
         k = jnp.array(static.horizon_steps, jnp.int32)
-        trace = jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), rows)
     else:
 
         def cond(state):

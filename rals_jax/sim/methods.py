@@ -26,78 +26,21 @@ A user's method needs no edit of the package::
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Params
 from rals_jax.estimate.kalman import FUSED, KALMAN
 from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator
 from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller
-from rals_jax.sim.stages import STAGE_FUNCTIONS, check_stage_fields
+from rals_jax.sim.stages import STAGE_FUNCTIONS, check_composition, check_stage_fields
+from rals_jax.sim.switch import HARD_SWITCH, NO_SWITCH, SwitchRule, switch_instant
 from rals_jax.world.flight import PARABOLA, BallModel, ball_for
 from rals_jax.world.sensing import CAMERA, Observer, observer_for
 
 #: Where a method's release estimate comes from before the switch.
 RELEASE_SOURCES = ("none", "predictor", "truth")
-
-
-class SwitchRule(NamedTuple):
-    """Which estimate drives the arm at instant k, one episode.
-
-    - ``select(flight, release, anticipate, k, params) -> (p, v, has)``:
-      ``flight`` is the flight estimator's ``(p, v, ok)``, ``release`` the
-      release estimate ``(p, v)`` (components, m and m/s), ``anticipate``
-      whether the method has one; returns the estimate in use (components)
-      and whether there is one (bool);
-    - ``may_estimate(anticipate, k, params) -> bool``: whether an episode can
-      have an estimate at instant k. It must be True whenever ``select``'s
-      ``has`` can be: where it is False for the whole batch, the catch-point
-      search is skipped.
-    """
-
-    name: str
-    select: Callable
-    may_estimate: Callable
-
-
-def switch_instant(params: Params):
-    """The instant of the hard switch: S, and never before two samples (least squares needs two)."""
-    return jnp.maximum(params.switch_samples, 2)
-
-
-def _hard_select(flight, release, anticipate, k, params: Params):
-    p_ls, v_ls, ok = flight
-    use_ls = ok & (k >= switch_instant(params))
-    has = use_ls | anticipate
-    p = tuple(jnp.where(use_ls, p_ls[i], release[0][i]) for i in range(3))
-    v = tuple(jnp.where(use_ls, v_ls[i], release[1][i]) for i in range(3))
-    return p, v, has
-
-
-def _hard_may(anticipate, k, params: Params):
-    return anticipate | (k >= switch_instant(params))
-
-
-#: The paper's rule: the release estimate (if any) until S flight samples, then the flight estimate.
-HARD_SWITCH = SwitchRule("hard_switch", _hard_select, _hard_may)
-
-
-def _none_select(flight, release, anticipate, k, params: Params):
-    return flight
-
-
-def _none_may(anticipate, k, params: Params):
-    # Least squares needs two samples; a filter with a prior has an estimate before any.
-    return anticipate | (k >= 2)
-
-
-#: No switch: the flight estimator's estimate whenever it has one; it carries the release estimate
-#: itself as its prior (the fused estimator, docs/model.md §11.5).
-NO_SWITCH = SwitchRule("no_switch", _none_select, _none_may)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,8 +146,8 @@ class Method:
                     f"Method {self.name!r}: {field} must be a {cls.__module__}.{cls.__name__}, "
                     f"got {type(getattr(self, field)).__name__}"
                 )
-            functions = ("select", "may_estimate") if cls is SwitchRule else STAGE_FUNCTIONS[cls]
-            check_stage_fields(f"Method {self.name!r}", field, getattr(self, field), functions)
+            check_stage_fields(f"Method {self.name!r}", field, getattr(self, field), STAGE_FUNCTIONS[cls])
+        check_composition(self.name, self.release, self.estimator, self.switch)
 
     @property
     def anticipates(self) -> bool:
@@ -218,7 +161,7 @@ class Method:
     @property
     def needs_prior_variance(self) -> bool:
         """Its estimator starts from the predictor's estimate with a variance (the fused estimator)."""
-        return self.needs_predictor and bool(getattr(self.estimator, "uses_prior", False))
+        return self.needs_predictor and bool(self.estimator.uses_prior)
 
     def program(self, world: World = PAPER_WORLD) -> Program:
         """The static stages this method runs in ``world``."""
