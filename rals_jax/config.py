@@ -40,27 +40,20 @@ from flax import struct
 
 from rals_jax import registry
 
-NOISE_KINDS = ("gaussian", "uniform")
-NOISE_MODES = ("snr", "absolute")
-SEARCH_KINDS = ("fast", "full")
+# The static fields' bounds, with their reasons, are the registry's (re-exported: the public names stay here).
+from rals_jax.registry import DT_RANGE as DT_RANGE
+from rals_jax.registry import MAX_ATTEMPTS as MAX_ATTEMPTS
+from rals_jax.registry import MAX_CHUNK as MAX_CHUNK
+from rals_jax.registry import MAX_COARSE as MAX_COARSE
+from rals_jax.registry import MAX_DRAG_SUBSTEPS as MAX_DRAG_SUBSTEPS
+from rals_jax.registry import MAX_FINE as MAX_FINE
+from rals_jax.registry import MAX_HORIZON_STEPS as MAX_HORIZON_STEPS
+from rals_jax.registry import MAX_REACH_GRID as MAX_REACH_GRID
+from rals_jax.registry import MAX_THROW_SAMPLES as MAX_THROW_SAMPLES
+from rals_jax.registry import NOISE_KINDS as NOISE_KINDS
+from rals_jax.registry import NOISE_MODES as NOISE_MODES
+from rals_jax.registry import SEARCH_KINDS as SEARCH_KINDS
 
-# Upper bounds of the static sizes. Each sets a shape or a loop length, so a
-# value far beyond any use hangs XLA or asks it for terabytes; every bound is
-# many times the paper's value.
-#: dt range, s: a 10 kHz camera .. 1 Hz (coarser leaves one sample of a 1.5 s flight).
-DT_RANGE = (1e-4, 1.0)
-#: T: 10 s of throw at 10 ms (paper 36); the release estimates hold (n, T, 6) throws.
-MAX_THROW_SAMPLES = 1000
-#: H: 100 s of flight at 10 ms (paper 150 covers the 1.5 s flights); the scan length.
-MAX_HORIZON_STEPS = 10_000
-#: Launch-validity time points: 8 us apart over the 0.52 s reach window (paper 512, about 1 ms).
-MAX_REACH_GRID = 65_536
-#: Candidates per episode and instant of the fast search (paper 16 and 5).
-MAX_COARSE, MAX_FINE = 256, 255
-#: Rejection attempts drawn per launch and sampler-loop iteration (paper 8; about 3 draws give a valid launch).
-MAX_ATTEMPTS = 1024
-#: Episodes per device and chunk (paper 4096).
-MAX_CHUNK = 2**20
 #: The sampler's loop draws ``attempts`` cheap pre-tests for each of its slots
 #: and runs the reach_grid-point check on one of them; the product bounds the
 #: per-slot work and memory of one iteration (64 x the paper's 8 x 512).
@@ -74,8 +67,6 @@ MAX_CHUNK_X_HORIZON = 2**25
 TRACED_RANGES = {f.arg: (f.paper_unit, f.lo, f.hi, f.lo_open) for f in registry.scalars() if not f.integer}
 #: Fields of TRACED_RANGES whose high end is excluded.
 HI_OPEN = frozenset(f.arg for f in registry.scalars() if f.hi_open)
-#: Sub-steps of the drag integration per control period (docs/model.md §11.1).
-MAX_DRAG_SUBSTEPS = 64
 
 
 class ConfigTypeError(TypeError, ValueError):
@@ -157,6 +148,18 @@ def check_seed(seed: Any, name: str = "seed") -> int:
     return _integer(name, seed, *SEED_RANGE)
 
 
+def _check_static(f: registry.Static, v: Any, static: Any) -> Any:
+    """One StaticConfig field checked as its registry entry says (bounds by other fields from ``static``)."""
+    if f.kind == "float":
+        return _real(f.name, v, f.lo, f.hi, unit=f.what)
+    if f.kind == "choice":
+        return _choice(f.name, v, f.choices)
+    hi = getattr(static, f.hi) + f.hi_offset if isinstance(f.hi, str) else f.hi
+    i = _integer(f.name, v, f.lo, hi, f.what)
+    _check(not f.odd or i % 2 == 1, f"{f.name} must be odd, in [{f.lo}, {f.hi}], got {i}")
+    return i
+
+
 @dataclasses.dataclass(frozen=True)
 class StaticConfig:
     """Sizes and algorithm choices that set shapes or loop lengths.
@@ -208,24 +211,8 @@ class StaticConfig:
         # Values are stored as Python int/float/str: the static configuration is
         # hashed (a jit static argument) and written to JSON.
         set_ = functools.partial(object.__setattr__, self)
-        set_("dt", _real("dt", self.dt, *DT_RANGE, unit="s"))
-        set_("throw_samples", _integer("throw_samples", self.throw_samples, 2, MAX_THROW_SAMPLES, "samples"))
-        set_("memory", _integer("memory", self.memory, 1, self.throw_samples - 1, "samples (1 <= L < T)"))
-        set_("horizon_steps", _integer("horizon_steps", self.horizon_steps, 2, MAX_HORIZON_STEPS, "samples"))
-        set_(
-            "lookahead_steps",
-            _integer("lookahead_steps", self.lookahead_steps, 1, self.horizon_steps, "instants (<= horizon_steps)"),
-        )
-        set_("reach_grid", _integer("reach_grid", self.reach_grid, 16, MAX_REACH_GRID, "time points"))
-        set_("noise", _choice("noise", self.noise, NOISE_KINDS))
-        set_("noise_mode", _choice("noise_mode", self.noise_mode, NOISE_MODES))
-        set_("search", _choice("search", self.search, SEARCH_KINDS))
-        set_("coarse", _integer("coarse", self.coarse, 2, MAX_COARSE, "candidates"))
-        set_("fine", _integer("fine", self.fine, 1, MAX_FINE, "candidates, odd"))
-        _check(self.fine % 2 == 1, f"fine must be odd, in [1, {MAX_FINE}], got {self.fine}")
-        set_("attempts", _integer("attempts", self.attempts, 1, MAX_ATTEMPTS, "attempts"))
-        set_("chunk", _integer("chunk", self.chunk, 1, MAX_CHUNK, "episodes"))
-        set_("drag_substeps", _integer("drag_substeps", self.drag_substeps, 1, MAX_DRAG_SUBSTEPS, "sub-steps"))
+        for f in registry.STATIC:  # in field order: a bound names an earlier, checked, field
+            set_(f.name, _check_static(f, getattr(self, f.name), self))
         _check(
             self.attempts * self.reach_grid <= MAX_ATTEMPTS_X_REACH_GRID,
             f"attempts x reach_grid must be <= {MAX_ATTEMPTS_X_REACH_GRID} (the sampler's work per iteration), "
@@ -480,6 +467,19 @@ def _accepted(f: registry.Field) -> str:
     return "number in " + _interval(f.lo, f.hi, f.lo_open, "", f.hi_open)
 
 
+def _static_accepted(s: registry.Static) -> str:
+    """The 'accepted' column of :func:`paper`'s table for a static field."""
+    if s.kind == "choice":
+        return " or ".join(f'"{c}"' for c in s.choices)
+    if s.kind == "float":
+        return "number in " + _interval(s.lo, s.hi)
+    hi = s.hi
+    if isinstance(hi, str):
+        hi = registry.STATIC_BY_NAME[hi].symbol + (f" - {-s.hi_offset}" if s.hi_offset else "")
+    kind = "odd int" if s.odd else "int"
+    return f"{kind}{' ' + s.symbol if s.symbol else ''} in [{s.lo}, {hi}]"
+
+
 def _table() -> str:
     """:func:`paper`'s table of fields, units, defaults and accepted values, from the registry."""
     rows = [(f.arg, f.paper_unit or "-", f"{f.default:g}", _accepted(f)) for f in registry.scalars()]
@@ -490,7 +490,7 @@ def _table() -> str:
     defaults = StaticConfig()
     for s in registry.STATIC:
         d = getattr(defaults, s.name)
-        rows.append((s.name, s.unit, f'"{d}"' if isinstance(d, str) else f"{d:g}", s.accepted))
+        rows.append((s.name, s.unit, f'"{d}"' if isinstance(d, str) else f"{d:g}", _static_accepted(s)))
     widths = [max(len(r[i]) for r in rows) for i in range(3)] + [44]
     rule = "  ".join("=" * w for w in widths)
     fmt = lambda r: "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()  # noqa: E731

@@ -34,6 +34,31 @@ FIRST = 1
 LATER = 2
 
 
+NOISE_KINDS = ("gaussian", "uniform")
+NOISE_MODES = ("snr", "absolute")
+SEARCH_KINDS = ("fast", "full")
+
+# Upper bounds of the static sizes. Each sets a shape or a loop length, so a
+# value far beyond any use hangs XLA or asks it for terabytes; every bound is
+# many times the paper's value.
+#: dt range, s: a 10 kHz camera .. 1 Hz (coarser leaves one sample of a 1.5 s flight).
+DT_RANGE = (1e-4, 1.0)
+#: T: 10 s of throw at 10 ms (paper 36); the release estimates hold (n, T, 6) throws.
+MAX_THROW_SAMPLES = 1000
+#: H: 100 s of flight at 10 ms (paper 150 covers the 1.5 s flights); the scan length.
+MAX_HORIZON_STEPS = 10_000
+#: Launch-validity time points: 8 us apart over the 0.52 s reach window (paper 512, about 1 ms).
+MAX_REACH_GRID = 65_536
+#: Candidates per episode and instant of the fast search (paper 16 and 5).
+MAX_COARSE, MAX_FINE = 256, 255
+#: Rejection attempts drawn per launch and sampler-loop iteration (paper 8; about 3 draws give a valid launch).
+MAX_ATTEMPTS = 1024
+#: Episodes per device and chunk (paper 4096).
+MAX_CHUNK = 2**20
+#: Sub-steps of the drag integration per control period (docs/model.md §11.1).
+MAX_DRAG_SUBSTEPS = 64
+
+
 @dataclasses.dataclass(frozen=True)
 class Field:
     """One traced leaf of :class:`rals_jax.config.Params`.
@@ -138,12 +163,12 @@ FIELDS: tuple[Field, ...] = (
         scale=math.pi / 180.0,
         lo_open=True,
     ),
-    # S within the simulated flight; 10000 is StaticConfig's largest horizon.
+    # S within the simulated flight; the grid's bound before a configuration is the largest horizon.
     _scalar(
         "switch_samples",
         "samples",
         1,
-        10_000,
+        MAX_HORIZON_STEPS,
         20,
         "S, flight samples before the switch to least squares",
         integer=True,
@@ -227,12 +252,18 @@ FIELDS: tuple[Field, ...] = (
 
 @dataclasses.dataclass(frozen=True)
 class Static:
-    """One :class:`rals_jax.config.StaticConfig` field, as the configuration dict and hash see it.
+    """One :class:`rals_jax.config.StaticConfig` field: its check, its place in ``paper()``'s table and in the hash.
 
     Attributes:
       name: the StaticConfig field (and ``paper()`` keyword).
       unit: its unit, for ``paper()``'s table.
-      accepted: the accepted values, for ``paper()``'s table (StaticConfig checks them).
+      kind: "int", "float" or "choice".
+      lo, hi: accepted range (inclusive); ``hi`` may name an earlier field, whose value
+        plus ``hi_offset`` bounds this one (L < T: ``hi="throw_samples", hi_offset=-1``).
+      what: the unit text of the error message (``"samples (1 <= L < T)"``).
+      symbol: the paper's letter for it (T, L, H), used in the table of the fields bounded by it.
+      choices: the accepted texts of a "choice".
+      odd: an odd integer only.
       since: :data:`FIRST` (always written) or :data:`LATER` (written only away from the default).
       outcome_free: no outcome depends on it, so a sweep's hash leaves it out (a sweep resumed
         with another value is the same sweep).
@@ -240,32 +271,44 @@ class Static:
 
     name: str
     unit: str
-    accepted: str
+    kind: str
+    lo: float = 0
+    hi: float | str = math.inf
+    hi_offset: int = 0
+    what: str = ""
+    symbol: str = ""
+    choices: tuple[str, ...] = ()
+    odd: bool = False
     since: int = FIRST
     outcome_free: bool = False
 
 
+def _choice(name: str, choices: tuple[str, ...]) -> Static:
+    return Static(name, "-", "choice", choices=choices)
+
+
 #: The static fields, in StaticConfig order (the defaults are StaticConfig's).
 STATIC: tuple[Static, ...] = (
-    Static("dt", "s", "number in [1e-4, 1]"),
-    Static("throw_samples", "samples", "int T in [2, 1000]"),
-    Static("memory", "samples", "int L in [1, T - 1]"),
-    Static("horizon_steps", "samples", "int H in [2, 10000]"),
-    Static("lookahead_steps", "instants", "int in [1, H]"),
-    Static("reach_grid", "points", "int in [16, 65536]"),
-    Static("noise", "-", '"gaussian" or "uniform"'),
-    Static("noise_mode", "-", '"snr" or "absolute"'),
-    Static("search", "-", '"fast" or "full"'),
-    Static("coarse", "-", "int in [2, 256]"),
-    Static("fine", "-", "odd int in [1, 255]"),
-    Static("attempts", "-", "int in [1, 1024]"),
-    Static("chunk", "episodes", "int in [1, 2**20]", outcome_free=True),
-    Static("drag_substeps", "sub-steps", "int in [1, 64] (§11.1)", since=LATER),
+    Static("dt", "s", "float", *DT_RANGE, what="s"),
+    Static("throw_samples", "samples", "int", 2, MAX_THROW_SAMPLES, what="samples", symbol="T"),
+    Static("memory", "samples", "int", 1, "throw_samples", -1, "samples (1 <= L < T)", "L"),
+    Static("horizon_steps", "samples", "int", 2, MAX_HORIZON_STEPS, what="samples", symbol="H"),
+    Static("lookahead_steps", "instants", "int", 1, "horizon_steps", what="instants (<= horizon_steps)"),
+    Static("reach_grid", "points", "int", 16, MAX_REACH_GRID, what="time points"),
+    _choice("noise", NOISE_KINDS),
+    _choice("noise_mode", NOISE_MODES),
+    _choice("search", SEARCH_KINDS),
+    Static("coarse", "-", "int", 2, MAX_COARSE, what="candidates"),
+    Static("fine", "-", "int", 1, MAX_FINE, what="candidates, odd", odd=True),
+    Static("attempts", "-", "int", 1, MAX_ATTEMPTS, what="attempts"),
+    Static("chunk", "episodes", "int", 1, MAX_CHUNK, what="episodes", outcome_free=True),
+    Static("drag_substeps", "sub-steps", "int", 1, MAX_DRAG_SUBSTEPS, what="sub-steps", since=LATER),
 )
 
 #: The fields by Params path, and the ``paper()`` keywords' fields by keyword.
 BY_PATH: dict[str, Field] = {f.path: f for f in FIELDS}
 BY_ARG: dict[str, Field] = {f.arg: f for f in FIELDS if f.arg is not None}
+STATIC_BY_NAME: dict[str, Static] = {s.name: s for s in STATIC}
 
 
 def scalars() -> tuple[Field, ...]:
@@ -278,4 +321,16 @@ def leaves(part: str) -> tuple[Field, ...]:
     return tuple(f for f in FIELDS if f.part == part)
 
 
-__all__ = ["BY_ARG", "BY_PATH", "FIELDS", "FIRST", "LATER", "STATIC", "Field", "Static", "leaves", "scalars"]
+__all__ = [
+    "BY_ARG",
+    "BY_PATH",
+    "FIELDS",
+    "FIRST",
+    "LATER",
+    "STATIC",
+    "STATIC_BY_NAME",
+    "Field",
+    "Static",
+    "leaves",
+    "scalars",
+]

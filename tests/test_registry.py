@@ -299,3 +299,17 @@ def test_one_registry_entry_makes_an_axis_a_keyword_and_part_of_the_hash():
     assert out["hash_spin"] != out["hash_paper"]
     # At its default the new field leaves the existing hashes alone (since=LATER).
     assert out["hash_paper"] == PAPER_SWEEP_HASH and out["full_paper"] == PAPER_HASH
+
+
+@pytest.mark.parametrize("s", registry.STATIC, ids=[s.name for s in registry.STATIC])
+def test_static_fields_are_checked_as_the_registry_says(s):
+    """Below its low bound (or outside its choices) a static field is refused, naming it; at it, accepted."""
+    if s.kind == "choice":
+        bad, good = "none of them", s.choices[-1]
+    else:
+        bad, good = s.lo - (1 if s.kind == "int" else s.lo / 2), s.lo
+    with pytest.raises(ValueError, match=s.name):
+        StaticConfig(**{s.name: bad})
+    # The fields bounded by this one move out of the way.
+    kw = {s.name: good} | {"throw_samples": {"memory": 1}, "horizon_steps": {"lookahead_steps": 1}}.get(s.name, {})
+    assert getattr(StaticConfig(**kw), s.name) == good
