@@ -57,6 +57,8 @@ def test_a_switch_whose_may_estimate_breaks_its_promise_is_refused():
     launches = rals_jax.sample_launches(jax.random.key(0), 4, CFG)
     with pytest.raises(ValueError, match="may_estimate is False"):
         rals_jax.simulate(jax.random.key(1), launches, CFG, bad)  # refused before the rollout compiles
+    with pytest.raises(ValueError, match="may_estimate is False"):
+        rals_jax.evaluate_grid(rals_jax.Grid(axes={"method": ["classical", bad]}, n_launches=4), CFG, 0)
 
 
 def test_the_package_switches_keep_their_promise_with_every_estimator():
