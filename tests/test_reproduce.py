@@ -1,7 +1,7 @@
 """``reproduce``: the sweep files match the paper's figure axes; a tiny run makes every PNG and a summary from data.
 
-The tiny run (about 50 s of one interpreter on 2 cores: its four checks run
-with ``--runslow``, as ``.ci/run`` does after the default run) goes through
+The tiny run (slow: its four checks run with ``--runslow``, as ``.ci/run``
+does after the default run; docs/performance.md has its cost) goes through
 the ``reproduce`` sub-command parser in a fresh interpreter, so it can use
 ``--xla_backend_optimization_level=0`` (at this size compiling is nearly all
 the time; the flag must be set before JAX starts). Its numbers are then
@@ -38,7 +38,7 @@ from rals_jax.experiments.sweep import load_sweep, paper_grids
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-N_TINY = 20  # launches per cell of the tiny run (about 30-40 s on 2 idle cores, the model studies about 10 s of it)
+N_TINY = 20  # launches per cell of the tiny run: small, it checks the plumbing, not the method
 
 # The paper's figure axes (docs/model.md §10), written out independently of paper_grids().
 S_ALL = list(range(1, 41))
@@ -169,7 +169,7 @@ def tiny_run(tmp_path_factory):
     return out, seconds, proc.stdout
 
 
-@pytest.mark.slow  # the tiny run: about 50 s of one interpreter
+@pytest.mark.slow  # the tiny run: one whole reproduce in a fresh interpreter
 def test_tiny_run_writes_every_figure(tiny_run):
     out, _, _ = tiny_run
     for name in FIGURES + MODEL_FIGURES:
@@ -191,7 +191,7 @@ def _rate_text(k: int, n: int) -> str:
     return f"{100 * p:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
-@pytest.mark.slow  # the tiny run: about 50 s of one interpreter
+@pytest.mark.slow  # the tiny run: one whole reproduce in a fresh interpreter
 def test_summary_numbers_come_from_the_saved_data(tiny_run):
     from rals_jax.engine.results import load_results
 
@@ -226,7 +226,7 @@ def test_summary_numbers_come_from_the_saved_data(tiny_run):
     assert rec.ours == pytest.approx(100 * gain) and rec.evidence["n_cells"] == c13[0].size // N_TINY
 
 
-@pytest.mark.slow  # the tiny run: about 50 s of one interpreter
+@pytest.mark.slow  # the tiny run: one whole reproduce in a fresh interpreter
 def test_model_study_numbers_come_from_the_saved_data(tiny_run):
     out, _, _ = tiny_run
     text = (out / "summary.md").read_text()
@@ -252,7 +252,7 @@ def test_model_study_numbers_come_from_the_saved_data(tiny_run):
     np.testing.assert_allclose([at["mean"], at["min"], at["max"]], [seeds.mean(), seeds.min(), seeds.max()], rtol=5e-3)
 
 
-@pytest.mark.slow  # the tiny run: about 50 s of one interpreter
+@pytest.mark.slow  # the tiny run: one whole reproduce in a fresh interpreter
 def test_summary_is_rebuilt_from_the_directory(tiny_run):
     out, _, _ = tiny_run
     assert summary_from_dir(out) == (out / "summary.md").read_text()

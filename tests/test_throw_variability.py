@@ -387,7 +387,7 @@ def test_a_bad_throw_var_grid_axis_is_refused_before_compiling():
 # the study's functions on a tiny size
 
 
-@pytest.mark.slow  # 47 s of compiles (training, five methods' grids) on a cold 2-core CI machine
+@pytest.mark.slow  # trains nets and compiles five methods' grids
 def test_variability_study_runs_on_a_tiny_size(tmp_path):
     from rals_jax.experiments import variability as tv
 

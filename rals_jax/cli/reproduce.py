@@ -32,7 +32,7 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--small",
         action="store_true",
-        help="reduced axes and tiny training, CI size (see docs/performance.md for measured times; its verdicts "
+        help="reduced axes and tiny training, CI size (see docs/performance.md for run times; its verdicts "
         "are not meaningful)",
     )
     p.add_argument(
@@ -47,14 +47,14 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         "--no-model-studies",
         dest="model_studies",
         action="store_false",
-        help="skip the model studies of Figs. 5-10 (see docs/performance.md for measured times; an existing "
+        help="skip the model studies of Figs. 5-10 (see docs/performance.md for run times; an existing "
         "model_studies.json is still drawn)",
     )
     p.add_argument(
         "--beyond",
         action="store_true",
         help="also run the studies beyond the paper (docs/beyond.md: drag, latency, drops, SNR 10-60 dB, plus "
-        "training at 10 and 20 dB; docs/throw_variability.md); see docs/performance.md for measured times",
+        "training at 10 and 20 dB; docs/throw_variability.md); see docs/performance.md for run times",
     )
     p.set_defaults(func=run_reproduce)
     return p
