@@ -166,19 +166,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
         raise TypeError(f"config must be a rals_jax.Config (rals_jax.paper()) or None, got {type(config).__name__}")
     if memory is not None:
         memory = check_int("memory", memory, 1, MAX_THROW_SAMPLES - 1, "samples (L)")
-    outer = _restore(_read_file(path), f"model file {path!r}")
-    if not isinstance(outer, dict) or outer.get("format") != FORMAT:
-        raise ValueError(f"{path!r} is not a rals_jax anticipation model file")
-    version = outer.get("version")
-    # True == 1 in Python: a boolean is no version number.
-    if isinstance(version, bool) or version != VERSION:
-        raise ValueError(f"{path!r} has format version {outer.get('version')!r}; this rals_jax reads version {VERSION}")
-    body_bytes = outer.get("body")
-    if not isinstance(body_bytes, bytes) or hashlib.sha256(body_bytes).hexdigest() != outer.get("sha256"):
-        raise ValueError(f"{path!r} is corrupt: checksum mismatch")
-    body = _restore(body_bytes, f"body of {path!r}")
-    if not isinstance(body, dict):
-        raise ValueError(f"{path!r}: the body is not a map of fields")
+    body = _read_body(path)
     where = repr(path)
 
     def field(name: str):
@@ -186,17 +174,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
             raise ValueError(f"{where}: missing field {name!r}")
         return body[name]
 
-    cfg, want_hash = field("config"), field("config_hash")
-    try:
-        ok = isinstance(cfg, dict) and config_hash(cfg) == want_hash
-    except (TypeError, ValueError) as e:  # json.dumps of a tampered map
-        raise ValueError(f"{where}: field 'config' is malformed ({e})") from None
-    if not ok:
-        raise ValueError(f"{where} is corrupt: configuration hash mismatch (field 'config')")
-    try:
-        stored = config_from_dict(cfg)
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
-        raise ValueError(f"{where}: field 'config' is malformed ({type(e).__name__}: {e})") from None
+    stored = _stored_config(where, field("config"), field("config_hash"))
     _check_compat(path, stored, config, memory)
     options = field("options")
     try:
@@ -227,6 +205,38 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
         seeds=np.asarray(trained.seeds, np.int64),
         h_max=int(trained.h_max),
     )
+
+
+def _read_body(path: str) -> dict:
+    """The checked body map of a model file: its format, version and checksum verified."""
+    outer = _restore(_read_file(path), f"model file {path!r}")
+    if not isinstance(outer, dict) or outer.get("format") != FORMAT:
+        raise ValueError(f"{path!r} is not a rals_jax anticipation model file")
+    version = outer.get("version")
+    # True == 1 in Python: a boolean is no version number.
+    if isinstance(version, bool) or version != VERSION:
+        raise ValueError(f"{path!r} has format version {outer.get('version')!r}; this rals_jax reads version {VERSION}")
+    body_bytes = outer.get("body")
+    if not isinstance(body_bytes, bytes) or hashlib.sha256(body_bytes).hexdigest() != outer.get("sha256"):
+        raise ValueError(f"{path!r} is corrupt: checksum mismatch")
+    body = _restore(body_bytes, f"body of {path!r}")
+    if not isinstance(body, dict):
+        raise ValueError(f"{path!r}: the body is not a map of fields")
+    return body
+
+
+def _stored_config(where: str, cfg: Any, want_hash: Any) -> Config:
+    """The file's configuration, refused unless it hashes to the hash the file records (a format change too)."""
+    try:
+        ok = isinstance(cfg, dict) and config_hash(cfg) == want_hash
+    except (TypeError, ValueError) as e:  # json.dumps of a tampered map
+        raise ValueError(f"{where}: field 'config' is malformed ({e})") from None
+    if not ok:
+        raise ValueError(f"{where} is corrupt: configuration hash mismatch (field 'config')")
+    try:
+        return config_from_dict(cfg)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        raise ValueError(f"{where}: field 'config' is malformed ({type(e).__name__}: {e})") from None
 
 
 def _check_compat(path, stored: Config, config: Config | None, memory: int | None) -> None:
@@ -284,6 +294,16 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
     finite; the optional ``metrics.val_component_mse`` (n_snr, n_hidden,
     n_seeds, 6) finite and >= 0; ``options`` a map.
     """
+    grid, n_in, n_out = _check_grid(t, where)
+    _check_weights(t, where, grid, n_in, n_out)
+    _check_scaler(t, where, grid[0], n_in)
+    _check_metrics_curves(t, where, grid)
+    if not isinstance(t.options, dict):
+        raise ValueError(f"{where}: field 'options' must be a map, got {type(t.options).__name__}")
+
+
+def _check_grid(t: TrainedModels, where: str) -> tuple[tuple[int, int, int, int], int, int]:
+    """``model``, ``h_max`` and the grid axes; returns the grid (n_snr, n_hidden, n_seeds, n_heads), n_in, n_out."""
     if not isinstance(t.model, str) or t.model not in HEADS:
         raise ValueError(f"{where}: field 'model' must be one of {tuple(HEADS)}, got {t.model!r}")
     h_max = t.h_max
@@ -304,6 +324,12 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
     heads = HEADS[t.model]
     grid = (snr.size, hidden.size, seeds.size, len(heads))
     n_in, n_out = 6 * t.memory, heads[0][1] - heads[0][0]
+    return grid, n_in, n_out
+
+
+def _check_weights(t: TrainedModels, where: str, grid: tuple, n_in: int, n_out: int) -> None:
+    """The padded MLP weights: shapes the grid, L and h_max give, finite."""
+    h_max = t.h_max
     p = _map(where, "params", t.weights, ("params",))["params"]
     p = _map(where, "params.params", p, ("hidden", "out"))
     want = {
@@ -314,7 +340,10 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
         got = _map(where, f"params.{layer}", p[layer], leaves)
         for leaf, shape in leaves.items():
             _array(where, f"params.{layer}.{leaf} (weights)", got[leaf], "f", shape)
-    n_snr = snr.size
+
+
+def _check_scaler(t: TrainedModels, where: str, n_snr: int, n_in: int) -> None:
+    """The per-SNR min/max scaler: shapes, finite, every range usable."""
     sc = {k: getattr(t.scaler, k) for k in _SCALER}
     for k, shape in (("x_min", (n_snr, n_in)), ("x_max", (n_snr, n_in)), ("y_min", (n_snr, 6)), ("y_max", (n_snr, 6))):
         sc[k] = _array(where, f"scaler.{k}", sc[k], "fiu", shape)
@@ -336,6 +365,10 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
                 f"{where}: field 'scaler.{hi}' equals 'scaler.{lo}' in every column of SNR row {int(flat[0])} "
                 "(a zero range everywhere: the scaler is corrupt)"
             )
+
+
+def _check_metrics_curves(t: TrainedModels, where: str, grid: tuple) -> None:
+    """``metrics`` (and the optional prior variance) and the training ``curves``: shapes, finite where needed."""
     has_var = isinstance(t.metrics, dict) and "val_component_mse" in t.metrics
     m = _map(where, "metrics", t.metrics, (*_METRICS, "val_component_mse") if has_var else _METRICS)
     for k in _METRICS:
@@ -353,5 +386,3 @@ def check_trained(t: TrainedModels, where: str = "the models") -> None:
         a = _array(where, f"curves.{k}", c[k], "f", finite=False)
         if a.shape[:-1] != grid or a.ndim != len(grid) + 1:
             raise ValueError(f"{where}: field 'curves.{k}' has shape {a.shape}, expected {grid} + (iterations,)")
-    if not isinstance(t.options, dict):
-        raise ValueError(f"{where}: field 'options' must be a map, got {type(t.options).__name__}")
