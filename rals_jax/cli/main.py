@@ -70,6 +70,21 @@ def int_arg(lo: int, hi: int):
     return parse
 
 
+def int_option(
+    parser: argparse.ArgumentParser, flag: str, lo: int, hi: int, default, help: str, metavar="N", **kw
+) -> None:
+    """Add option ``flag``: integers in [lo, hi] (:func:`int_arg`, so a bad value names the flag and the range)."""
+    parser.add_argument(flag, type=int_arg(lo, hi), default=default, metavar=metavar, help=help, **kw)
+
+
+#: ``rals-jax bench``'s world options (docs/model.md §11): the paper() keyword, an example value, the
+#: placeholder and the help; unset means the paper's world.
+BENCH_WORLD = (
+    ("drag_k", 0.0198, "K", "quadratic drag k, 1/m (tennis ball 0.0198; default 0, no drag)"),
+    ("latency_s", 0.05, "S", "sensing latency, s (default 0)"),
+    ("drop_p", 0.1, "P", "frame-drop probability in [0, 1) (default 0)"),
+)
+
 #: ``rals-jax bench --method`` choices: the presets of :data:`rals_jax.sim.methods.PRESETS`, spelt
 #: out because the CLI parses its arguments before it imports JAX (tests/test_cli.py keeps them equal).
 BENCH_METHODS = ("classical", "rals", "oracle", "kalman", "fused", "fused_time")
@@ -229,7 +244,7 @@ def _bench(args: argparse.Namespace) -> int:
         return 0
     from rals_jax.bench.rollout import run_bench
 
-    world = {k: getattr(args, k) for k in ("drag_k", "latency_s", "drop_p") if getattr(args, k) is not None}
+    world = {k: getattr(args, k) for k, *_ in BENCH_WORLD if getattr(args, k) is not None}
     if world:
         from rals_jax.config import paper
 
@@ -380,13 +395,7 @@ def _add_demo(sub, horizon: int) -> None:
         metavar="DEG_S",
         help="joint-velocity limit, deg/s",
     )
-    d.add_argument(
-        "--switch",
-        type=int_arg(1, horizon),
-        default=20,
-        metavar="S",
-        help=f"switching time S, flight samples (1 .. {horizon})",
-    )
+    int_option(d, "--switch", 1, horizon, 20, f"switching time S, flight samples (1 .. {horizon})", metavar="S")
     d.add_argument("--seed", type=seed_arg, default=0, help="PRNG seed, 0 .. 2**32 - 1")
     d.add_argument(
         "--out",
@@ -400,57 +409,20 @@ def _add_demo(sub, horizon: int) -> None:
 def _add_bench(sub) -> None:
     """``rals-jax bench``: the rollout benchmark, or with ``--grid`` the grid engine's."""
     b = _command(sub, "bench", "episodes/s of the JAX rollout vs the numpy reference")
-    b.add_argument(
-        "--sizes",
-        type=int_arg(1, MAX_LAUNCHES),
-        nargs="+",
-        default=[1000, 10_000, 100_000],
-        metavar="N",
-        help="batch sizes to time, episodes",
-    )
+    int_option(b, "--sizes", 1, MAX_LAUNCHES, [1000, 10_000, 100_000], "batch sizes to time, episodes", nargs="+")
     b.add_argument("--method", default="classical", choices=BENCH_METHODS, help="the method to time")
-    b.add_argument(
-        "--drag-k",
-        type=traced_arg("drag_k", 0.0198),
-        default=None,
-        metavar="K",
-        help="quadratic drag k, 1/m (tennis ball 0.0198; default 0, no drag)",
-    )
-    b.add_argument(
-        "--latency-s",
-        type=traced_arg("latency_s", 0.05),
-        default=None,
-        metavar="S",
-        help="sensing latency, s (default 0)",
-    )
-    b.add_argument(
-        "--drop-p",
-        type=traced_arg("drop_p", 0.1),
-        default=None,
-        metavar="P",
-        help="frame-drop probability in [0, 1) (default 0)",
-    )
+    for name, example, metavar, text in BENCH_WORLD:
+        flag = "--" + name.replace("_", "-")
+        b.add_argument(flag, type=traced_arg(name, example), default=None, metavar=metavar, help=text)
     b.add_argument(
         "--repeats", type=int_arg(1, MAX_REPEATS), default=3, metavar="N", help="timed runs per size (the best is kept)"
     )
     # The reference runs on the benchmark's 1000 sampled launches.
-    b.add_argument(
-        "--ref-episodes",
-        type=int_arg(1, 1000),
-        default=10,
-        metavar="N",
-        help="episodes of the numpy reference to time, 1 .. 1000",
-    )
+    int_option(b, "--ref-episodes", 1, 1000, 10, "episodes of the numpy reference to time, 1 .. 1000")
     b.add_argument("--json", default=None, metavar="FILE", help="also write the results as JSON (default: do not)")
     b.add_argument("--grid", action="store_true", help="time the paper's figure slices through the grid engine")
     b.add_argument("--full", action="store_true", help="with --grid: also run the full Cartesian grid once")
-    b.add_argument(
-        "--launches",
-        type=int_arg(1, 1_000_000),
-        default=None,
-        metavar="N",
-        help="with --grid: launches per cell (default 1000)",
-    )
+    int_option(b, "--launches", 1, 1_000_000, None, "with --grid: launches per cell (default 1000)")
     b.add_argument("--models", default=None, metavar="FILE", help="with --grid: model file (default: train them first)")
     b.set_defaults(func=_bench)
 
@@ -460,13 +432,7 @@ def _add_sweep(sub) -> None:
     w = _command(sub, "sweep", "evaluate a sweep file's grid into a (resumable) results directory")
     w.add_argument("sweep_file", help="TOML sweep definition (see sweeps/README.md)")
     w.add_argument("--out", required=True, metavar="DIR", help="results directory (rerun to resume)")
-    w.add_argument(
-        "--launches",
-        type=int_arg(1, 10**9),
-        default=None,
-        metavar="N",
-        help="launches per cell (default: the file's n_launches)",
-    )
+    int_option(w, "--launches", 1, 10**9, None, "launches per cell (default: the file's n_launches)")
     w.add_argument(
         "--models",
         default=None,
@@ -481,27 +447,19 @@ def _add_sweep(sub) -> None:
         metavar="HOST:PORT",
         help="HOST:PORT of process 0, to split the sweep over several processes (default $JAX_COORDINATOR_ADDRESS)",
     )
-    w.add_argument(
-        "--num-processes",
-        type=int_arg(1, 65_536),
-        default=None,
-        metavar="N",
-        help="processes in the run, with --coordinator (default $JAX_NUM_PROCESSES)",
+    int_option(
+        w, "--num-processes", 1, 65_536, None, "processes in the run, with --coordinator (default $JAX_NUM_PROCESSES)"
     )
-    w.add_argument(
+    int_option(
+        w,
         "--process-id",
-        type=int_arg(0, 65_535),
-        default=None,
+        0,
+        65_535,
+        None,
+        "this process, 0 .. N - 1, with --coordinator (default $JAX_PROCESS_ID)",
         metavar="I",
-        help="this process, 0 .. N - 1, with --coordinator (default $JAX_PROCESS_ID)",
     )
-    w.add_argument(
-        "--join-timeout",
-        type=int_arg(1, 3600),
-        default=60,
-        metavar="S",
-        help="seconds to wait for every process",
-    )
+    int_option(w, "--join-timeout", 1, 3600, 60, "seconds to wait for every process", metavar="S")
     w.set_defaults(func=_sweep)
 
 

@@ -10,7 +10,7 @@ import argparse
 import sys
 
 # The CLI's own argparse types, so a bad value names its flag and the accepted range before any work.
-from rals_jax.cli.main import int_arg, seed_arg
+from rals_jax.cli.main import int_option, seed_arg
 from rals_jax.experiments.reproduce import reproduce
 
 
@@ -18,13 +18,7 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``reproduce`` sub-command to an argparse ``subparsers`` object (its func returns an exit code)."""
     p = subparsers.add_parser("reproduce", help="every figure of the paper and summary.md (claims vs ours)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (rerun to resume)")
-    p.add_argument(
-        "--launches",
-        type=int_arg(1, 10**9),
-        default=1000,
-        metavar="N",
-        help="launches per grid cell (default 1000, the paper's)",
-    )
+    int_option(p, "--launches", 1, 10**9, 1000, "launches per grid cell (default 1000, the paper's)")
     p.add_argument("--models", default=None, help="model file covering SNR 30..60 dB (default: train, cache in --out)")
     p.add_argument(
         "--seed", type=seed_arg, default=0, metavar="SEED", help="PRNG seed of the launches, noise and training"
@@ -35,13 +29,7 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         help="reduced axes and tiny training, CI size (see docs/performance.md for run times; its verdicts "
         "are not meaningful)",
     )
-    p.add_argument(
-        "--max-iter",
-        type=int_arg(1, 1_000_000),
-        default=None,
-        metavar="N",
-        help="training iteration cap (default 5000; small 30)",
-    )
+    int_option(p, "--max-iter", 1, 1_000_000, None, "training iteration cap (default 5000; small 30)")
     p.add_argument("--progress", action="store_true", help="progress bars")
     p.add_argument(
         "--no-model-studies",

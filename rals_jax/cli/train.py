@@ -22,7 +22,7 @@ import time
 import jax
 import numpy as np
 
-from rals_jax.cli.main import Parser, check_out_file, int_arg, seed_arg, traced_arg
+from rals_jax.cli.main import Parser, check_out_file, int_arg, int_option, seed_arg, traced_arg
 from rals_jax.config import StaticConfig, paper
 from rals_jax.estimate.anticipation import MODELS
 from rals_jax.estimate.datasets import PAPER_SPLITS, make_splits
@@ -50,32 +50,16 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
         metavar="DB",
         help="training SNR in dB (repeatable, each once; default 40)",
     )
-    p.add_argument(
-        "--hidden",
-        type=int_arg(1, 1000),
-        action="append",
-        metavar="H",
-        help="hidden units H (repeatable, each once; default 5)",
+    int_option(
+        p, "--hidden", 1, 1000, None, "hidden units H (repeatable, each once; default 5)", metavar="H", action="append"
     )
     memory_max = StaticConfig().throw_samples - 1
-    p.add_argument(
-        "--memory",
-        type=int_arg(1, memory_max),
-        default=20,
-        metavar="L",
-        help=f"input memory L, samples (1 .. {memory_max})",
-    )
+    int_option(p, "--memory", 1, memory_max, 20, f"input memory L, samples (1 .. {memory_max})", metavar="L")
     p.add_argument("--seeds", type=int_arg(1, 1000), default=1, metavar="N", help="restarts per cell")
     p.add_argument("--model", choices=MODELS, default="model2", help="the anticipation model (docs/model.md §6)")
     p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs", help="the training optimizer")
     p.add_argument("--max-iter", type=int_arg(1, 1_000_000), default=5000, metavar="N", help="iteration cap")
-    p.add_argument(
-        "--patience",
-        type=int_arg(1, 1_000_000),
-        default=250,
-        metavar="N",
-        help="early stop this many iterations after the best validation loss",
-    )
+    int_option(p, "--patience", 1, 1_000_000, 250, "early stop this many iterations after the best validation loss")
 
 
 def _add_data_options(p: argparse.ArgumentParser) -> None:
@@ -90,13 +74,15 @@ def _add_data_options(p: argparse.ArgumentParser) -> None:
         metavar="LEVEL",
         help="throw variability level of the training throws, in [0, 2] (docs/model.md §11.9)",
     )
-    p.add_argument(
+    int_option(
+        p,
         "--splits",
-        type=int_arg(1, 10_000_000),
-        nargs=3,
-        default=list(PAPER_SPLITS),
+        1,
+        10_000_000,
+        list(PAPER_SPLITS),
+        "launches in the training, validation and test splits",
         metavar=("TRAIN", "VAL", "TEST"),
-        help="launches in the training, validation and test splits",
+        nargs=3,
     )
     p.add_argument(
         "--key", type=seed_arg, default=0, help="PRNG seed of the data and the initial weights, 0 .. 2**32 - 1"
