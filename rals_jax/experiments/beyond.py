@@ -536,6 +536,12 @@ def plot_knob(
     return fig
 
 
+def _per_knob(results: Mapping, rows: int, height: float):
+    """The knobs of ``results`` (one column each), the launches per cell, and the (figure, axes) for ``rows`` rows."""
+    names = list(results)
+    return names, int(next(iter(results.values())).sizes["launch"]), _figure(len(names), rows, width=4.2, height=height)
+
+
 def plot_causes(
     results: Mapping,
     vmax_deg_s: float = TABLE_VMAX,
@@ -553,9 +559,7 @@ def plot_causes(
     Returns:
       the matplotlib Figure.
     """
-    axes_names = list(results)
-    fig, axes = _figure(len(axes_names), 2, width=4.2, height=3.4)
-    n = int(next(iter(results.values())).sizes["launch"])
+    axes_names, n, (fig, axes) = _per_knob(results, 2, 3.4)
     for j, axis in enumerate(axes_names):
         k = KNOBS[axis]
         s = summarize(results[axis]).isel({"switch_samples": 0}).sel({"vmax_deg_s": vmax_deg_s})
@@ -610,9 +614,7 @@ def plot_split(
     Returns:
       the matplotlib Figure.
     """
-    axes_names = list(results)
-    fig, axes = _figure(len(axes_names), 1, width=4.2, height=3.8)
-    n = int(next(iter(results.values())).sizes["launch"])
+    axes_names, n, (fig, axes) = _per_knob(results, 1, 3.8)
     ca, cb = METHOD_STYLE.get(a, ("tab:purple",))[0], METHOD_STYLE.get(b, ("tab:blue",))[0]
     la, lb = METHOD_STYLE.get(a, ("", "", a))[2], METHOD_STYLE.get(b, ("", "", b))[2]
     for j, axis in enumerate(axes_names):

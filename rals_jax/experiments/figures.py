@@ -341,6 +341,16 @@ def _rate_panels(
 # --------------------------------------------------------------------------- Figs. 11-14
 
 
+#: Figs. 11 and 13: the success rate, a solid line.
+SUCCESS_STYLE = {"success_rate": ("", "-")}
+
+
+def _per_vmax(ds, x_dim: str, variables: Mapping, title: str, fixed, path, note: str | None):
+    """Figs. 11-14: :func:`_rate_panels` of ``variables`` vs ``x_dim``, one panel per vmax."""
+    ylabel = "success rate (%)" if variables is SUCCESS_STYLE else "failure rate (%)"
+    return _rate_panels(ds, x_dim, "vmax_deg_s", variables, ylabel, title, fixed, path, note=note)
+
+
 def plot_switching_time(
     ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None
 ):
@@ -357,17 +367,7 @@ def plot_switching_time(
     Returns:
       the Figure (y: success, % of launches; bands: 95 % Wilson intervals).
     """
-    return _rate_panels(
-        ds,
-        "switch_samples",
-        "vmax_deg_s",
-        {"success_rate": ("", "-")},
-        "success rate (%)",
-        "Fig. 11: success vs switching time",
-        fixed,
-        path,
-        note=note,
-    )
+    return _per_vmax(ds, "switch_samples", SUCCESS_STYLE, "Fig. 11: success vs switching time", fixed, path, note)
 
 
 def plot_failures_vs_switching(
@@ -398,17 +398,7 @@ def plot_failures_vs_switching(
     >>> [t.get_text() for t in legend.get_texts()][2]
     'RALS: bad prediction (coincides with classical)'
     """
-    return _rate_panels(
-        ds,
-        "switch_samples",
-        "vmax_deg_s",
-        CAUSE_STYLES,
-        "failure rate (%)",
-        "Fig. 12: failure causes vs switching time",
-        fixed,
-        path,
-        note=note,
-    )
+    return _per_vmax(ds, "switch_samples", CAUSE_STYLES, "Fig. 12: failure causes vs switching time", fixed, path, note)
 
 
 def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None = None, note: str | None = None):
@@ -424,17 +414,7 @@ def plot_snr(ds, *, fixed: Mapping | None = None, path: str | os.PathLike | None
     Returns:
       the Figure (y: success, % of launches, with 95 % Wilson bands).
     """
-    return _rate_panels(
-        ds,
-        "snr_db",
-        "vmax_deg_s",
-        {"success_rate": ("", "-")},
-        "success rate (%)",
-        "Fig. 13: success vs SNR",
-        fixed,
-        path,
-        note=note,
-    )
+    return _per_vmax(ds, "snr_db", SUCCESS_STYLE, "Fig. 13: success vs SNR", fixed, path, note)
 
 
 def plot_failures_vs_snr(
@@ -452,17 +432,7 @@ def plot_failures_vs_snr(
       the Figure (y: failures of each cause, % of launches; the paper's Fig. 14
       shows the bad-prediction rate, the dashed lines).
     """
-    return _rate_panels(
-        ds,
-        "snr_db",
-        "vmax_deg_s",
-        CAUSE_STYLES,
-        "failure rate (%)",
-        "Fig. 14: failure causes vs SNR",
-        fixed,
-        path,
-        note=note,
-    )
+    return _per_vmax(ds, "snr_db", CAUSE_STYLES, "Fig. 14: failure causes vs SNR", fixed, path, note)
 
 
 # --------------------------------------------------------------------------- Fig. 15
@@ -711,18 +681,8 @@ def plot_mse_vs_memory(
     Returns:
       the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
     """
-    col = _column(column)
-    x = np.asarray(study["memory"])
-    fig, (ax,) = _new_figure(1, 6.0, 4.2)
-    for split, label in SPLIT_LABELS.items():
-        _seed_band(ax, x, study[split], col, label)
-    ax.set_yscale("log")
-    ax.set_xlabel(MEMORY_LABEL)
-    _integer_axis(ax, x)
-    ax.set_ylabel(MSE_LABELS[column])
-    ax.grid(alpha=0.3, which="both")
-    ax.set_title(f"{title}: {model_name} MSE vs memory ({_where_text(hidden=hidden, snr_db=snr_db)})", fontsize=10)
-    ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
+    where = _where_text(hidden=hidden, snr_db=snr_db)
+    fig = _mse_vs(study, "memory", column, MEMORY_LABEL, f"{title}: {model_name} MSE vs memory ({where})")
     return _finish(fig, path, note=note)
 
 
@@ -750,21 +710,28 @@ def plot_mse_vs_hidden(
     Returns:
       the Figure (log y; lines: mean over seeds, bands: lowest-highest seed).
     """
+    title = f"Fig. 6: Model 1 MSE vs hidden width ({_where_text(memory=memory, snr_db=snr_db)})"
+    fig = _mse_vs(study, "hidden", column, "hidden units H", title, mark=chosen, mark_label=f"the paper's H = {chosen}")
+    return _finish(fig, path, note=note)
+
+
+def _mse_vs(study: Mapping, x_key: str, column: str, xlabel: str, title: str, mark=None, mark_label: str = ""):
+    """Figs. 5, 6: train / validation / test MSE vs ``study[x_key]`` (log y, seed bands); dotted line at ``mark``."""
     col = _column(column)
-    x = np.asarray(study["hidden"])
+    x = np.asarray(study[x_key])
     fig, (ax,) = _new_figure(1, 6.0, 4.2)
     for split, label in SPLIT_LABELS.items():
         _seed_band(ax, x, study[split], col, label)
-    if chosen is not None:
-        ax.axvline(chosen, color="gray", ls=":", lw=1, label=f"the paper's H = {chosen}")
+    if mark is not None:
+        ax.axvline(mark, color="gray", ls=":", lw=1, label=mark_label)
     ax.set_yscale("log")
-    ax.set_xlabel("hidden units H")
+    ax.set_xlabel(xlabel)
     _integer_axis(ax, x)
     ax.set_ylabel(MSE_LABELS[column])
     ax.grid(alpha=0.3, which="both")
-    ax.set_title(f"Fig. 6: Model 1 MSE vs hidden width ({_where_text(memory=memory, snr_db=snr_db)})", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, title=f"{_n_seeds(study)} seeds: mean, band min-max", title_fontsize=8)
-    return _finish(fig, path, note=note)
+    return fig
 
 
 def plot_model_comparison(
