@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import rals_jax
-from rals_jax.engine import checks, chunks, kernels, runner, sharding
+from rals_jax.engine import checks, chunks, kernels, runner, sharding, trace_counts
 from rals_jax.engine.chunks import drive_chunks, map_chunks
 from rals_jax.engine.run_keys import calibration_noise, grid_keys, simulate_keys
 from rals_jax.engine.sharding import episode_sharding, shard_episodes
@@ -17,8 +17,20 @@ CFG = rals_jax.paper(chunk=16)
 
 def test_runner_still_names_every_piece_it_did():
     for name in runner.__all__:
-        homes = [m for m in (checks, chunks, kernels, sharding) if name in getattr(m, "__all__", ())]
+        homes = [m for m in (checks, chunks, kernels, sharding, trace_counts) if name in getattr(m, "__all__", ())]
         assert len(homes) == 1 and getattr(runner, name) is getattr(homes[0], name), name
+
+
+def test_traces_count_a_kernels_traces_not_its_calls():
+    devices = tuple(jax.local_devices())
+    fn, where = kernels.sharded_exit_times(devices, CFG.static)
+    before = dict(runner.TRACES)
+    for n in (24, 24, 56):  # shapes no other test uses; the second call hits the cache
+        n *= len(devices)
+        args = (np.tile(np.float32([0, 0, 1]), (n, 1)), np.tile(np.float32([1, 0.5, 3]), (n, 1)), np.full(n, 0.7))
+        fn(*jax.device_put(tuple(a.astype(np.float32) for a in args), where), CFG.params)
+    grew = {k: v - before.get(k, 0) for k, v in runner.TRACES.items() if v != before.get(k, 0)}
+    assert grew == {"exit": 2}, grew
 
 
 def test_shard_episodes_splits_e_and_replicates_r():

@@ -170,7 +170,12 @@ def test_chunk_kernel_compile_lowers_the_four_programs_once_and_the_calls_hit_th
     # but not compiled, and a call that misses the jit cache lowers its program again.
     with lowerings() as lowered:
         kernel.compile(key_data, *args, cfg.params)
-    assert sorted(lowered) == ["jit(constants)", "jit(finish)", "jit(run)", "jit(run)"], lowered
+    assert sorted(lowered) == [
+        "jit(rals_kernel_draws)",
+        "jit(rals_kernel_episodes)",
+        "jit(rals_kernel_finish)",
+        "jit(rals_kernel_grid)",
+    ], lowered
     with lowerings() as lowered:
         kernel.compile(key_data, *args, cfg.params)  # compiled before: a no-op
         out = jax.block_until_ready(kernel(key_data, *args, cfg.params))

@@ -9,7 +9,6 @@ anything. The chunk drivers (:mod:`rals_jax.engine.chunks`) feed them.
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
 import functools
 from collections.abc import Callable
@@ -21,15 +20,14 @@ import numpy as np
 from jax.sharding import NamedSharding
 
 from rals_jax.config import Params, StaticConfig
+from rals_jax.engine import trace_counts  # noqa: F401  (its listener counts the kernels' traces)
 from rals_jax.engine.sharding import episode_sharded, episode_sharding, shard_episodes
 from rals_jax.sim.episode import episode_constants, finish_batch, initial_carry, run_loop
 from rals_jax.sim.methods import PAPER_WORLD, Program, World
 from rals_jax.world.flight import exit_time_of
 from rals_jax.world.sensing import assemble_flight_draws, draws_static, flight_draws_flat, noisy_first_samples
 
-#: How often each sharded kernel has been traced (the compile-count tests read it: a trace is the
-#: one observable that a cached program was reused, whatever jax's own cache does).
-TRACES: collections.Counter = collections.Counter()
+# Every kernel function is named rals_kernel_<key>: trace_counts counts its traces from jax's events.
 
 
 class ChunkKernel(NamedTuple):
@@ -144,40 +142,36 @@ def sharded_core(devices: tuple, static: StaticConfig, prog: Program | None = No
 
 @functools.cache
 def _sharded_draws(devices: tuple, static: StaticConfig, drops: int, dtype: str):
-    def run(key_data, index):
-        TRACES["draws"] += 1
+    def rals_kernel_draws(key_data, index):
         key = jax.random.wrap_key_data(key_data)
         return jax.vmap(lambda i: flight_draws_flat(key, i, static, drops, jnp.dtype(dtype)))(index)
 
-    return shard_episodes(run, devices, "re")
+    return shard_episodes(rals_kernel_draws, devices, "re")
 
 
 @functools.cache
 def _sharded_world(devices: tuple, static: StaticConfig, world: World):
     """The world's two programs of a chunk: (episode constants, scoring)."""
 
-    def constants(p0, v0, t_ground, release_est, cells, params):
-        TRACES["episodes"] += 1
+    def rals_kernel_episodes(p0, v0, t_ground, release_est, cells, params):
         return episode_constants(world, p0, v0, t_ground, release_est, cells, params, static)
 
-    def finish(eps, carry, k, cells, params):
-        TRACES["finish"] += 1
+    def rals_kernel_finish(eps, carry, k, cells, params):
         return finish_batch(world, eps, carry, k, cells, params, static)
 
-    return shard_episodes(constants, devices, "eeeeer"), shard_episodes(finish, devices, "eeeer")
+    return shard_episodes(rals_kernel_episodes, devices, "eeeeer"), shard_episodes(rals_kernel_finish, devices, "eeeer")
 
 
 @functools.cache
 def _sharded_rollout(devices: tuple, static: StaticConfig, prog: Program):
-    def run(eps, draws, cells, params):
-        TRACES["grid"] += 1
+    def rals_kernel_grid(eps, draws, cells, params):
         z_b = assemble_flight_draws(*draws)
         init = initial_carry(prog, eps, cells, params, static, eps.t_ground.dtype)
         c, k = run_loop(prog, eps, init, z_b, cells, params, static)
         # Each shard stops at its own instant: as a per-episode value it is sharded like the rest.
         return c.replace(est=None), jnp.broadcast_to(k, eps.t_ground.shape)
 
-    return shard_episodes(run, devices, "eeer"), episode_sharding(devices)
+    return shard_episodes(rals_kernel_grid, devices, "eeer"), episode_sharding(devices)
 
 
 @functools.cache
@@ -189,11 +183,10 @@ def sharded_exit_times(devices: tuple, static: StaticConfig, ball=None) -> tuple
     """
     ball = PAPER_WORLD.ball if ball is None else ball
 
-    def run(p0, v0, t_ground, params):
-        TRACES["exit"] += 1
+    def rals_kernel_exit(p0, v0, t_ground, params):
         return (jax.vmap(exit_time_of, in_axes=(None, 0, 0, 0, None, None))(ball, p0, v0, t_ground, params, static),)
 
-    return shard_episodes(run, devices, "eeer", out_tuple=True, fix_out=False), episode_sharding(devices)
+    return shard_episodes(rals_kernel_exit, devices, "eeer", out_tuple=True, fix_out=False), episode_sharding(devices)
 
 
 def release_estimates(key, p0, v0, index, params: Params, static: StaticConfig, predictor: Callable):
@@ -226,17 +219,17 @@ def sharded_release(devices: tuple, static: StaticConfig, indexed: bool) -> tupl
     model per SNR), ignored otherwise.
     """
 
-    def run(key_data, p0, v0, index, params, predictor, snr_index):
-        TRACES["release"] += 1
+    def rals_kernel_release(key_data, p0, v0, index, params, predictor, snr_index):
         key = jax.random.wrap_key_data(key_data)
         net = (lambda obs: predictor(obs, snr_index)) if indexed else predictor
         return (release_estimates(key, p0, v0, index, params, static, net),)
 
-    return shard_episodes(run, devices, "reeerrr", out_tuple=True, fix_out=False), episode_sharding(devices)
+    return shard_episodes(rals_kernel_release, devices, "reeerrr", out_tuple=True, fix_out=False), episode_sharding(
+        devices
+    )
 
 
 __all__ = [
-    "TRACES",
     "ChunkKernel",
     "release_estimates",
     "sharded_core",

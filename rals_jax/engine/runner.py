@@ -3,7 +3,9 @@
 - :mod:`rals_jax.engine.sharding`: the devices, the mesh and the one
   ``shard_map`` helper (:func:`~rals_jax.engine.sharding.shard_episodes`);
 - :mod:`rals_jax.engine.kernels`: the sharded per-episode programs (a
-  chunk's four, the release states, the exit times) and :data:`TRACES`;
+  chunk's four, the release states, the exit times), whose traces
+  :mod:`rals_jax.engine.trace_counts` counts in :data:`TRACES` from jax's
+  own monitoring events;
 - :mod:`rals_jax.engine.chunks`: the chunk size and the one chunk driver
   (:func:`~rals_jax.engine.chunks.drive_chunks`) behind :func:`run_chunks`
   and :func:`map_chunks`;
@@ -31,7 +33,6 @@ from rals_jax.engine.chunks import (
     run_chunks,
 )
 from rals_jax.engine.kernels import (
-    TRACES,
     ChunkKernel,
     release_estimates,
     sharded_core,
@@ -39,6 +40,7 @@ from rals_jax.engine.kernels import (
     sharded_release,
 )
 from rals_jax.engine.sharding import devices_or_local, episode_sharding, shard_episodes
+from rals_jax.engine.trace_counts import TRACES
 
 __all__ = [
     "MAX_AUTO_CHUNK",
