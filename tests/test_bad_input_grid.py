@@ -285,3 +285,18 @@ def test_one_predictor_for_a_grid_at_another_snr_warns_naming_both(stop_at_plan)
     assert len(got) == 1
     with pytest.raises(TypeError, match="model_snr_db"):
         evaluate_grid(grid, CFG, 0, fake_trained(snrs=(40.0, 30.0)), model_snr_db="40")
+
+
+def test_axis_values_may_be_numpy_or_jax_arrays_and_scalars():
+    import jax.numpy as jnp
+
+    want = Grid(axes={"method": ["classical"], "snr_db": [30.0, 40.0], "switch_samples": [20, 30]})
+    for snr, s in (
+        (np.array([30.0, 40.0]), np.array([20, 30])),
+        (jnp.array([30.0, 40.0]), jnp.array([20, 30])),
+        ((np.float32(30), jnp.float32(40)), (jnp.int32(20), np.int64(30))),
+    ):
+        got = Grid(axes={"method": ["classical"], "snr_db": snr, "switch_samples": s})
+        assert got["snr_db"] == want["snr_db"] and got["switch_samples"] == want["switch_samples"]
+    with pytest.raises(TypeError, match="switch_samples' must be an integer"):
+        Grid(axes={"method": ["classical"], "switch_samples": jnp.array([20.5])})

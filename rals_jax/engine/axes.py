@@ -30,6 +30,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import jax
 import numpy as np
 
 from rals_jax import registry
@@ -139,6 +140,8 @@ def _values(name: str, values) -> tuple:
             values = [values]
     elif _is_number(values) or isinstance(values, (str, bytes)):
         values = [values]
+    if isinstance(values, jax.Array):  # the same values as a numpy array would be
+        values = np.asarray(values)
     if isinstance(values, np.ndarray):
         values = list(values) if values.ndim else [values.item()]
     if not isinstance(values, Sequence):
@@ -164,6 +167,8 @@ def _values(name: str, values) -> tuple:
     shape = _paths()[field_of(name)]
     entry = registry.BY_PATH[field_of(name)]
     for v in values:
+        if isinstance(v, (jax.Array, np.ndarray)) and v.ndim == 0:
+            v = v.item()  # a 0-d numpy or JAX number is the number: jnp.float32(40) as 40.0
         if shape == ():
             if entry.integer:
                 # paper()'s rule (config.check_int): an int, not 20.0, nan or a bool; the horizon is checked
