@@ -26,6 +26,7 @@ from rals_jax.config import (
     check_params,
     check_seed,
 )
+from rals_jax.engine import chunks as chunks_mod
 from rals_jax.engine import grid as grid_mod
 from rals_jax.engine import runner as rollout
 from rals_jax.engine import simulate as sim_mod
@@ -78,8 +79,8 @@ def nothing_runs(monkeypatch):
 
     for mod, names in (
         (sim_mod, ("_trace_jit", "release_states", "make_plan")),
-        (rollout, ("release_states", "exit_times", "run_chunks", "sharded_core", "sharded_release")),
-        (rollout, ("sharded_exit_times",)),
+        # Where the chunk driver looks its kernels up (engine/chunks.py imports them from engine/kernels.py).
+        (chunks_mod, ("sharded_core", "sharded_release", "sharded_exit_times")),
         (grid_mod, ("sample_launches", "release_states", "exit_times", "run_chunks")),
     ):
         for name in names:
@@ -98,7 +99,7 @@ def no_rollout(monkeypatch):
 
     for mod, names in (
         (sim_mod, ("_trace_jit",)),
-        (rollout, ("exit_times", "run_chunks", "sharded_core", "sharded_exit_times")),
+        (chunks_mod, ("sharded_core", "sharded_exit_times")),
         (grid_mod, ("sample_launches", "exit_times", "run_chunks")),
     ):
         for name in names:

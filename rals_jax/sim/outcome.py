@@ -4,8 +4,8 @@
 and meaning. Everything else is generated from it: the :class:`Outcome`
 pytree the rollout returns, the empty host arrays the engine fills
 (:func:`empty_outcomes`), the netCDF attributes of a grid's result
-(:func:`netcdf_attrs`) and the README's table (:func:`markdown_table`, a
-test keeps the README in step).
+(:func:`netcdf_attrs`) and the table of docs/api.md (:func:`markdown_table`;
+tests/test_outcome_schema.py keeps it in step).
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def netcdf_attrs(name: str) -> dict:
 
 
 def markdown_table() -> str:
-    """The outcome fields as a markdown table (the README's "Outcomes" table)."""
+    """The outcome fields as a markdown table (docs/api.md's outcome table)."""
     rows = ["| field | type | unit | meaning |", "|---|---|---|---|"]
     rows += [f"| `{f.name}` | {f.kind} | {f.unit or '-'} | {f.doc} |" for f in SCHEMA]
     return "\n".join(rows)
