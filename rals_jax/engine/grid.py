@@ -50,6 +50,7 @@ from rals_jax.engine.axes import (
     launch_axes,
     with_value,
 )
+from rals_jax.engine.run_keys import calibration_noise, grid_keys
 from rals_jax.engine.runner import (
     check_launches,
     chunk_size,
@@ -60,7 +61,6 @@ from rals_jax.engine.runner import (
 )
 from rals_jax.engine.store import SweepDir, check_dir_entries, check_sweep_dir, sweep_config_hash
 from rals_jax.estimate.anticipation import TrainedModels, as_predictor, make_predictor, warn_snr_mismatch
-from rals_jax.keys import GRID_CALIBRATION, GRID_LAUNCHES, GRID_NOISE
 from rals_jax.sim.episode import BASE_PATHS, Cells
 from rals_jax.sim.methods import PAPER_WORLD, PRESETS, Method, World, check_world, resolve_world, world_needs
 from rals_jax.sim.outcome import OUTCOME_VARS, empty_outcomes, netcdf_attrs
@@ -497,7 +497,7 @@ CALIBRATION_LAUNCHES = 1000
 
 def draw_calibration(key_data: np.ndarray, config: Config) -> Launches:
     """The calibration launches of a run's key: ``CALIBRATION_LAUNCHES`` from its GRID_CALIBRATION key."""
-    k = jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(key_data)), GRID_CALIBRATION)
+    k = jax.random.wrap_key_data(jnp.asarray(grid_keys(key_data).calibration))
     return sample_launches(k, CALIBRATION_LAUNCHES, config, stream=EVAL_STREAM).to_host()
 
 
@@ -561,8 +561,7 @@ def cell_prior_variance(
 
 def calibration_noise_key(key_data: np.ndarray) -> np.ndarray:
     """The throw-noise key of the calibration launches (never the evaluation episodes')."""
-    k = jax.random.fold_in(jax.random.wrap_key_data(jnp.asarray(key_data)), GRID_CALIBRATION)
-    return np.asarray(jax.random.key_data(jax.random.fold_in(k, GRID_NOISE)))
+    return calibration_noise(grid_keys(key_data).calibration)
 
 
 def plan_grid(
@@ -622,9 +621,9 @@ def plan_grid(
     for m in grid.methods:
         check_program(m, world, config, working_dtype())  # a user's stage of the wrong structure, named
     # Everything above is validation: nothing has been compiled yet.
-    key = jax.random.wrap_key_data(jnp.asarray(key_data))
+    keys = grid_keys(key_data)  # the one key policy (engine/run_keys.py)
     cell_set = None
-    k_launch = jax.random.fold_in(key, GRID_LAUNCHES)
+    k_launch = jax.random.wrap_key_data(jnp.asarray(keys.launches))
     if drawn:
         # One set per combination of the launch axes' values, in C order, all from the same key.
         cells = grid.cells()
@@ -633,10 +632,10 @@ def plan_grid(
         launches = _launch_sets(grid, config, drawn, k_launch, grid.n_launches)
     elif launches is None:
         launches = sample_launches(k_launch, grid.n_launches, config, stream=EVAL_STREAM)
-    noise_key_data = np.asarray(jax.random.key_data(jax.random.fold_in(key, GRID_NOISE)))
+    noise_key_data = keys.noise
     calibration = None
     if drawn and any(m.needs_prior_variance for m in grid.methods):
-        k_cal = jax.random.fold_in(key, GRID_CALIBRATION)
+        k_cal = jax.random.wrap_key_data(jnp.asarray(keys.calibration))
         calibration = _launch_sets(grid, config, drawn, k_cal, CALIBRATION_LAUNCHES)
     return make_plan(
         grid,
