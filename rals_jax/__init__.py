@@ -48,15 +48,6 @@ from rals_jax.estimate.datasets import features, make_dataset, make_splits, spli
 from rals_jax.estimate.least_squares import LEAST_SQUARES, FlightEstimator, fit_parabola
 from rals_jax.estimate.model_io import load_models, save_models
 from rals_jax.estimate.training import early_stop_update, train_models
-from rals_jax.experiments.studies import (
-    compare_baselines,
-    extrapolate_release,
-    mse_vs_hidden,
-    mse_vs_memory,
-    noisy_copies_prediction,
-    ridge_baseline,
-)
-from rals_jax.experiments.sweep import load_sweep, paper_grids
 from rals_jax.robot.catching import NEAREST_REACHABLE, TIME_AWARE, CatchRule, select_catch_point
 from rals_jax.robot.ceiling import any_policy_ceiling, latest_start_time
 from rals_jax.robot.control import SATURATED_JACOBIAN, Controller, control_step, joint_velocity
@@ -92,6 +83,34 @@ from rals_jax.world.flight import (
 from rals_jax.world.launches import LAUNCH_CLASSES, Launches, classify_launches, sample_launches
 from rals_jax.world.sensing import CAMERA, LOSSY_CAMERA, Observer, noisy_throws, unit_noise
 from rals_jax.world.throws import TEMPLATE, synthesize_throw, synthesize_throws
+
+#: The paper pipeline's public names (rals_jax.experiments, the layer on top): imported on first use, so that
+#: ``import rals_jax`` loads the core only (matplotlib and the paper's figures are not needed to simulate).
+_LAZY = {
+    "compare_baselines": "rals_jax.experiments.studies",
+    "extrapolate_release": "rals_jax.experiments.studies",
+    "mse_vs_hidden": "rals_jax.experiments.studies",
+    "mse_vs_memory": "rals_jax.experiments.studies",
+    "noisy_copies_prediction": "rals_jax.experiments.studies",
+    "ridge_baseline": "rals_jax.experiments.studies",
+    "load_sweep": "rals_jax.experiments.sweep",
+    "paper_grids": "rals_jax.experiments.sweep",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rals_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "tennis_ball",

@@ -192,7 +192,7 @@ def test_a_sweep_resumes_with_another_chunk_size(tmp_path, fast):  # noqa: F811
 
 
 def test_reproduce_out_onto_a_file_is_a_clear_error_on_stderr(tmp_path, capsys):
-    from rals_jax.experiments.reproduce import run_reproduce
+    from rals_jax.cli.reproduce import run_reproduce
 
     f = tmp_path / "a_file"
     f.write_text("")

@@ -11,8 +11,6 @@ import pathlib
 import subprocess
 import sys
 
-import pytest
-
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
 #: Layers above the paper pipeline (tests/test_layers.py: experiments < bench < cli).
 ON_TOP = ("experiments", "bench", "cli")
@@ -49,10 +47,6 @@ def test_no_core_module_imports_the_paper_pipeline():
         assert not found, f"rals_jax/{rel} imports {found}, a layer above it"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="rals_jax/__init__.py imports experiments.studies and experiments.sweep at the top (issue #24 item 3)",
-)
 def test_the_package_face_imports_the_paper_pipeline_only_lazily():
     tree = ast.parse((ROOT / "__init__.py").read_text())
     top = ast.Module(body=[n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))], type_ignores=[])
