@@ -100,9 +100,13 @@ def _real(
     return x
 
 
-def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "") -> int:
-    """``v`` as an int, refused unless an integer (not bool, not 20.0) within [lo, hi]."""
-    rng = _interval(lo, hi, False, unit)
+def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "", why: str = "") -> int:
+    """``v`` as an int, refused unless an integer (not bool, not 20.0) within [lo, hi].
+
+    Any integer scalar is one: Python's, numpy's, a 0-d numpy or JAX integer
+    array. ``why`` follows the range in the messages (e.g. what bounds it).
+    """
+    rng = _interval(lo, hi, False, unit) + why
     try:
         if isinstance(v, (bool, np.bool_)):
             raise TypeError
@@ -114,9 +118,12 @@ def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "") -> int:
     return int(i)
 
 
-def check_int(name: str, value: Any, lo: int, hi: int, unit: str = "") -> int:
-    """``value`` as an int in [lo, hi]: a bool, 20.0 or text is a :class:`ConfigTypeError`, out of range ValueError."""
-    return _integer(name, value, lo, hi, unit)
+def check_int(name: str, value: Any, lo: int, hi: int, unit: str = "", why: str = "") -> int:
+    """``value`` as an int in [lo, hi]: a bool, 20.0 or text is a :class:`ConfigTypeError`, out of range ValueError.
+
+    The one integer check of the package; ``why`` (e.g. " (launches a call)") follows the range in its messages.
+    """
+    return _integer(name, value, lo, hi, unit, why)
 
 
 def _choice(name: str, v: Any, choices: tuple[str, ...]) -> str:

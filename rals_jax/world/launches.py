@@ -12,7 +12,6 @@ from __future__ import annotations
 import collections
 import functools
 import numbers
-import operator
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +21,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from rals_jax.ballistics import ball_position, ground_time
-from rals_jax.config import Config, LaunchBox, Params, StaticConfig
+from rals_jax.config import Config, LaunchBox, Params, StaticConfig, check_int
 from rals_jax.keys import EVAL_STREAM
 from rals_jax.prng import uniform
 from rals_jax.robot.kinematics import is_reachable, reach_window
@@ -379,31 +378,6 @@ def _sampler(devices: tuple, static: StaticConfig):
     return jax.jit(sharded), NamedSharding(mesh, shard)
 
 
-def _integer_scalar(value) -> int | None:
-    """``value`` as an int if it is one integer scalar of any integer type (Python, numpy, a 0-d JAX array), else None.
-
-    Bools (and bool arrays) are not integers here; floats such as 8.0 neither.
-    """
-    if isinstance(value, (bool, np.bool_)) or getattr(value, "dtype", None) == np.bool_:
-        return None
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    if hasattr(value, "dtype") and np.shape(value) == () and np.issubdtype(np.dtype(value.dtype), np.integer):
-        return int(operator.index(value))
-    return None
-
-
-def _check_int(name: str, value, lo: int, hi: int, why: str = "") -> int:
-    """``value`` as an int, refused unless an integer scalar (not bool) in [lo, hi]; ``why`` explains the range."""
-    got = _integer_scalar(value)
-    if got is None:
-        raise TypeError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {type(value).__name__} {value!r}")
-    value = got
-    if not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}]{why}, got {value}")
-    return value
-
-
 def check_key(key) -> jax.Array:
     """One PRNG key as a typed key: ``jax.random.key(seed)``, or a raw uint32 (2,) ``PRNGKey(seed)``; else TypeError."""
     if isinstance(key, (jax.Array, np.ndarray)):
@@ -499,13 +473,14 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
     """
     key = check_key(key)
     _check_config(config)
-    if _integer_scalar(n) is not None and _integer_scalar(n) < 1:
-        raise ValueError(f"n must be a positive integer, got {n}")
-    n = _check_int("n", n, 1, MAX_LAUNCHES, " (launches a call, 36 bytes each; draw more with start=)")
-    start = _check_int(
-        "start", start, 0, MAX_INDEX - n, f" (launch indices are int32: start + n <= 2**31 - 1, n = {n})"
+    if not isinstance(n, (bool, np.bool_)) and isinstance(n, numbers.Integral | np.ndarray | jax.Array):
+        if np.ndim(n) == 0 and np.issubdtype(np.asarray(n).dtype, np.integer) and int(n) < 1:
+            raise ValueError(f"n must be a positive integer, got {n}")
+    n = check_int("n", n, 1, MAX_LAUNCHES, why=" (launches a call, 36 bytes each; draw more with start=)")
+    start = check_int(
+        "start", start, 0, MAX_INDEX - n, why=f" (launch indices are int32: start + n <= 2**31 - 1, n = {n})"
     )
-    stream = _check_int("stream", stream, 0, 2**31 - 1)
+    stream = check_int("stream", stream, 0, 2**31 - 1)
     k_s = jax.random.fold_in(key, stream)
     devices = tuple(jax.local_devices())
     kernel, sharding = _sampler(devices, config.static)
