@@ -118,6 +118,16 @@ def _integer(name: str, v: Any, lo: int, hi: int, unit: str = "", why: str = "")
     return int(i)
 
 
+def is_real_number(v: Any) -> bool:
+    """A real number of Python or numpy (int or float scalar), not a bool: what a number-valued field may hold."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def is_integer_number(v: Any) -> bool:
+    """An integer of Python or numpy, not a bool."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
 def check_int(name: str, value: Any, lo: int, hi: int, unit: str = "", why: str = "") -> int:
     """``value`` as an int in [lo, hi]: a bool, 20.0 or text is a :class:`ConfigTypeError`, out of range ValueError.
 

@@ -41,6 +41,7 @@ from rals_jax.config import (
     check_int,
     check_params,
     check_value,
+    is_real_number,
     make_robot,
     paper,
     param_paths,
@@ -117,10 +118,6 @@ def with_value(params, name: str, value):
     return replace_path(params, field, float(si) if si.ndim == 0 else si)
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-
-
 def check_axis_name(name: Any) -> str:
     """``name`` if it is a valid axis, else a ValueError listing the valid ones."""
     if not isinstance(name, str):
@@ -138,7 +135,7 @@ def _values(name: str, values) -> tuple:
     if name == "method":
         if isinstance(values, (str, Method)):
             values = [values]
-    elif _is_number(values) or isinstance(values, (str, bytes)):
+    elif is_real_number(values) or isinstance(values, (str, bytes)):
         values = [values]
     if isinstance(values, jax.Array):  # the same values as a numpy array would be
         values = np.asarray(values)
@@ -175,7 +172,7 @@ def _values(name: str, values) -> tuple:
                 # against the configuration later (Grid.check).
                 out.append(check_int(f"grid axis {name!r}", v, entry.lo, entry.hi, entry.si_unit))
             else:
-                if not _is_number(v) or not math.isfinite(float(v)):
+                if not is_real_number(v) or not math.isfinite(float(v)):
                     raise ValueError(f"grid axis {name!r} needs finite numbers, got {v!r}")
                 out.append(float(v))
         else:
@@ -256,7 +253,7 @@ class Grid:
                 raise ValueError(f"vmax_deg_s must be > 0 deg/s, got {self['vmax_deg_s']}")
             if any(s < 1 for s in self["switch_samples"]):
                 raise ValueError(f"switch_samples S must be >= 1, got {self['switch_samples']}")
-        if not _is_number(n_launches) or float(n_launches) != int(n_launches) or int(n_launches) < 1:
+        if not is_real_number(n_launches) or float(n_launches) != int(n_launches) or int(n_launches) < 1:
             raise ValueError(f"n_launches must be a positive integer, got {n_launches!r}")
         set_(self, "n_launches", int(n_launches))
 

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rals_jax.config import Config, check_params, check_seed, get_path
+from rals_jax.config import Config, check_params, check_seed, get_path, is_real_number
 from rals_jax.distributed import sync
 from rals_jax.engine.axes import (
     GRID_AXES,
@@ -77,10 +77,6 @@ from rals_jax.world.launches import (
 #: The fields the predictor's release estimates depend on (the throw's noise and shape): cells that agree
 #: on them share release states.
 RELEASE_FIELDS = ("snr_db", "noise_pos_m", "noise_vel_m_s", "throw_var")
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 # --------------------------------------------------------------------------- models
@@ -188,7 +184,7 @@ def _models_note(models, model_snr_db) -> str:
 
 def key_data_of(key) -> np.ndarray:
     """The raw data of a key given as an int seed (checked: [0, 2**32)) or a scalar typed PRNG key."""
-    if _is_number(key) or isinstance(key, (bool, np.bool_)):
+    if is_real_number(key) or isinstance(key, (bool, np.bool_)):
         # Floats, bools and seeds past 32 bits are refused (jax.random.key wraps 2**32 to 0).
         key = jax.random.key(check_seed(key, "seed (key)"))
     # A typed key or a legacy uint32 (2,) PRNGKey, as simulate and sample_launches take them.
@@ -595,7 +591,7 @@ def plan_grid(
     if chunk is not None:
         chunk_size(config.static, devices, chunk)  # refuses a bad value
     key_data = key_data_of(key)
-    seed = int(key) if _is_number(key) else None
+    seed = int(key) if is_real_number(key) else None
     snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
     predictors = resolve_models(grid.methods, snrs, config, models, model_snr_db)
     drawn = launch_axes(grid)

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 
-from rals_jax.config import Config, StaticConfig, make_launch_box, make_robot, paper
+from rals_jax.config import Config, StaticConfig, is_integer_number, is_real_number, make_launch_box, make_robot, paper
 from rals_jax.engine.axes import GRID_AXES, MAX_GRID_EPISODES, Grid, check_axis_name
 from rals_jax.engine.store import check_sweep_dir
 from rals_jax.fileio import TMP_PREFIX, atomic_write
@@ -197,14 +197,6 @@ def _expand(name: str, value: Any, where: str) -> list:
     return [value]
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
-
-
 def check_model_table(model: dict, where: str = "[model]") -> dict:
     """Validate a [model] table (defaults filled in); returns it normalised.
 
@@ -227,12 +219,12 @@ def check_model_table(model: dict, where: str = "[model]") -> dict:
         if not isinstance(m[k], str) or m[k] not in choices:
             raise ValueError(f"{where}: {k} must be one of {list(choices)}, got {m[k]!r}")
     for k, (lo, hi) in MODEL_INT_RANGES.items():
-        if not _is_int(m[k]) or not lo <= m[k] <= hi:
+        if not is_integer_number(m[k]) or not lo <= m[k] <= hi:
             raise ValueError(f"{where}: {k} must be an integer in [{lo}, {hi:,}], got {m[k]!r}")
         m[k] = int(m[k])
     f = m["fixed_snr_db"]
     if f is not None:
-        if not _is_real(f) or not math.isfinite(f):
+        if not is_real_number(f) or not math.isfinite(f):
             raise ValueError(f"{where}: fixed_snr_db must be a finite number (dB), got {f!r}")
         m["fixed_snr_db"] = float(f)
     if m["file"] is not None:
@@ -270,10 +262,10 @@ def _check_config_table(c: Any, where: str) -> dict:
         raise ValueError(f"{where}: unknown [config] key(s) {sorted(unknown)}; keys are {sorted(kinds)}")
     for k, v in c.items():
         kind = kinds[k]
-        if kind == "float" and not (_is_real(v) and math.isfinite(v)):
+        if kind == "float" and not (is_real_number(v) and math.isfinite(v)):
             raise ValueError(f"{where}: [config] {k} must be a finite number, got {v!r}")
         # Types only: the ranges are paper()'s (docs/model.md), checked right after.
-        if kind == "int" and not _is_int(v):
+        if kind == "int" and not is_integer_number(v):
             raise ValueError(f"{where}: [config] {k} must be an integer, got {v!r}")
         if kind == "str" and not isinstance(v, str):
             raise ValueError(f"{where}: [config] {k} must be a string, got {v!r}")
@@ -311,7 +303,7 @@ def parse_sweep(text: str, path: str | None = None) -> Sweep:
     if model["file"] is not None and path is not None and not os.path.isabs(model["file"]):
         model["file"] = os.path.join(os.path.dirname(os.path.abspath(path)), model["file"])
     seed = d.get("seed", 0)
-    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
+    if not is_integer_number(seed) or not 0 <= seed < SEED_LIMIT:
         raise ValueError(f"{where}: seed must be an integer in [0, 2**32 - 1], got {seed!r}")
     sweep = Sweep(
         name=str(d.get("name", os.path.splitext(os.path.basename(where))[0])),
@@ -338,7 +330,7 @@ def _parse_grid(table: dict, where: str) -> Grid:
     """The [grid] table: the paper's four axes by name, or any axes in a [grid.axes] table; and n_launches."""
     g = dict(table)
     n_launches = g.get("n_launches", 1000)
-    if not _is_int(n_launches) or not 1 <= n_launches <= MAX_EPISODES:
+    if not is_integer_number(n_launches) or not 1 <= n_launches <= MAX_EPISODES:
         raise ValueError(f"{where}: [grid] n_launches must be an integer in [1, {MAX_EPISODES:,}], got {n_launches!r}")
     if "axes" in g:
         # [grid.axes]: any axes by name, in the file's order ("robot.links" quoted).
@@ -562,10 +554,10 @@ def models_for(
 
     m = check_model_table(dict(model or {}))
     snrs = list(snrs) if not isinstance(snrs, (str, bytes)) and np.ndim(snrs) == 1 else [snrs]
-    if not snrs or not all(_is_real(s) and math.isfinite(s) for s in snrs):
+    if not snrs or not all(is_real_number(s) and math.isfinite(s) for s in snrs):
         raise ValueError(f"snrs must be finite numbers (dB), got {snrs!r}")
     snrs = [float(s) for s in snrs]
-    if not _is_int(seed) or not 0 <= seed < SEED_LIMIT:
+    if not is_integer_number(seed) or not 0 <= seed < SEED_LIMIT:
         raise ValueError(f"seed must be an integer in [0, 2**32 - 1], got {seed!r}")
     if m["file"] is not None:
         if not os.path.isfile(m["file"]):
