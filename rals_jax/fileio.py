@@ -13,17 +13,20 @@ from typing import Any
 TMP_PREFIX = ".tmp-"
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: str = "") -> None:
+def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: str = "", named: bool = False) -> None:
     """Call ``write(tmp)`` on a temporary path in ``path``'s folder, fsync it, then rename it over ``path``.
 
     The temporary file is removed if ``write`` raises (or is interrupted),
     and the result gets the usual permissions (0666 less the umask; mkstemp
-    would leave 0600).
+    would leave 0600). With ``named``, the temporary file's name starts with
+    ``path``'s (:func:`temp_prefix`), so that what a killed write left of it
+    can be found again (:func:`remove_stale_temps_of`).
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=suffix, dir=folder)
+    prefix = temp_prefix(path) if named else TMP_PREFIX
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -37,6 +40,41 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None], suffix: 
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def temp_prefix(path: str | os.PathLike) -> str:
+    """The name prefix of :func:`atomic_write`'s ``named`` temporary files for ``path``."""
+    return f"{TMP_PREFIX}{os.path.basename(os.fspath(path))}-"
+
+
+#: A named temporary file older than this is the remains of a killed write, not one in progress (s): a
+#: write takes a fraction of a second; the margin covers a slow disk and clock steps.
+STALE_AFTER_S = 600.0
+
+
+def remove_stale_temps_of(path: str | os.PathLike, suffix: str = "", stale_after_s: float = STALE_AFTER_S) -> list[str]:
+    """Delete ``path``'s named temporary files (:func:`temp_prefix`) left by a killed write.
+
+    A file in a shared folder may be written by another process at the same
+    moment, so only temporary files older than ``stale_after_s`` are taken.
+
+    Returns:
+      the paths removed.
+    """
+    import time
+
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    pattern = os.path.join(glob.escape(folder), glob.escape(temp_prefix(path)) + "*" + glob.escape(suffix))
+    removed = []
+    for p in glob.glob(pattern):
+        try:
+            if os.path.islink(p) or not os.path.isfile(p) or time.time() - os.path.getmtime(p) < stale_after_s:
+                continue
+            os.unlink(p)
+        except FileNotFoundError:
+            continue
+        removed.append(p)
+    return removed
 
 
 def remove_stale_temps(folder: str | os.PathLike, suffixes: Iterable[str]) -> list[str]:

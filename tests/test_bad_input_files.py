@@ -563,3 +563,26 @@ def test_evaluate_grid_refuses_a_file_as_out_dir_before_planning(tmp_path, monke
     g = grid_mod.Grid(("classical",), (40.0,), (135.0,), (20,), 4)
     with pytest.raises(ValueError, match="is an existing file, not a results directory"):
         grid_mod.evaluate_grid(g, rals_jax.paper(), 0, out_dir=f)
+
+
+def test_a_killed_model_write_leaves_nothing_behind_after_the_next_save(tmp_path):
+    """A write killed mid-way (SIGKILL: no cleanup runs) leaves its temporary file; the next save of the path removes
+    it, but not a fresh one (another process may be writing it) nor another file's."""
+    import os
+    import time
+
+    from rals_jax.fileio import STALE_AFTER_S, temp_prefix
+
+    path = tmp_path / "models.msgpack"
+    orphan = tmp_path / f"{temp_prefix(path)}abc123.msgpack"
+    fresh = tmp_path / f"{temp_prefix(path)}def456.msgpack"
+    other = tmp_path / f"{temp_prefix(tmp_path / 'other.msgpack')}ghi789.msgpack"
+    for p in (orphan, fresh, other):
+        p.write_bytes(b"half a model")
+    old = time.time() - 2 * STALE_AFTER_S
+    os.utime(orphan, (old, old))
+    os.utime(other, (old, old))
+    rals_jax.save_models(path, fake_trained())
+    assert rals_jax.load_models(path).snr_db is not None
+    assert not orphan.exists() and fresh.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([path.name, fresh.name, other.name])

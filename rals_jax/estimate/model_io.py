@@ -44,7 +44,7 @@ from flax import serialization
 
 from rals_jax.config import MAX_THROW_SAMPLES, Config, check_int, config_from_dict, config_hash, config_to_dict
 from rals_jax.estimate.anticipation import HEADS, Scaler, TrainedModels
-from rals_jax.fileio import atomic_write
+from rals_jax.fileio import atomic_write, remove_stale_temps_of
 
 FORMAT = "rals_jax.anticipation"
 VERSION = 1
@@ -107,7 +107,9 @@ def save_models(path: str | os.PathLike, trained: TrainedModels) -> None:
             f.write(blob)
 
     try:
-        atomic_write(path, write, ".msgpack")
+        # A write killed earlier (SIGKILL, power loss) left its temporary file: a later save of this path removes it.
+        remove_stale_temps_of(path, ".msgpack")
+        atomic_write(path, write, ".msgpack", named=True)
     except OSError as e:
         # atomic_write's error names its temporary file in the folder; name the path the caller gave.
         raise ValueError(f"cannot write model file {path!r}: {e.strerror or e}") from None
