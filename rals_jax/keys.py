@@ -40,7 +40,7 @@ Two tags only need to differ from their siblings on the same parent key:
 GRID_LAUNCHES / GRID_NOISE / SWEEP_TRAINING / GRID_CALIBRATION share the user's key (0, 1, 2, 3),
 and the training key is folded with the launch streams (0, 1), DATASET_NOISE
 (7) and TRAINING_INIT (11). Changing any value changes every result that
-depends on it: the golden-outcome test (tests/test_golden.py) would fail.
+depends on it: the golden-outcome test (tests/golden/test_golden.py) would fail.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ What is reproduced, exactly as JAX 0.10 does it with the default
 
 Where that does not hold (another PRNG implementation, the
 non-partitionable threefry) the functions call ``jax.random`` itself, so
-they always return what ``jax.random`` would. tests/test_prng.py checks the
+they always return what ``jax.random`` would. tests/base/test_prng.py checks the
 equality bit for bit, for many keys and shapes, under vmap and jit.
 """
 

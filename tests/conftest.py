@@ -64,7 +64,32 @@ def pytest_unconfigure(config):
         shutil.rmtree(path, ignore_errors=True)
 
 
+#: The files that cost the most (compiles, trainings), run first: pytest-xdist hands files to its workers in
+#: collection order (--dist loadfile), so a costly file left to the end keeps one worker busy while the other idles.
+HEAVY_FIRST = (
+    "engine/test_grid.py",
+    "world/test_throw_variability.py",
+    "world/test_world_models.py",
+    "estimate/test_anticipation.py",
+    "sim/test_rollout.py",
+    "base/test_prng.py",
+    "engine/test_named_axes.py",
+    "robot/test_kinematics.py",
+    "robot/test_time_aware.py",
+    "reference/test_rollout_vs_numpy_reference.py",
+    "world/test_launches.py",
+    "robot/test_ceiling.py",
+    "estimate/test_prior_variance.py",
+)
+
+
+def _heavy_rank(item) -> int:
+    path = item.nodeid.split("::")[0].removeprefix("tests/")
+    return HEAVY_FIRST.index(path) if path in HEAVY_FIRST else len(HEAVY_FIRST)
+
+
 def pytest_collection_modifyitems(config, items):
+    items.sort(key=_heavy_rank)  # stable: the order within a file, and of the other files, is kept
     if config.getoption("--runslow"):
         return
     skip = pytest.mark.skip(reason="slow: run with --runslow")

@@ -31,7 +31,7 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Every option's help ends with its default, unless the help already says it.
 
     A flag (``store_true``) is off unless given and an option without a
-    default states in its help what happens without it (tests/test_bad_input_cli.py
+    default states in its help what happens without it (tests/bad_input/test_bad_input_cli.py
     checks both), so neither gets a "(default: None)" / "(default: False)".
     """
 
@@ -86,7 +86,7 @@ BENCH_WORLD = (
 )
 
 #: ``rals-jax bench --method`` choices: the presets of :data:`rals_jax.sim.methods.PRESETS`, spelt
-#: out because the CLI parses its arguments before it imports JAX (tests/test_cli.py keeps them equal).
+#: out because the CLI parses its arguments before it imports JAX (tests/cli/test_cli.py keeps them equal).
 BENCH_METHODS = ("classical", "rals", "oracle", "kalman", "fused", "fused_time")
 
 

@@ -51,7 +51,7 @@ class ChunkKernel(NamedTuple):
     shares three of the four compiled programs, and each method compiles
     only its loop. Calling the kernel runs the four in order, the draws in
     the dtype of ``p0``; its outcomes are bit for bit those of one program
-    doing all (tests/test_golden.py). :meth:`compile` compiles the four
+    doing all (tests/golden/test_golden.py). :meth:`compile` compiles the four
     concurrently beforehand (:func:`rals_jax.engine.chunks.run_chunks` does, before its first chunk).
     """
 
@@ -75,7 +75,7 @@ class ChunkKernel(NamedTuple):
         the draws and the constants compile while the loop program, by far the
         longest, is lowered, and the scoring compiles beside the loop. What is
         compiled is exactly what the calls compile (they then hit the jit
-        cache; tests/test_traced_predictor.py counts the lowerings), so no
+        cache; tests/engine/test_traced_predictor.py counts the lowerings), so no
         outcome changes; docs/performance.md times it against compiling one
         program after another. A no-op for inputs compiled before
         (after ``jax.clear_caches()`` the calls compile lazily again, one by one).

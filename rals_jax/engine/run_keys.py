@@ -16,12 +16,12 @@ Why they differ: ``simulate``'s key is documented as *the noise key* (the
 same key and launches give every method the same draws), so it is used as
 it is; a grid draws its own launches and so needs two children of one key.
 Hence a grid cell equals ``simulate(fold_in(key, GRID_NOISE), launches, ...)``
-on the grid's launches (tests/test_user_method.py). The calibration
+on the grid's launches (tests/sim/test_user_method.py). The calibration
 launches of a fused method whose model carries no stored prior variance
 (docs/model.md §11.5) come from the run's own key in both, so there that
 ``simulate`` call measures its prior on other calibration launches than the
 grid does. Changing either column would change published results
-(tests/test_golden.py), so the difference is kept and documented here.
+(tests/golden/test_golden.py), so the difference is kept and documented here.
 """
 
 from __future__ import annotations

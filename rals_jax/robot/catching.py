@@ -22,8 +22,8 @@ point: the normal case), the answer equals the full search whenever
 s - 1 <= (fine - 1)/2, i.e. N <= 48 with the defaults (N <= 16 is tested
 exhaustively). It can differ when the reachable set is thinner than the
 stride, or split in two (a ball through the hole of the reach shell): rare
-on the paper's throws; tests/test_rollout.py and
-tests/test_rollout_reference.py bound how often against the full search
+on the paper's throws; tests/sim/test_rollout.py and
+tests/reference/test_rollout_vs_numpy_reference.py bound how often against the full search
 and the numpy reference.
 
 :func:`select_time_aware_xyz` (:data:`TIME_AWARE`, docs/model.md §11.6)
@@ -32,7 +32,7 @@ with the same two searches. Its margin is less regular than the distance
 (the best IK pose can switch half a turn in q1 along one pass, often at the
 last reachable instant), so the fast search misses more: on realistic
 throws with random joints, 95 % identical instants to the full search
-(tests/test_time_aware.py); a larger ``coarse`` closes the gap.
+(tests/robot/test_time_aware.py); a larger ``coarse`` closes the gap.
 
 All geometry is in (x, y, z) components so that under ``vmap`` the episode
 axis is the only array axis (see :func:`rals_jax.robot.kinematics.reach_xyz`).
@@ -225,7 +225,7 @@ def _time_aware(p, v, k, ee, params: Params, static: StaticConfig, q):
     # The margin is not unimodal along the window (the best IK pose can jump
     # half a turn in q1): with the nearest rule's 16 coarse instants the fast
     # search missed the best candidate in 4.8 % of states, with twice as many
-    # it matched the full search (tests/test_time_aware.py).
+    # it matched the full search (tests/robot/test_time_aware.py).
     if static.search == "fast":
         static = dataclasses.replace(static, coarse=min(2 * static.coarse, MAX_COARSE))
     target, found, _ = select_time_aware_xyz(p, v, k, q, params, static)

@@ -66,7 +66,7 @@ and vmax (up to the two small approximations named below).
   vertical axis), so a few launches' t_late come out tens of ms low there.
   Verdicts converge fast: halving the step (2047 points, a superset of the
   1024) changed at most 2 of the 2000 paper launches per cell at
-  90/135/180 deg/s and starts 0.2, 0, -0.16 s (tests/test_ceiling.py checks
+  90/135/180 deg/s and starts 0.2, 0, -0.16 s (tests/robot/test_ceiling.py checks
   at most 3 of 1000).
 - *The catch radius is ignored*: the reached point must lie exactly on the
   path. A real catch (docs/model.md §8) only needs the end effector within
@@ -79,7 +79,7 @@ and vmax (up to the two small approximations named below).
   -0.16 s) is uncatchable from -0.16 s at 90, 135 or 180 deg/s; compared
   with each method's own first move instead, 1, 1 and 3 catches (classical
   and oracle starting at 0.2 s) lie up to 48 ms beyond t_late, and a 2 cm
-  hand explains each (tests/test_ceiling.py).
+  hand explains each (tests/robot/test_ceiling.py).
 
 **Computation.** Everything runs in JAX's default float dtype (float32, or
 float64 under ``jax.enable_x64``); launches are cast to it on the host. The

@@ -5,7 +5,7 @@ and meaning. Everything else is generated from it: the :class:`Outcome`
 pytree the rollout returns, the empty host arrays the engine fills
 (:func:`empty_outcomes`), the netCDF attributes of a grid's result
 (:func:`netcdf_attrs`) and the table of docs/api.md (:func:`markdown_table`;
-tests/test_outcome_schema.py keeps it in step).
+tests/sim/test_outcome_schema.py keeps it in step).
 """
 
 from __future__ import annotations

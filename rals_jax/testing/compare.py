@@ -43,7 +43,7 @@ still fails:
 :func:`compare_outcomes` returns a :class:`Comparison` (``ok`` and a
 readable ``summary()``); :func:`assert_outcomes_match` raises with it.
 The default :class:`Tolerance` is justified, number by number, in its
-docstring from measurements of the golden episodes (tests/test_golden.py)
+docstring from measurements of the golden episodes (tests/golden/test_golden.py)
 on several CPUs and under XLA's emulation of an older one.
 """
 
@@ -64,7 +64,7 @@ class Tolerance:
     """What two runs of the same code on two CPUs may differ by.
 
     Measured on the golden episodes (9 configuration x method pairs of 2000
-    episodes, tests/test_golden.py) against the record made on an Intel
+    episodes, tests/golden/test_golden.py) against the record made on an Intel
     Sapphire Rapids: on an AMD Zen 5, 0 flips and 1 diverged episode per
     pair at most; under ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2`` (no AVX, no
     FMA: the widest code-generation difference XLA offers on x86), at most

@@ -330,7 +330,7 @@ def noisy_first_samples(key, p0, v0, index, params: Params, static: StaticConfig
     does poorly (docs/performance.md has the timings). The two forms agree to float32
     rounding: on the paper's throws, 1.4 % of the elements differ by one ulp,
     where XLA contracts the fused (rows, 6) form's arithmetic differently
-    (tests/test_prng.py checks both against float64 numpy on the same draws).
+    (tests/base/test_prng.py checks both against float64 numpy on the same draws).
     """
     throw, k_a = _throw_and_key(key, p0, v0, index, params, static)
     if not prefix_exact(k_a):

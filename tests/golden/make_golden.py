@@ -5,7 +5,7 @@ writes ``tests/golden/golden_v1.npz`` and ``tests/golden/golden_model.msgpack``;
 ``python tests/golden/make_golden.py --damped`` writes ``tests/golden/golden_damped.npz``
 (the launches of golden_v1 in a world whose controller damps everywhere).
 The fixture pins today's behaviour so that refactors can be held to it
-(``tests/test_golden.py``); regenerate it only when a result is meant to
+(``tests/golden/test_golden.py``); regenerate it only when a result is meant to
 change, and say why in the commit.
 
 The committed fixture was recorded on main 0ef298e, before the redesign
@@ -31,7 +31,7 @@ CONFIGS = {
     "c50_180_s30": dict(snr_db=50.0, vmax_deg_s=180.0, switch_samples=30),
 }
 FIELDS = rals_jax.sim.outcome.OUTCOME_VARS
-#: How the golden model was trained (tests/test_golden.py retrains it this way to catch training drift).
+#: How the golden model was trained (tests/golden/test_golden.py retrains it this way to catch training drift).
 TRAINING = dict(snr_db=[30.0, 40.0, 50.0], hidden=5, seeds=1, max_iter=300, patience=50)
 TRAINING_KEY = 2
 

@@ -35,7 +35,7 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+NOTEBOOK_DIR = Path(__file__).resolve().parents[2] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 #: The notebook the default run executes, through run.py in a kernel of its own: the quickest one.
 FIRST = NOTEBOOK_DIR / "fig04_launch_validity.ipynb"

@@ -84,6 +84,8 @@ def np_warp(pos_t, vel_t, p0, v0, span=SPAN):
 # level 0 is today's template
 
 
+# Slow tier (7 s); test_noisy_throws_at_level_zero_are_todays_throws keeps level 0 in the default tier.
+@pytest.mark.slow
 def test_level_zero_is_the_template_bit_for_bit_whatever_the_draws():
     la = _launches(32)
     eps = 3.0 * jax.random.normal(jax.random.key(7), (32, 5))
@@ -139,7 +141,7 @@ def test_noisy_throws_at_level_zero_are_todays_throws_to_one_ulp():
     """Level 0 selects the template's own arithmetic, but XLA fuses the combined program differently.
 
     Measured on 48 launches: 14 % of the entries differ by one float32 ulp (at most 9.5e-7 m
-    or m/s); the golden outcomes (tests/test_golden.py) hold.
+    or m/s); the golden outcomes (tests/golden/test_golden.py) hold.
     """
     la = _launches()
     key = jax.random.key(3)
@@ -478,7 +480,7 @@ def test_sweep_files_are_the_study_levels(level):
     from rals_jax.experiments.sweep import load_sweep
 
     assert level in variability.LEVELS
-    s = load_sweep(Path(__file__).parents[1] / "sweeps" / f"beyond_variability_{level:.0f}.toml")
+    s = load_sweep(Path(__file__).parents[2] / "sweeps" / f"beyond_variability_{level:.0f}.toml")
     assert tuple(m.name for m in s.grid.methods) == variability.METHODS
     assert tuple(s.grid["vmax_deg_s"]) == variability.VMAXES
     assert tuple(s.grid["switch_samples"]) == (variability.SWITCH_SAMPLES,)

@@ -1,6 +1,6 @@
 """The grid engine: cells equal independent per-cell simulations, one compile, bounded chunks, files, bad input.
 
-(Several devices: tests/test_devices.py.)
+(Several devices: tests/engine/test_devices.py.)
 """
 
 import json

@@ -8,7 +8,7 @@ import pytest
 from rals_jax.experiments import beyond
 from rals_jax.experiments.sweep import load_sweep, model_snrs
 
-SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
+SWEEPS = Path(__file__).resolve().parents[2] / "sweeps"
 
 
 @pytest.mark.parametrize("axis", list(beyond.KNOBS))

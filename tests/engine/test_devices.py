@@ -6,7 +6,7 @@ starts, so this needs a fresh process, and starting one and compiling the
 rollout in it is most of the cost); this process, with one device, recomputes
 the same outcomes and compares. About 20 s on 2 cores, so it runs with
 ``--runslow`` (``.ci/run`` runs that tier after the default one); by default
-tests/test_rollout.py and tests/test_grid.py check that chunking and the
+tests/sim/test_rollout.py and tests/engine/test_grid.py check that chunking and the
 batch size change nothing.
 """
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SUFFIXES = {".py", ".md", ".toml", ".txt", ".ipynb", ".cfg"}
 #: The old path, spelled in two pieces so that this file does not contain it.
 UP = ".." + "/shared"

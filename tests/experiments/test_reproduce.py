@@ -36,7 +36,7 @@ from rals_jax.experiments.reproduce import (
 )
 from rals_jax.experiments.sweep import load_sweep, paper_grids
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N_TINY = 20  # launches per cell of the tiny run: small, it checks the plumbing, not the method
 
@@ -55,7 +55,7 @@ EXPECTED_AXES = {
 # --------------------------------------------------------------------------- sweep files
 
 
-#: Sweep files that go beyond the paper (any-axes grids), checked in tests/test_named_axes.py.
+#: Sweep files that go beyond the paper (any-axes grids), checked in tests/engine/test_named_axes.py.
 BEYOND_THE_PAPER = {
     "catch_radius",
     "beyond_snr",

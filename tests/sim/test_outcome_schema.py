@@ -10,7 +10,7 @@ import rals_jax
 from rals_jax.sim.outcome import CAUSES, OUTCOME_VARS, SCHEMA, Outcome, empty_outcomes, markdown_table, netcdf_attrs
 
 #: The page whose ``outcome-table`` markers hold the table :func:`markdown_table` generates.
-API_DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "api.md"
+API_DOC = pathlib.Path(__file__).resolve().parents[2] / "docs" / "api.md"
 
 
 def test_api_doc_table_is_the_schemas():

@@ -31,7 +31,7 @@ def tiny(cfg):
     """A small 2-SNR x 2-H x 2-seed grid, few iterations.
 
     Adam, which compiles in about half the time of L-BFGS: these tests check the
-    predictor, persistence and masking plumbing, not the optimiser (tests/test_training.py).
+    predictor, persistence and masking plumbing, not the optimiser (tests/estimate/test_training.py).
     """
     return train_models(
         jax.random.key(3),

@@ -256,6 +256,8 @@ def test_classify_launches_refuses_bad_arguments():
         rals_jax.classify_launches([["a", "b", "c"]], np.zeros((1, 3)), CFG)
 
 
+# Slow tier: the float64 sampler's compile (8 s); float64 rollouts are checked in robot/test_time_aware.py.
+@pytest.mark.slow
 def test_float64_pairs_with_float32():
     """Under x64 the same key draws the same unit draws: the launches agree to float32 rounding."""
     la32 = rals_jax.sample_launches(jax.random.key(0), 200, CFG)

@@ -141,7 +141,7 @@ def test_bad_methods_are_refused():
 
 def _doc_estimator():
     """The estimator of docs/algorithm.md, "Adding a stage" (a), run from the page's own code block."""
-    text = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "algorithm.md").read_text()
+    text = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "algorithm.md").read_text()
     start = text.index("**(a) A flight estimator.**")
     code = text[
         text.index("```python", start) + len("```python") : text.index("```", text.index("```python", start) + 3)

@@ -193,7 +193,7 @@ def test_every_shipped_sweep_file_loads():
 
     from rals_jax.experiments.sweep import load_sweep
 
-    files = sorted((pathlib.Path(__file__).resolve().parents[1] / "sweeps").glob("*.toml"))
+    files = sorted((pathlib.Path(__file__).resolve().parents[2] / "sweeps").glob("*.toml"))
     assert len(files) >= 5
     for f in files:
         s = load_sweep(f)

@@ -11,8 +11,8 @@ import pathlib
 import subprocess
 import sys
 
-ROOT = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
-#: Layers above the paper pipeline (tests/test_layers.py: experiments < bench < cli).
+ROOT = pathlib.Path(__file__).resolve().parents[2] / "rals_jax"
+#: Layers above the paper pipeline (tests/package/test_layers.py: experiments < bench < cli).
 ON_TOP = ("experiments", "bench", "cli")
 
 

@@ -6,7 +6,7 @@ of classical / oracle / rals on 2000 launches at three configurations
 (golden_v1.npz, on an Intel Sapphire Rapids, before the redesign), and the
 same launches in a world whose controller damps everywhere
 (golden_damped.npz, on an AMD Zen 5). The independent check of
-*correctness* is the numpy reference (tests/test_rollout_reference.py);
+*correctness* is the numpy reference (tests/reference/test_rollout_vs_numpy_reference.py);
 this one guards against unintended change.
 
 A record made on one CPU is compared with a run on another, so nothing
@@ -42,7 +42,7 @@ from rals_jax.sim.outcome import OUTCOME_VARS
 from rals_jax.testing.compare import Tolerance, assert_outcomes_match, compare_outcomes
 from rals_jax.world.launches import Launches
 
-HERE = pathlib.Path(__file__).parent / "golden"
+HERE = pathlib.Path(__file__).parent
 _spec = importlib.util.spec_from_file_location("make_golden", HERE / "make_golden.py")
 make_golden = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(make_golden)
@@ -207,11 +207,11 @@ def test_golden_and_reference_under_an_older_cpu():
     that XLA offers on x86 (no FMA, 128-bit vectors); ARM64's NEON code
     differs from AVX-512 in the same two ways.
     """
-    root = pathlib.Path(__file__).parent.parent
+    root = pathlib.Path(__file__).parents[2]
     env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=SSE4_2").strip()}
     # The numpy reference too: numpy's float64 sin, cos and exp dispatch to AVX2 / AVX-512 kernels where found.
     env["NPY_DISABLE_CPU_FEATURES"] = " ".join(_numpy_dispatched_features())
-    files = ["tests/test_golden.py", "tests/test_rollout_reference.py"]
+    files = ["tests/golden/test_golden.py", "tests/reference/test_rollout_vs_numpy_reference.py"]
     cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", *files]
     r = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, f"under SSE4_2:\n{r.stdout[-6000:]}\n{r.stderr[-3000:]}"

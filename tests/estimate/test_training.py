@@ -47,6 +47,8 @@ def test_early_stop_picks_best_iterate_of_a_contrived_curve():
     assert int(s.best_iter) == 0
 
 
+# Slow tier: 10 s of training; the early-stop checks above and the golden model's retraining (slow) cover it.
+@pytest.mark.slow
 def test_training_beats_predict_the_mean(splits40, cfg):
     tr = train_models(jax.random.key(0), cfg, 40.0, hidden=5, max_iter=250, patience=50, splits=splits40[:1])
     val = splits40[0].val

@@ -41,7 +41,7 @@ import sys
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 #: The pages whose python blocks run, in the order they run (README first: its example calls use_all_cores).
 PAGES = ("README.md", "docs/api.md", "docs/grids.md")
 MARK = re.compile(r"<!-- readme-test: (\w+) -->\s*\n```python\n(.*?)\n```\n", re.S)

@@ -6,7 +6,7 @@ in float64 with dense-grid distance searches, so agreement is a real check.
 
 The reference takes about 0.25 s of CPU per episode, so its outcomes for the
 240 episodes compared here are a committed fixture (``fixtures/rollout_reference.npz``,
-written by running this file: ``python tests/test_rollout_reference.py``). The
+written by running this file: ``python tests/reference/test_rollout_vs_numpy_reference.py``). The
 default run compares the JAX rollout with the fixture on all 240 episodes,
 checks that the fixture was made from these very episodes, and re-runs the
 reference live on a spread subset of them (which must reproduce the fixture
@@ -40,7 +40,7 @@ REF_FIELDS = ("caught", "cause", "catch_step", "catch_time_s", "start_time_s", "
 REF_DISCRETE = ("caught", "cause", "catch_step")
 #: Episodes the reference re-runs live in the default run (about 7 s): spread over the index range of each method.
 LIVE = {"classical": range(0, N_PER_METHOD, 11), "oracle": range(5, N_PER_METHOD, 11), "rals": range(2, N_RALS, 5)}
-REGENERATE = "regenerate it with `python tests/test_rollout_reference.py` (and review the diff)"
+REGENERATE = "regenerate it with `python tests/reference/test_rollout_vs_numpy_reference.py` (and review the diff)"
 
 
 def _last_sample_predictor(obs):

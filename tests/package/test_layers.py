@@ -25,7 +25,7 @@ import pathlib
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
+ROOT = pathlib.Path(__file__).resolve().parents[2] / "rals_jax"
 LAYERS = (
     ("config", "registry", "keys", "prng", "ballistics", "fileio", "devices", "distributed", "version", "testing"),
     ("robot",),
@@ -74,7 +74,7 @@ def _layer(module: str) -> int | None:
 def test_every_module_has_a_layer():
     for mod, _ in _modules():
         if mod != "rals_jax":
-            assert mod.split(".")[1] in RANK, f"{mod} is in no layer of tests/test_layers.py"
+            assert mod.split(".")[1] in RANK, f"{mod} is in no layer of tests/package/test_layers.py"
 
 
 @pytest.mark.parametrize("mod, path", list(_modules()), ids=lambda x: str(x) if isinstance(x, str) else "")

@@ -7,7 +7,7 @@ import re
 
 from rals_jax import keys
 
-PKG = pathlib.Path(__file__).resolve().parents[1] / "rals_jax"
+PKG = pathlib.Path(__file__).resolve().parents[2] / "rals_jax"
 
 
 def test_sibling_tags_differ():

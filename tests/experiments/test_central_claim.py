@@ -1,10 +1,10 @@
 """The paper's central claim: anticipation (RALS, trained Model 2) catches more than the classical method.
 
-The default run trains a small Model 2 (300 training episodes, at most 300
-L-BFGS iterations): it already beats classical by about 33 points at
-90 deg/s and 37 at 135 deg/s, against the 10 required, so the claim does not
-hinge on the paper-size training. ``--runslow`` checks the same with the
-paper's sizes (1500/1000/500 episodes, 5000 iterations, patience 250).
+Both checks are in the slow tier (``--runslow``): a small Model 2 (300
+training episodes, at most 300 L-BFGS iterations) must already beat
+classical by the 10 points required, so the claim does not hinge on the
+paper-size training; and the paper's sizes (1500/1000/500 episodes, 5000
+iterations, patience 250).
 """
 
 import jax
@@ -18,7 +18,12 @@ SMALL_TRAINING = dict(sizes=(300, 100, 100), max_iter=300, patience=50)
 
 @pytest.mark.parametrize(
     "training",
-    [pytest.param(SMALL_TRAINING, id="small_model"), pytest.param({}, id="paper_size", marks=pytest.mark.slow)],
+    # Both slow (14 s and more of training): in the default tier the golden RALS outcomes (golden/test_golden.py)
+    # hold a trained model's catches episode by episode.
+    [
+        pytest.param(SMALL_TRAINING, id="small_model", marks=pytest.mark.slow),
+        pytest.param({}, id="paper_size", marks=pytest.mark.slow),
+    ],
 )
 def test_rals_beats_classical_with_a_trained_model(training):
     cfg = rals_jax.paper(snr_db=40.0, switch_samples=20)
