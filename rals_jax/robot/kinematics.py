@@ -30,6 +30,22 @@ def _robot(robot: RobotParams | None) -> RobotParams:
     return robot
 
 
+def real_array(x, what: str, sep: str = "; got") -> jnp.ndarray:
+    """``x`` as a JAX array of real numbers (floats or integers, not bools or text), else a TypeError.
+
+    ``what`` says what was expected; the message is ``{what}{sep} {what was given}``.
+    """
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{what}{sep} {type(x).__name__} {x!r}")
+    try:
+        a = jnp.asarray(x)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{what}{sep} {type(x).__name__} ({e})") from None
+    if a.dtype == jnp.bool_ or not (jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer)):
+        raise TypeError(f"{what}{sep} dtype {a.dtype}")
+    return a
+
+
 def _triples(x, name: str, unit: str) -> jnp.ndarray:
     """``x`` as a (..., 3) real array, else a TypeError / ValueError naming ``name``.
 
@@ -38,14 +54,7 @@ def _triples(x, name: str, unit: str) -> jnp.ndarray:
     component and a (..., 4) one drop its fourth: the shape is checked here.
     """
     what = f"{name} must be a (..., 3) array of real numbers ({unit})"
-    if isinstance(x, (str, bytes)) or x is None:
-        raise TypeError(f"{what}, got {type(x).__name__} {x!r}")
-    try:
-        a = jnp.asarray(x)
-    except (TypeError, ValueError) as e:
-        raise TypeError(f"{what}, got {type(x).__name__} ({e})") from None
-    if a.dtype == jnp.bool_ or not (jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer)):
-        raise TypeError(f"{what}, got dtype {a.dtype}")
+    a = real_array(x, what, ", got")
     if a.ndim == 0 or a.shape[-1] != 3:
         raise ValueError(f"{what}, got shape {tuple(a.shape)}")
     # Integers as JAX's default float: inverse_kinematics casts the arm's geometry to the input's dtype.

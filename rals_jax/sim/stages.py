@@ -296,33 +296,22 @@ def _check_estimator(owner: str, est, a: _Abstract):
     )
     s.expect("update", same, f"a state of init's structure, shapes and dtypes {_desc(st)}", new)
     flight = s.run("estimate", st, a.i32, params, static)
-    s.expect(
-        "estimate",
-        isinstance(flight, (tuple, list))
-        and len(flight) == 3
-        and _xyz(flight[0], dtype)
-        and _xyz(flight[1], dtype)
-        and _is(flight[2], "bool", dtype),
-        "(p0 (x, y, z), v0 (x, y, z) floating components, ok bool)",
-        flight,
-    )
+    _expect_state(s, "estimate", flight, dtype, "(p0 (x, y, z), v0 (x, y, z) floating components, ok bool)")
     return flight
+
+
+def _expect_state(s, fn: str, out, dtype, want: str) -> None:
+    """``out`` must be (p, v, flag): two (x, y, z) floating triples and a bool (an estimate, a selection)."""
+    ok = isinstance(out, (tuple, list)) and len(out) == 3
+    ok = ok and _xyz(out[0], dtype) and _xyz(out[1], dtype) and _is(out[2], "bool", dtype)
+    s.expect(fn, ok, want, out)
 
 
 def _check_switch(owner: str, sw, flight, a: _Abstract) -> None:
     dtype, xyz, b = a.dtype, a.xyz, a.b
     s = _Stage(owner, "switch", sw, dtype)
     sel = s.run("select", flight, (xyz, xyz), b, a.i32, a.params)
-    s.expect(
-        "select",
-        isinstance(sel, (tuple, list))
-        and len(sel) == 3
-        and _xyz(sel[0], dtype)
-        and _xyz(sel[1], dtype)
-        and _is(sel[2], "bool", dtype),
-        "(p (x, y, z), v (x, y, z) floating components, has bool)",
-        sel,
-    )
+    _expect_state(s, "select", sel, dtype, "(p (x, y, z), v (x, y, z) floating components, has bool)")
     may = s.run("may_estimate", b, a.i32, a.params)
     s.expect("may_estimate", _is(may, "bool", dtype), "a bool scalar", may)
 

@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from rals_jax.config import Config, StaticConfig
+from rals_jax.robot.kinematics import real_array
 
 TEMPLATE = {
     "radius_m": 0.65,
@@ -160,14 +161,7 @@ def release_arrays(p0, v0) -> tuple[jnp.ndarray, jnp.ndarray]:
     out = []
     for name, a, unit in (("p0", p0, "m"), ("v0", v0, "m/s")):
         what = f"{name} must be an (n, 3) array of release {'positions' if name == 'p0' else 'velocities'}, {unit}"
-        if isinstance(a, (str, bytes)) or a is None:
-            raise TypeError(f"{what}; got {type(a).__name__} {a!r}")
-        try:
-            a = jnp.asarray(a)
-        except (TypeError, ValueError) as e:
-            raise TypeError(f"{what}; got {type(a).__name__} ({e})") from None
-        if a.dtype == jnp.bool_ or not (jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer)):
-            raise TypeError(f"{what} (real numbers); got dtype {a.dtype}")
+        a = real_array(a, what)
         if a.ndim != 2 or a.shape[1] != 3:
             raise ValueError(f"{what}; got shape {tuple(a.shape)}")
         # Integers as JAX's default float: the throw is computed in the release state's dtype.
