@@ -437,7 +437,7 @@ def test_variability_study_runs_on_a_tiny_size(tmp_path):
     assert "rals − classical, 90 deg/s (pp)" in gains and "fused − rals, 180 deg/s (pp)" in gains
     assert len(gains.splitlines()) == 2 + len(study["rows"])
     # The JSON form: vmax keys as strings.
-    dumped = json.loads(json.dumps(tv._jsonable(study)))
+    dumped = json.loads(json.dumps(tv.study_json(study)))
     assert list(dumped["rows"][0]["by_vmax"]) == ["90", "135", "180"] and "models" not in dumped
     path = tv.plot_study(study, tmp_path / "fig.png")
     assert path.stat().st_size > 1000
