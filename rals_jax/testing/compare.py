@@ -65,13 +65,15 @@ class Tolerance:
 
     Measured on the golden episodes (9 configuration x method pairs of 2000
     episodes, tests/golden/test_golden.py) against the record made on an Intel
-    Sapphire Rapids: on an AMD Zen 5, 0 flips and 1 diverged episode per
-    pair at most; under ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2`` (no AVX, no
-    FMA: the widest code-generation difference XLA offers on x86), at most
-    1 flip and 11 diverged episodes per pair, the largest float change of a
-    close episode 3.5e-6 m, the flips' deciding distances within 0.5 mm of
-    the catch radius and the diverged episodes' distance changes up to
-    6.3 mm. Each bound below leaves a margin of 4x or more over those.
+    Sapphire Rapids: on an AMD Zen 5, natively and with
+    ``--xla_cpu_max_isa=AVX2``, no flip and at most 1 diverged episode per
+    pair; with ``AVX`` or ``SSE4_2`` (no FMA: the widest code-generation
+    difference XLA offers on x86), at most 1 flip per pair (a catch one
+    period later; one launch whose path grazes the workspace losing its
+    target in all three methods) and at most 9 diverged episodes, the
+    largest float change of a close episode 5.2e-6, the diverged episodes'
+    closest approach moving by up to 6.3 mm. Each bound below leaves a
+    margin of about 4x or more over those.
 
     Attributes:
       catch_radius_m: the catch radius both runs used, m (the threshold
@@ -82,15 +84,15 @@ class Tolerance:
       max_step_shift: periods by which the catch step of an episode caught
         in both runs may move.
       max_flip_fraction: flipped episodes allowed, as a fraction of all
-        (0.5 %: 10 of 2000; measured at most 1).
+        (0.5 %: 10 of 2000; measured at most 1); at least one.
       max_target_flips: ``has_target`` flips allowed (measured at most 1).
       max_rate_points: success-rate difference allowed, percentage points.
       float_atol: per float field, the difference under which an episode
-        is close (seconds or metres): 2e-5, 6x the largest change of a close
-        episode measured; ``start_time_s`` is a multiple of the control
-        period, so it is exact up to float32 rounding.
+        is close (seconds or metres): 2e-5, about 4x the largest change of a
+        close episode measured; ``start_time_s`` is a multiple of the
+        control period, so it is exact up to float32 rounding.
       max_diverged_fraction: episodes whose floats moved more than that
-        (2 %: 40 of 2000; measured at most 11).
+        (2 %: 40 of 2000; measured at most 9).
     """
 
     catch_radius_m: float = 0.02
