@@ -72,8 +72,9 @@ class Tolerance:
     period later; one launch whose path grazes the workspace losing its
     target in all three methods) and at most 9 diverged episodes, the
     largest float change of a close episode 5.2e-6, the diverged episodes'
-    closest approach moving by up to 6.3 mm. Each bound below leaves a
-    margin of about 4x or more over those.
+    closest approach moving by up to 6.3 mm. Each count and float bound
+    below leaves a margin of about 4x over those; ``margin_m`` covers the
+    largest divergence seen.
 
     Attributes:
       catch_radius_m: the catch radius both runs used, m (the threshold
