@@ -7,6 +7,38 @@ the same fixed-shape, sharded runner every grid uses: no batch size
 compiles anything new, and a grid cell equals ``simulate`` on that cell.
 :func:`trace_episodes` also records every instant (for plots), and
 :func:`simulate_episode` runs one episode from its arrays (jittable).
+
+Reference for :func:`simulate`'s arguments and errors:
+
+- launches run in JAX's default float dtype (float32, or float64 under
+  ``jax.enable_x64``), cast to it first (:meth:`Launches.cast`: float32
+  launches widen exactly in x64 mode, float64 ones round to float32 otherwise).
+- predictor: vmapped over episodes. A :class:`Predictor` (from
+  :func:`rals_jax.make_predictor`) has traced weights, so another model of the
+  same architecture compiles nothing new; a plain pure function is a
+  compile-time constant (each new function object compiles the release-state
+  kernel anew); a :class:`rals_jax.TrainedModels` gives its model trained at
+  ``config``'s SNR, and a fused method then takes its prior variance from the
+  models' validation errors (docs/model.md §11.5).
+- refused before anything compiles (TypeError, ValueError): key not one PRNG
+  key; launches not a :class:`Launches` of (n, 3) / (n,) finite floating
+  arrays and integer indices; config not a :class:`Config` or its parameters
+  out of range (:func:`rals_jax.config.check_params`); an unknown method; a
+  predictor that does not map one (L, 6) input to a (6,) floating state
+  (:func:`rals_jax.engine.runner.check_predictor`); a user's stage whose output
+  has the wrong structure (:func:`rals_jax.sim.stages.check_program`); launch
+  indices outside [0, 2**31 - 1] or a ``t_ground`` that is not the ground time
+  of p0, v0 under ``config``'s g
+  (:func:`rals_jax.world.launches.check_launch_consistency`); a
+  ``release_error`` that is not real numbers broadcastable to (n, 6).
+- ValueError after the predictor ran: a non-finite predicted release state
+  (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
+- ValueError after the run, with a user's stage (not the package's own): a NaN
+  in some outcome (a NaN target it returned:
+  :func:`rals_jax.sim.stages.check_outcomes_finite`); no outcome is returned. A
+  NaN that never reaches the scored fields cannot be seen and is scored as a
+  miss (NaN estimates give no reachable target, NaN joint velocities read as
+  "no period checked").
 """
 
 from __future__ import annotations
@@ -124,12 +156,8 @@ def simulate(
     """Simulate a batch of catching episodes, in fixed-shape chunks: one compile serves every batch size.
 
     Args:
-      key: the noise key; with the same key and launches every method sees
-        the same noise draws (per launch index).
-      launches: from :func:`rals_jax.sample_launches`; run in JAX's default
-        float dtype (float32, or float64 under ``jax.enable_x64``), cast to
-        it first (:meth:`Launches.cast`: float32 launches widen exactly in
-        x64 mode, float64 ones round to float32 otherwise).
+      key: the noise key; same key and launches -> same noise draws per launch index, for every method.
+      launches: from :func:`rals_jax.sample_launches`, cast to JAX's default float (module docstring).
       config: configuration (:func:`rals_jax.paper`).
       method: a :class:`rals_jax.Method`, or a preset's name
         (:data:`rals_jax.sim.methods.PRESETS`, docs/model.md §11.7):
@@ -140,45 +168,22 @@ def simulate(
         - ``"kalman"``: classical with the flight-only Kalman filter (least squares in recursive form);
         - ``"fused"``: the predictor's release state as the prior of a Kalman filter fed every flight sample;
         - ``"fused_time"``: ``fused`` with the time-aware catch point (docs/model.md §11.6).
-      predictor: for a method whose release comes from a predictor (rals),
-        (L, 6) noisy throw samples -> (6,) release state [p m, v m/s],
-        vmapped over episodes: a :class:`Predictor` (from
-        :func:`rals_jax.make_predictor`; its weights are traced, so another
-        model of the same architecture compiles nothing new) or a plain pure
-        function (a compile-time constant: each new function object compiles
-        the release-state kernel anew), or a :class:`rals_jax.TrainedModels`
-        (its model trained at ``config``'s SNR; a fused method then takes its
-        prior variance from the models' validation errors, docs/model.md §11.5).
+      predictor: for a method whose release comes from a predictor (rals): (L, 6) noisy throw samples ->
+        (6,) release state [p m, v m/s], a :class:`Predictor`, a plain pure function or a
+        :class:`rals_jax.TrainedModels` (module docstring: what each compiles).
       release_error: for a method whose release is the truth (oracle), an
         error added to the true release state, broadcastable to (n, 6) (m, m/s).
-      world: the ball model and camera (:class:`rals_jax.World`; None, the
-        default, is the paper's :data:`rals_jax.sim.methods.PAPER_WORLD`).
-      chunk: episodes per device and chunk (default chosen from the backend,
+      world: the ball model and camera (:class:`rals_jax.World`; None is
+        :data:`rals_jax.sim.methods.PAPER_WORLD`).
+      chunk: episodes per device and chunk (default from the backend,
         :func:`rals_jax.engine.runner.chunk_size`); outcomes do not depend on it.
 
     Returns:
       :class:`Outcome` with leading axis n.
 
     Raises:
-      TypeError, ValueError: a bad argument, before anything compiles: key
-        not one PRNG key; launches not a :class:`Launches` of (n, 3) / (n,)
-        finite floating arrays and integer indices; config not a :class:`Config` or
-        its parameters out of range (:func:`rals_jax.config.check_params`);
-        an unknown method; a predictor that does not map one (L, 6) input to
-        a (6,) floating state (:func:`rals_jax.engine.runner.check_predictor`);
-        a user's stage whose output has the wrong structure
-        (:func:`rals_jax.sim.stages.check_program`); launch indices outside
-        [0, 2**31 - 1] or a ``t_ground`` that is not the ground time of p0, v0
-        under ``config``'s g (:func:`rals_jax.world.launches.check_launch_consistency`);
-        a ``release_error`` that is not real numbers broadcastable to (n, 6).
-      ValueError: after the predictor ran, a non-finite predicted release
-        state (:func:`rals_jax.engine.runner.check_release_states`); no outcome is returned.
-      ValueError: after the run, with a user's stage (not the package's own),
-        a NaN in some outcome (a NaN target it returned:
-        :func:`rals_jax.sim.stages.check_outcomes_finite`); no outcome is
-        returned. A NaN that never reaches the scored fields cannot be seen
-        and is scored as a miss (NaN estimates give no reachable target, NaN
-        joint velocities read as "no period checked").
+      TypeError, ValueError: a bad argument, before anything compiles; after the predictor ran, a
+        non-finite release state; after the run, a NaN outcome from a user's stage (module docstring).
     """
     world = PAPER_WORLD if world is None else world
     method, models = _check_call(key, launches, config, method, predictor, world)
