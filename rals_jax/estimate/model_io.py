@@ -170,33 +170,7 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
         memory = check_int("memory", memory, 1, MAX_THROW_SAMPLES - 1, "samples (L)")
     body = _read_body(path)
     where = repr(path)
-
-    def field(name: str):
-        if name not in body:
-            raise ValueError(f"{where}: missing field {name!r}")
-        return body[name]
-
-    stored = _stored_config(where, field("config"), field("config_hash"))
-    _check_compat(path, stored, config, memory)
-    options = field("options")
-    try:
-        options = json.loads(options) if isinstance(options, (str, bytes)) else options
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{where}: field 'options' is not JSON ({e})") from None
-    scaler = _map(where, "scaler", field("scaler"), _SCALER)
-    trained = TrainedModels(
-        model=field("model"),
-        config=stored,
-        snr_db=field("snr_db"),
-        hidden=field("hidden"),
-        seeds=field("seeds"),
-        h_max=field("h_max"),
-        weights=field("params"),
-        scaler=Scaler(**scaler),
-        metrics=field("metrics"),
-        curves=field("curves"),
-        options=options,
-    )
+    trained = _unchecked_models(path, where, body, config, memory)
     check_trained(trained, where)
     # Checked above: these conversions cannot fail or change a value.
     return dataclasses.replace(
@@ -206,6 +180,42 @@ def load_models(path: str | os.PathLike, config: Config | None = None, memory: i
         hidden=np.asarray(trained.hidden, np.int64),
         seeds=np.asarray(trained.seeds, np.int64),
         h_max=int(trained.h_max),
+    )
+
+
+def _field(where: str, body: dict, name: str):
+    """One field of a model file's body map; a missing one is a ValueError naming the file and the field."""
+    if name not in body:
+        raise ValueError(f"{where}: missing field {name!r}")
+    return body[name]
+
+
+def _unchecked_models(path: str, where: str, body: dict, config: Config | None, memory: int | None) -> TrainedModels:
+    """The TrainedModels a file's body describes, its stored config checked, its other fields not yet.
+
+    The stored configuration is checked (and against ``config`` / ``memory``) first, since it fixes
+    what every other field means; :func:`check_trained` then checks the rest.
+    """
+    stored = _stored_config(where, _field(where, body, "config"), _field(where, body, "config_hash"))
+    _check_compat(path, stored, config, memory)
+    options = _field(where, body, "options")
+    try:
+        options = json.loads(options) if isinstance(options, (str, bytes)) else options
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{where}: field 'options' is not JSON ({e})") from None
+    scaler = _map(where, "scaler", _field(where, body, "scaler"), _SCALER)
+    return TrainedModels(
+        model=_field(where, body, "model"),
+        config=stored,
+        snr_db=_field(where, body, "snr_db"),
+        hidden=_field(where, body, "hidden"),
+        seeds=_field(where, body, "seeds"),
+        h_max=_field(where, body, "h_max"),
+        weights=_field(where, body, "params"),
+        scaler=Scaler(**scaler),
+        metrics=_field(where, body, "metrics"),
+        curves=_field(where, body, "curves"),
+        options=options,
     )
 
 
