@@ -547,27 +547,14 @@ def models_for(
       ValueError: a bad table, SNR or seed, or a model file that does not
         match (all before any training).
     """
-    import jax
-
-    from rals_jax.estimate.model_io import load_models, save_models
-    from rals_jax.estimate.training import train_models
+    from rals_jax.estimate.model_io import save_models
 
     m = check_model_table(dict(model or {}))
-    snrs = list(snrs) if not isinstance(snrs, (str, bytes)) and np.ndim(snrs) == 1 else [snrs]
-    if not snrs or not all(is_real_number(s) and math.isfinite(s) for s in snrs):
-        raise ValueError(f"snrs must be finite numbers (dB), got {snrs!r}")
-    snrs = [float(s) for s in snrs]
+    snrs = _check_snrs(snrs)
     if not is_integer_number(seed) or not 0 <= seed < SEED_LIMIT:
         raise ValueError(f"seed must be an integer in [0, 2**32 - 1], got {seed!r}")
     if m["file"] is not None:
-        if not os.path.isfile(m["file"]):
-            raise ValueError(f"no model file {m['file']!r}")
-        tr = load_models(m["file"], config=config)
-        diffs = model_mismatch(tr, snrs, config, m, [k for k in RUN_KEYS if k in set(asked)])
-        if diffs:
-            raise ValueError(f"model file {m['file']!r} is not the model the sweep asks for: {'; '.join(diffs)}")
-        log(f"models: loaded {m['file']}")
-        return tr
+        return _load_model_file(m, snrs, config, asked, log)
     cache = None if out_dir is None else os.path.join(os.fspath(out_dir), "models.msgpack")
     if cache is not None:
         tr = _cached(cache, snrs, config, m, seed)
@@ -575,6 +562,48 @@ def models_for(
             log(f"models: reusing {cache}")
             return tr
         _make_dir(os.fspath(out_dir))  # before training: a bad --out must not cost a training
+    tr = _train_for_sweep(m, snrs, config, seed, log)
+    if cache is not None:
+        save_models(cache, tr)
+    return tr
+
+
+def _check_snrs(snrs) -> list[float]:
+    """The training SNRs (dB) as a list of floats: one number or a 1-D sequence of finite reals."""
+    snrs = list(snrs) if not isinstance(snrs, (str, bytes)) and np.ndim(snrs) == 1 else [snrs]
+    if not snrs or not all(is_real_number(s) and math.isfinite(s) for s in snrs):
+        raise ValueError(f"snrs must be finite numbers (dB), got {snrs!r}")
+    return [float(s) for s in snrs]
+
+
+def _load_model_file(m: dict, snrs: list[float], config: Config, asked, log):
+    """The [model] table's ``file``, loaded and refused unless it is the model the table describes.
+
+    Only the keys of :data:`RUN_KEYS` the caller states (``asked``) are compared: an explicit file
+    is used as it is for everything the sweep does not ask for.
+    """
+    from rals_jax.estimate.model_io import load_models
+
+    if not os.path.isfile(m["file"]):
+        raise ValueError(f"no model file {m['file']!r}")
+    tr = load_models(m["file"], config=config)
+    diffs = model_mismatch(tr, snrs, config, m, [k for k in RUN_KEYS if k in set(asked)])
+    if diffs:
+        raise ValueError(f"model file {m['file']!r} is not the model the sweep asks for: {'; '.join(diffs)}")
+    log(f"models: loaded {m['file']}")
+    return tr
+
+
+def _train_for_sweep(m: dict, snrs: list[float], config: Config, seed: int, log):
+    """Train the table's models at ``snrs`` (dB), one vmapped call, with the sweep's training key.
+
+    The key is ``fold_in(key(seed), SWEEP_TRAINING)``; its key data is recorded in the models'
+    options so that a later run can tell whether a cached file was trained with the same key.
+    """
+    import jax
+
+    from rals_jax.estimate.training import train_models
+
     log(f"models: training {m['kind']} (H = {m['hidden']}, {m['seeds']} seed(s)) at {snrs} dB ...")
     key = jax.random.fold_in(jax.random.key(seed), SWEEP_TRAINING)
     tr = train_models(
@@ -588,10 +617,7 @@ def models_for(
         max_iter=m["max_iter"],
         patience=m["patience"],
     )
-    tr = dataclasses.replace(tr, options=tr.options | {"key_data": _training_key_data(seed)})
-    if cache is not None:
-        save_models(cache, tr)
-    return tr
+    return dataclasses.replace(tr, options=tr.options | {"key_data": _training_key_data(seed)})
 
 
 def check_writable_folder(folder: str | os.PathLike, what: str, create: bool = False) -> None:
