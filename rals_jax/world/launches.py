@@ -307,7 +307,38 @@ def _sample_chunk(key, index, live, params: Params, static: StaticConfig, slots:
     TRACES["sampler"] += 1
     dtype = working_dtype()
     c = index.shape[0]
-    w = min(slots, c)
+
+    def cond(state):
+        status, _, failed, _ = state
+        return ~failed & jnp.any(status >= 0)
+
+    body = _rejection_round(key, index, params, static, min(slots, c), dtype)
+    # status: the next attempt of an unfinished index, -1 once done (or idle).
+    init = (
+        jnp.where(live, 0, -1).astype(jnp.int32),
+        jnp.zeros((c, 8), dtype),
+        jnp.array(False),
+        jnp.array(0, jnp.int32),
+    )
+    status, out, _, it = jax.lax.while_loop(cond, body, init)
+    return out[:, :3], out[:, 3:6], out[:, 6], out[:, 7], status, it[None]
+
+
+def _rejection_round(key, index, params: Params, static: StaticConfig, w: int, dtype):
+    """One round of :func:`_sample_chunk`'s rejection loop, as the ``while_loop`` body.
+
+    Args:
+      key: the stream's key. index: (C,) int32 launch indices.
+      w: slots a round, <= C. dtype: the working float dtype.
+
+    Returns:
+      ``body(state) -> state`` on ``(status (C,) int32, out (C, 8) [p0 m, v0 m/s, tof s, t_ground s],
+      failed () bool, iterations () int32)``: the first ``w`` unfinished indices draw their next
+      ``static.attempts`` attempts; the first that passes the pre-tests gets the full check; a valid
+      one is stored and its index done (status -1), else the index resumes after it. ``failed``
+      turns on once an unfinished index reaches :data:`MAX_ATTEMPTS` (the loop then stops).
+    """
+    c = index.shape[0]
     k = static.attempts
     rows = jnp.arange(w)
     steps = jnp.arange(k, dtype=jnp.int32)
@@ -318,10 +349,6 @@ def _sample_chunk(key, index, live, params: Params, static: StaticConfig, slots:
     draws = jax.vmap(jax.vmap(draw, in_axes=(None, 0)))
     pretest = jax.vmap(jax.vmap(_may_be_valid, in_axes=(0, 0, None)), in_axes=(0, 0, None))
     classify = jax.vmap(_classify_one, in_axes=(0, 0, None, None))
-
-    def cond(state):
-        status, _, failed, _ = state
-        return ~failed & jnp.any(status >= 0)
 
     def body(state):
         status, out, failed, it = state
@@ -349,15 +376,7 @@ def _sample_chunk(key, index, live, params: Params, static: StaticConfig, slots:
             it + 1,
         )
 
-    # status: the next attempt of an unfinished index, -1 once done (or idle).
-    init = (
-        jnp.where(live, 0, -1).astype(jnp.int32),
-        jnp.zeros((c, 8), dtype),
-        jnp.array(False),
-        jnp.array(0, jnp.int32),
-    )
-    status, out, _, it = jax.lax.while_loop(cond, body, init)
-    return out[:, :3], out[:, 3:6], out[:, 6], out[:, 7], status, it[None]
+    return body
 
 
 @functools.cache
@@ -439,6 +458,61 @@ def check_launch_consistency(launches: Launches, config: Config) -> None:
         )
 
 
+def _check_sample_args(key, n, config: Config, stream, start) -> tuple[jax.Array, int, int, int]:
+    """:func:`sample_launches`'s argument checks, in its documented order: (typed key, n, start, stream)."""
+    key = check_key(key)
+    _check_config(config)
+    if not isinstance(n, (bool, np.bool_)) and isinstance(n, numbers.Integral | np.ndarray | jax.Array):
+        if np.ndim(n) == 0 and np.issubdtype(np.asarray(n).dtype, np.integer) and int(n) < 1:
+            raise ValueError(f"n must be a positive integer, got {n}")
+    n = check_int("n", n, 1, MAX_LAUNCHES, why=" (launches a call, 36 bytes each; draw more with start=)")
+    start = check_int(
+        "start", start, 0, MAX_INDEX - n, why=f" (launch indices are int32: start + n <= 2**31 - 1, n = {n})"
+    )
+    stream = check_int("stream", stream, 0, 2**31 - 1)
+    return key, n, start, stream
+
+
+def _chunk_slots(first: int, m: int, n_dev: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's inputs for launches ``first .. first + m - 1``: (index, live, pos).
+
+    The ``m`` indices are spread evenly over the devices (each one's loop then has the same
+    work); idle slots fill the rest. ``index`` (CHUNK * n_dev,) int32, ``live`` bool, and
+    ``pos`` (m,): the slot of each launch, in launch order.
+    """
+    per_call = CHUNK * n_dev
+    counts = m // n_dev + (np.arange(n_dev) < m % n_dev)
+    pos = np.concatenate([d * CHUNK + np.arange(cnt) for d, cnt in enumerate(counts)])
+    index = np.full(per_call, first, np.int32)
+    index[pos] = first + np.arange(m, dtype=np.int32)
+    live = np.zeros(per_call, bool)
+    live[pos] = True
+    return index, live, pos
+
+
+def _store_chunk(out: dict, lo: int, pos: np.ndarray, res, start: int, stream: int) -> None:
+    """Copy one chunk's results (``res`` of the kernel) into ``out`` rows ``lo .. lo + len(pos) - 1``.
+
+    Raises:
+      RuntimeError: some launch of the chunk found no valid attempt in :data:`MAX_ATTEMPTS`.
+    """
+    p0, v0, tof, tg, status, _ = jax.device_get(res)
+    status = status[pos]
+    if np.any(status != -1):
+        first = start + lo + int(np.flatnonzero(status >= MAX_ATTEMPTS)[0])
+        raise RuntimeError(
+            f"launch box yields (almost) no valid launches: launch {first} (stream {stream}) has none "
+            f"in its first {MAX_ATTEMPTS} attempts (acceptance below about 1 %?). A launch is valid when its "
+            "apex is below launch.apex_max, its flight passes within the robot's reach and its time to that "
+            "point is within [launch.tof_min, launch.tof_max]: check config.params.launch, the robot's reach "
+            "(config.params.robot: base, links, joint limits) and gravity config.params.g; "
+            "rals_jax.classify_launches counts which test refuses them"
+        )
+    hi = lo + pos.size
+    out["p0"][lo:hi], out["v0"][lo:hi] = p0[pos], v0[pos]
+    out["tof"][lo:hi], out["t_ground"][lo:hi] = tof[pos], tg[pos]
+
+
 def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_STREAM, start: int = 0) -> Launches:
     """Draw ``n`` valid launches by rejection, deterministic per (key, stream, index).
 
@@ -454,14 +528,11 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
       n: number of launches, 1 <= n <= :data:`MAX_LAUNCHES` (10**8 a call,
         3.6 GB of float32 results; draw more with ``start``).
       config: the configuration (launch box, robot, g).
-      stream: 0 for evaluation, 1 for training (disjoint launches); any
-        integer in [0, 2**31).
-      start: index of the first launch, >= 0 with start + n <= 2**31 - 1
-        (launch indices are int32).
+      stream: 0 for evaluation, 1 for training (disjoint launches); any integer in [0, 2**31).
+      start: index of the first launch, >= 0 with start + n <= 2**31 - 1 (launch indices are int32).
 
     Returns:
-      :class:`Launches` with arrays of leading size n, floats in
-      :func:`working_dtype`.
+      :class:`Launches` with arrays of leading size n, floats in :func:`working_dtype`.
 
     Raises:
       TypeError: key is not one PRNG key, config not a Config, or n,
@@ -471,21 +542,11 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
       RuntimeError: some launch has no valid attempt in :data:`MAX_ATTEMPTS`
         (the launch box yields almost no valid launches).
     """
-    key = check_key(key)
-    _check_config(config)
-    if not isinstance(n, (bool, np.bool_)) and isinstance(n, numbers.Integral | np.ndarray | jax.Array):
-        if np.ndim(n) == 0 and np.issubdtype(np.asarray(n).dtype, np.integer) and int(n) < 1:
-            raise ValueError(f"n must be a positive integer, got {n}")
-    n = check_int("n", n, 1, MAX_LAUNCHES, why=" (launches a call, 36 bytes each; draw more with start=)")
-    start = check_int(
-        "start", start, 0, MAX_INDEX - n, why=f" (launch indices are int32: start + n <= 2**31 - 1, n = {n})"
-    )
-    stream = check_int("stream", stream, 0, 2**31 - 1)
+    key, n, start, stream = _check_sample_args(key, n, config, stream, start)
     k_s = jax.random.fold_in(key, stream)
     devices = tuple(jax.local_devices())
     kernel, sharding = _sampler(devices, config.static)
-    n_dev = len(devices)
-    per_call = CHUNK * n_dev
+    per_call = CHUNK * len(devices)
     dtype = working_dtype()
     out = {
         "p0": np.empty((n, 3), dtype),
@@ -494,43 +555,16 @@ def sample_launches(key: jax.Array, n: int, config: Config, stream: int = EVAL_S
         "t_ground": np.empty(n, dtype),
     }
     inflight: collections.deque = collections.deque()
-
-    def fetch():
-        lo, pos, res = inflight.popleft()
-        p0, v0, tof, tg, status, _ = jax.device_get(res)
-        status = status[pos]
-        if np.any(status != -1):
-            first = start + lo + int(np.flatnonzero(status >= MAX_ATTEMPTS)[0])
-            raise RuntimeError(
-                f"launch box yields (almost) no valid launches: launch {first} (stream {stream}) has none "
-                f"in its first {MAX_ATTEMPTS} attempts (acceptance below about 1 %?). A launch is valid when its "
-                "apex is below launch.apex_max, its flight passes within the robot's reach and its time to that "
-                "point is within [launch.tof_min, launch.tof_max]: check config.params.launch, the robot's reach "
-                "(config.params.robot: base, links, joint limits) and gravity config.params.g; "
-                "rals_jax.classify_launches counts which test refuses them"
-            )
-        hi = lo + pos.size
-        out["p0"][lo:hi], out["v0"][lo:hi] = p0[pos], v0[pos]
-        out["tof"][lo:hi], out["t_ground"][lo:hi] = tof[pos], tg[pos]
-
     for lo in range(0, n, per_call):
-        m = min(per_call, n - lo)
-        # Spread the chunk's indices evenly over the devices (each one's loop
-        # then has the same work); idle slots fill the rest.
-        counts = m // n_dev + (np.arange(n_dev) < m % n_dev)
-        pos = np.concatenate([d * CHUNK + np.arange(cnt) for d, cnt in enumerate(counts)])
-        index = np.full(per_call, start + lo, np.int32)
-        index[pos] = start + lo + np.arange(m, dtype=np.int32)
-        live = np.zeros(per_call, bool)
-        live[pos] = True
+        index, live, pos = _chunk_slots(start + lo, min(per_call, n - lo), len(devices))
         index, live = jax.device_put((index, live), sharding)
         inflight.append((lo, pos, kernel(k_s, index, live, config.params)))
         # One chunk in flight behind the one being fetched: the host's copy
         # overlaps the device's work, and a failing box stops after a chunk.
         if len(inflight) > 1:
-            fetch()
+            _store_chunk(out, *inflight.popleft(), start, stream)
     while inflight:
-        fetch()
+        _store_chunk(out, *inflight.popleft(), start, stream)
     return Launches(
         p0=jnp.asarray(out["p0"]),
         v0=jnp.asarray(out["v0"]),
