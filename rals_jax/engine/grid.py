@@ -344,125 +344,20 @@ def make_plan(
     uses. ``calibration``: per launch set, the launches on which a fused
     method's prior variance is measured (default: drawn here from the
     configuration, for a single launch set). Everything is validated before
-    this is called; this is where the first compiled program (the release
-    states) runs. The world is resolved here (:func:`rals_jax.sim.methods.resolve_world`):
+    this is called. The world is resolved here (:func:`rals_jax.sim.methods.resolve_world`):
     drag, latency or frame drops anywhere in the run bring in their models.
     """
     sets = tuple(L.to_host() for L in (launches if isinstance(launches, (list, tuple)) else (launches,)))
-    dtype = sets[0].p0.dtype
     cells = grid.cells()
     methods = tuple(grid.methods[i] for i in cells["method_index"])
-    n_cells = grid.n_cells
-    cell_set = np.zeros(n_cells, np.int32) if cell_set is None else np.asarray(cell_set, np.int32)
-    swept = {field_of(n): n for n in grid.names if n != "method" and not field_of(n).startswith("launch.")}
-    values: dict[str, np.ndarray] = {}
-    for path in dict.fromkeys((*BASE_PATHS, *swept)):
-        if path in swept:
-            name = swept[path]
-            values[path] = np.stack([cell_value(name, v, dtype) for v in cells[name]])
-        else:
-            base = np.asarray(get_path(config.params, path))
-            kind = np.int32 if path == "switch_samples" else dtype
-            values[path] = np.broadcast_to(base.astype(kind), (n_cells, *base.shape)).copy()
+    cell_set = np.zeros(grid.n_cells, np.int32) if cell_set is None else np.asarray(cell_set, np.int32)
+    values = _cell_values(grid, config, cells, sets[0].p0.dtype)
     world = resolve_world(world, *world_needs(values))
     programs = tuple(dict.fromkeys(m.program(world) for m in grid.methods))
     cell_program = np.asarray([programs.index(m.program(world)) for m in methods], np.int32)
-    # Rows 0 .. n_sets - 1: each launch set's true release states; then the predictor's.
-    release = []
-    for L in sets:
-        truth = np.concatenate([L.p0, L.v0], axis=-1)
-        release.append(truth if release_error is None else truth + release_error.astype(dtype))
-    cell_row = cell_set.copy()
-    needs = [i for i, m in enumerate(methods) if m.needs_predictor]
-    with_var = any(m.needs_prior_variance for m in methods)
-    release_var = [np.zeros(6)] * len(release)
-    drawn_launches = len(sets) > 1 or any(n.startswith("launch.") for n in grid.names)
-
-    def calibration_set(i: int) -> Launches:
-        nonlocal calibration
-        if calibration is None:
-            if len(sets) != 1:
-                raise ValueError("a fused method on several launch sets needs calibration= launches per set")
-            calibration = (draw_calibration(key_data, config),)
-        return calibration[i]
-
-    if with_var and models is not None and models.trained is not None and models.trained.residual_variance() is None:
-        warnings.warn(
-            "these models carry no validation residual variance (trained before rals_jax recorded it): the fused "
-            f"prior's variance is measured on {CALIBRATION_LAUNCHES} calibration launches instead (docs/model.md "
-            "§11.5); retrain to use the stored one",
-            UserWarning,
-            stacklevel=3,
-        )
-    if needs:
-        # One release-state table per distinct (launch set, model, throw-noise setting) of the predictor cells.
-        rel_values = {
-            f: values[f] if f in values else np.full(n_cells, get_path(config.params, f)) for f in RELEASE_FIELDS
-        }
-        setting_row: dict = {}
-        for i in needs:
-            setting = tuple(float(rel_values[f][i]) for f in RELEASE_FIELDS)
-            model_row = models.row(setting[0])
-            key = (int(cell_set[i]), model_row, *setting)
-            if key not in setting_row:
-                params = config.params.replace(**dict(zip(RELEASE_FIELDS, setting, strict=True)))
-                L = sets[cell_set[i]]
-                est = release_states(
-                    noise_key_data,
-                    L.p0,
-                    L.v0,
-                    L.index,
-                    params,
-                    config.static,
-                    models.predictor,
-                    model_row,
-                    devices=devices,
-                    chunk=chunk,
-                )
-                setting_row[key] = len(release)
-                release.append(est.astype(dtype, copy=False))
-                var = np.zeros(6)
-                if with_var:
-                    var = cell_prior_variance(
-                        models,
-                        model_row,
-                        key_data,
-                        config.replace(params=params),
-                        lambda i=i: calibration_set(int(cell_set[i])),
-                        drawn_launches,
-                        devices=devices,
-                        chunk=chunk,
-                    )
-                release_var.append(var)
-            cell_row[i] = setting_row[key]
-        from rals_jax.engine.runner import check_release_states
-
-        check_release_states(np.stack(release[len(sets) :]), sets[0].index)
-    release = np.stack(release)
-    # Launch by launch in order of exit time (each chunk's loop stops early);
-    # within a launch, the cells that search earliest first; program by program.
-    # The drag-free parabola's exit time, whatever the world: the order only
-    # makes chunks stop early, and the RK4 table of a dragged flight would be
-    # integrated once here and again in the rollout (0.27 s per 1e5 launches).
-    launch_order = np.stack(
-        [
-            np.argsort(
-                exit_times(L.p0, L.v0, L.t_ground, config.params, config.static, devices, chunk=chunk),
-                kind="stable",
-            )
-            for L in sets
-        ]
-    )
-    antic = np.asarray([m.anticipates for m in methods])
-    search_start = np.where(antic, config.static.first_step - 1, values["switch_samples"])
-    n_l = grid.n_launches
-    parts = []
-    for p in range(len(programs)):
-        mine = np.flatnonzero(cell_program == p)
-        cell_order = mine[np.argsort(search_start[mine], kind="stable")]
-        # (launch rank, cell): each cell takes its own set's launch of that rank.
-        parts.append((cell_order[None, :].astype(np.int64) * n_l + launch_order[cell_set[cell_order]].T).ravel())
-    order = np.concatenate(parts)
+    run = _PlanRun(grid, config, key_data, noise_key_data, sets, devices, chunk)
+    release, release_var, cell_row = _release_table(run, methods, values, cell_set, models, calibration, release_error)
+    order = _run_order(run, methods, values, cell_program, len(programs), cell_set)
     return Plan(
         grid=grid,
         config=config,
@@ -478,13 +373,222 @@ def make_plan(
         cell_row=cell_row,
         release=release,
         order=order,
-        dtype=dtype,
+        dtype=sets[0].p0.dtype,
         devices=None if devices is None else tuple(devices),
         chunk=chunk,
         launch_sets=sets,
         cell_set=cell_set,
-        release_var=np.stack(release_var).astype(dtype) if with_var else None,
+        release_var=release_var,
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class _PlanRun:
+    """What the steps of planning share: the grid, the configuration, the keys, the launch sets, where they run.
+
+    ``sets``: the launch sets (numpy leaves, the working dtype); ``devices``
+    and ``chunk`` as :func:`make_plan` takes them (None: the runner's choice).
+    """
+
+    grid: Grid
+    config: Config
+    key_data: np.ndarray
+    noise_key_data: np.ndarray
+    sets: tuple
+    devices: Sequence | None
+    chunk: int | None
+
+
+def _cell_values(grid: Grid, config: Config, cells: dict, dtype) -> dict[str, np.ndarray]:
+    """{Params path: (n_cells, ...) SI array}: each swept field's value per cell, every base path's too.
+
+    The base paths (:data:`rals_jax.sim.episode.BASE_PATHS`) are always
+    traced, so that the one compiled program serves any grid: an unswept one
+    takes the configuration's value in every cell. ``switch_samples`` is an
+    int32 count, every other value the working ``dtype``.
+    """
+    n_cells = grid.n_cells
+    swept = {field_of(n): n for n in grid.names if n != "method" and not field_of(n).startswith("launch.")}
+    values: dict[str, np.ndarray] = {}
+    for path in dict.fromkeys((*BASE_PATHS, *swept)):
+        if path in swept:
+            name = swept[path]
+            values[path] = np.stack([cell_value(name, v, dtype) for v in cells[name]])
+        else:
+            base = np.asarray(get_path(config.params, path))
+            kind = np.int32 if path == "switch_samples" else dtype
+            values[path] = np.broadcast_to(base.astype(kind), (n_cells, *base.shape)).copy()
+    return values
+
+
+def _release_table(
+    run: _PlanRun,
+    methods: tuple,
+    values: dict,
+    cell_set: np.ndarray,
+    models: _Predictors | None,
+    calibration: Sequence[Launches] | None,
+    release_error: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The release states every cell starts from: (release, release_var, cell_row).
+
+    ``release`` (rows, n_launch, 6), m and m/s: rows 0 .. n_sets - 1 each
+    launch set's true release states (plus ``release_error``), then one row
+    per distinct (launch set, model, throw-noise setting) of the predictor
+    cells, so that cells which would see the same estimates share one
+    predictor run. ``release_var`` (rows, 6), m^2 and (m/s)^2: each row's
+    prior variance (truth 0), None when no method starts from a prior.
+    ``cell_row`` (n_cells,): the row each cell uses.
+    """
+    dtype = run.sets[0].p0.dtype
+    truth = [np.concatenate([L.p0, L.v0], axis=-1) for L in run.sets]
+    release = truth if release_error is None else [t + release_error.astype(dtype) for t in truth]
+    cell_row = cell_set.copy()
+    needs = [i for i, m in enumerate(methods) if m.needs_predictor]
+    with_var = any(m.needs_prior_variance for m in methods)
+    release_var = [np.zeros(6)] * len(release)
+    drawn_launches = len(run.sets) > 1 or any(n.startswith("launch.") for n in run.grid.names)
+    calibration_set = _calibration_source(run, calibration)
+    if with_var:
+        _warn_if_no_stored_variance(models)
+    if needs:
+        params = run.config.params
+        rel_values = {
+            f: values[f] if f in values else np.full(run.grid.n_cells, get_path(params, f)) for f in RELEASE_FIELDS
+        }
+        setting_row: dict = {}
+        for i in needs:
+            setting = tuple(float(rel_values[f][i]) for f in RELEASE_FIELDS)
+            model_row = models.row(setting[0])
+            key = (int(cell_set[i]), model_row, *setting)
+            if key not in setting_row:
+                s = int(cell_set[i])
+                est, var = _release_row(
+                    run, models, model_row, setting, s, functools.partial(calibration_set, s), with_var, drawn_launches
+                )
+                setting_row[key] = len(release)
+                release.append(est.astype(dtype, copy=False))
+                release_var.append(var)
+            cell_row[i] = setting_row[key]
+        from rals_jax.engine.runner import check_release_states
+
+        check_release_states(np.stack(release[len(run.sets) :]), run.sets[0].index)
+    return np.stack(release), (np.stack(release_var).astype(dtype) if with_var else None), cell_row
+
+
+def _release_row(
+    run: _PlanRun,
+    models: _Predictors,
+    model_row: int | None,
+    setting: tuple,
+    s: int,
+    calibration: Callable[[], Launches],
+    with_var: bool,
+    drawn_launches: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One predictor row of the release table: estimates (n_launch, 6) and their prior variance (6,).
+
+    ``setting``: the cells' values of :data:`RELEASE_FIELDS`, in that order;
+    ``s``: their launch set. The variance is zeros unless ``with_var`` (a
+    method of the run starts from a prior), else :func:`cell_prior_variance`'s.
+    """
+    config = run.config
+    params = config.params.replace(**dict(zip(RELEASE_FIELDS, setting, strict=True)))
+    L = run.sets[s]
+    est = release_states(
+        run.noise_key_data,
+        L.p0,
+        L.v0,
+        L.index,
+        params,
+        config.static,
+        models.predictor,
+        model_row,
+        devices=run.devices,
+        chunk=run.chunk,
+    )
+    if not with_var:
+        return est, np.zeros(6)
+    var = cell_prior_variance(
+        models,
+        model_row,
+        run.key_data,
+        config.replace(params=params),
+        calibration,
+        drawn_launches,
+        devices=run.devices,
+        chunk=run.chunk,
+    )
+    return est, var
+
+
+def _calibration_source(run: _PlanRun, calibration: Sequence[Launches] | None) -> Callable[[int], Launches]:
+    """Launch set ``s``'s calibration launches: ``calibration[s]``, or drawn from the run's key on first use.
+
+    Drawn lazily: a cell whose model's stored variance applies needs none, and
+    a fused method on several launch sets without ``calibration=`` is refused
+    only when one of its cells does.
+    """
+    given = [calibration]
+
+    def get(s: int) -> Launches:
+        if given[0] is None:
+            if len(run.sets) != 1:
+                raise ValueError("a fused method on several launch sets needs calibration= launches per set")
+            given[0] = (draw_calibration(run.key_data, run.config),)
+        return given[0][s]
+
+    return get
+
+
+def _warn_if_no_stored_variance(models: _Predictors | None) -> None:
+    """Say that the fused prior's variance will be measured: these models carry none (docs/model.md §11.5)."""
+    if models is not None and models.trained is not None and models.trained.residual_variance() is None:
+        warnings.warn(
+            "these models carry no validation residual variance (trained before rals_jax recorded it): the fused "
+            f"prior's variance is measured on {CALIBRATION_LAUNCHES} calibration launches instead (docs/model.md "
+            "§11.5); retrain to use the stored one",
+            UserWarning,
+            stacklevel=5,  # make_plan's caller's caller, as when make_plan itself warned at stacklevel=3
+        )
+
+
+def _run_order(
+    run: _PlanRun,
+    methods: tuple,
+    values: dict,
+    cell_program: np.ndarray,
+    n_programs: int,
+    cell_set: np.ndarray,
+) -> np.ndarray:
+    """(n_episodes,) flat episode ids (cell * n_launch + launch) in run order, grouped by program.
+
+    Launch by launch in order of exit time (each chunk's loop stops early);
+    within a launch, the cells that search earliest first; program by
+    program. The exit time is the drag-free parabola's, whatever the world:
+    the order only makes chunks stop early, and a dragged flight's RK4 table
+    would otherwise be integrated here as well as in the rollout.
+    """
+    config = run.config
+    launch_order = np.stack(
+        [
+            np.argsort(
+                exit_times(L.p0, L.v0, L.t_ground, config.params, config.static, run.devices, chunk=run.chunk),
+                kind="stable",
+            )
+            for L in run.sets
+        ]
+    )
+    antic = np.asarray([m.anticipates for m in methods])
+    search_start = np.where(antic, config.static.first_step - 1, values["switch_samples"])
+    n_l = run.grid.n_launches
+    parts = []
+    for p in range(n_programs):
+        mine = np.flatnonzero(cell_program == p)
+        cell_order = mine[np.argsort(search_start[mine], kind="stable")]
+        # (launch rank, cell): each cell takes its own set's launch of that rank.
+        parts.append((cell_order[None, :].astype(np.int64) * n_l + launch_order[cell_set[cell_order]].T).ravel())
+    return np.concatenate(parts)
 
 
 #: Launches on which a fused method's prior variance is measured (docs/model.md §11.5).
