@@ -30,6 +30,19 @@ from the batch in between; see :func:`run_grid`):
 The input memory L sets the input width 6L and is static: a different L is
 a different program (a separate compile), as are ``max_iter`` (the length
 of the curves), ``h_max``, the model kind and the optimiser.
+
+:func:`train_models`' options:
+
+- ``h_max``: padded width (default max(hidden)); the same h_max gives the
+  same trajectory for a net whatever else is in the grid.
+- ``splits``: precomputed unscaled splits, one per SNR (skips data generation;
+  otherwise :func:`rals_jax.estimate.datasets.make_splits` draws them from the
+  training stream).
+- ``loop``: the L-BFGS loop, "flat" (one loss evaluation per tick, fast under
+  vmap) or "nested" (optax.lbfgs as is); the same algorithm.
+- ``segment``: None (one jitted call) or run the grid in calls of this many
+  iterations, dropping stopped trainings from the batch in between (the same
+  result; faster for large grids whose stop iterations vary).
 """
 
 from __future__ import annotations
@@ -561,28 +574,18 @@ def train_models(
     """Train a grid of anticipation models (SNR x H x seed) in one vmapped call.
 
     Args:
-      key: PRNG key: data from :func:`rals_jax.estimate.datasets.make_splits` (training
-        stream), initial weights from ``fold_in(key, TRAINING_INIT)``.
-      config: configuration; L = ``config.static.memory`` (static: another L
-        is another compile).
+      key: PRNG key (data from the training stream, initial weights from ``fold_in(key, TRAINING_INIT)``).
+      config: configuration; L = ``config.static.memory`` (static: another L is another compile).
       snr_db: training SNR(s), dB; each SNR gets its own data and scaler.
       hidden: hidden width(s) H >= 1 (padded to ``h_max`` and masked).
       seeds: number of restarts (indices 0..n-1) or explicit seed indices.
       model: "model1" (6L -> H -> 6) or "model2" (two nets 6L -> H -> 3).
       optimizer: "lbfgs" (optax L-BFGS + zoom linesearch) or "adam".
-      max_iter: iteration cap per training (paper: 5000).
-      patience: stop this many iterations after the best validation loss (paper: 250).
+      max_iter, patience: iteration cap, and stop this many iterations after the best validation
+        loss (paper: 5000, 250).
       sizes: (train, val, test) split sizes (paper: 1500, 1000, 500).
-      learning_rate: Adam step size.
-      memory_size: L-BFGS history.
-      h_max: padded width (default max(hidden)); the same h_max gives the
-        same trajectory for a net whatever else is in the grid.
-      splits: precomputed unscaled splits, one per SNR (skips data generation).
-      loop: L-BFGS loop, "flat" (one loss evaluation per tick, fast under
-        vmap) or "nested" (optax.lbfgs as is); the same algorithm.
-      segment: None (one jitted call) or run the grid in calls of this many
-        iterations, dropping stopped trainings from the batch in between
-        (the same result; faster for large grids whose stop iterations vary).
+      learning_rate, memory_size: Adam step size, L-BFGS history.
+      h_max, splits, loop, segment: see the module docstring (:func:`train_models`' options).
 
     Returns:
       :class:`rals_jax.estimate.anticipation.TrainedModels` with grid axes (SNR, H, seed).
@@ -596,6 +599,54 @@ def train_models(
     snrs, hs, seed_ids, max_iter, patience, h_max, memory_size = check_train_args(
         snr_db, hidden, seeds, model, optimizer, max_iter, patience, learning_rate, memory_size, h_max
     )
+    splits = _checked_splits(key, config, snrs, sizes, splits)
+    scaler, data = _grid_data(splits, model)
+    if loop not in LOOPS:
+        raise ValueError(f"unknown loop {loop!r}; choose one of {LOOPS}")
+    if segment is not None:
+        segment = _check_positive_int(segment, "segment")
+    spec = TrainSpec(model, optimizer, max_iter, h_max, float(learning_rate), memory_size, loop)
+    res = run_grid(key, data, hs, seed_ids, jnp.asarray(patience, jnp.int32), spec, segment)
+    return _trained_models(config, spec, res, scaler, splits, snrs, hs, seed_ids, patience)
+
+
+def _trained_models(
+    config: Config, spec: TrainSpec, res, scaler: Scaler, splits: Sequence[Splits], snrs, hs, seed_ids, patience: int
+) -> TrainedModels:
+    """The grid's result as host (numpy) :class:`TrainedModels`: weights, scalers, metrics, curves and options.
+
+    ``options`` records the training settings a cached file is compared on
+    (:func:`rals_jax.experiments.sweep.model_mismatch`).
+    """
+    return TrainedModels(
+        model=spec.model,
+        config=config,
+        snr_db=np.asarray(snrs, np.float64),
+        hidden=np.asarray(hs, np.int64),
+        seeds=np.asarray(seed_ids, np.int64),
+        h_max=spec.h_max,
+        weights=jax.tree.map(np.asarray, res.params),
+        scaler=jax.tree.map(np.asarray, scaler),
+        metrics=_grid_metrics(res, scaler, splits, jnp.asarray(hs, jnp.int32), spec.h_max, spec.model),
+        curves=_curves(res),
+        options={
+            "optimizer": spec.optimizer,
+            "max_iter": spec.max_iter,
+            "patience": patience,
+            "sizes": [int(p.x.shape[0]) for p in splits[0]],
+            "learning_rate": spec.learning_rate,
+            "memory_size": spec.memory_size,
+            "loop": spec.loop,
+        },
+    )
+
+
+def _checked_splits(key: jax.Array, config: Config, snrs: list[float], sizes, splits) -> Sequence[Splits]:
+    """The unscaled splits, one per SNR: drawn (training stream) unless given, then shape-checked.
+
+    Every part must hold (n, 6L) inputs and (n, 6) targets [p m, v m/s]: a split made for another
+    L would otherwise fail later, deep inside the traced training.
+    """
     if splits is None:
         splits = make_splits(key, config, snrs, sizes)
     elif len(splits) != len(snrs):
@@ -607,7 +658,16 @@ def train_models(
                 raise ValueError(
                     f"splits must hold (n, 6L = {n_in}) inputs and (n, 6) targets; got {part.x.shape}, {part.y.shape}"
                 )
+    return splits
 
+
+def _grid_data(splits: Sequence[Splits], model: str) -> tuple[Scaler, GridData]:
+    """Each SNR's scaler (fitted on its training split) stacked over SNRs, and the scaled grid data.
+
+    Returns:
+      (Scaler with leading SNR axis, GridData: train / val inputs (S, n, 6L) and targets split into
+      the model's heads).
+    """
     scalers = [Scaler.fit(s.train.x, s.train.y) for s in splits]
     scaler = jax.tree.map(lambda *a: jnp.stack(a), *scalers)
     data = GridData(
@@ -616,14 +676,15 @@ def train_models(
         x_val=jnp.stack([sc.scale_x(s.val.x) for sc, s in zip(scalers, splits, strict=True)]),
         y_val=jnp.stack([_split_heads(sc.scale_y(s.val.y), model) for sc, s in zip(scalers, splits, strict=True)]),
     )
-    if loop not in LOOPS:
-        raise ValueError(f"unknown loop {loop!r}; choose one of {LOOPS}")
-    if segment is not None:
-        segment = _check_positive_int(segment, "segment")
-    spec = TrainSpec(model, optimizer, max_iter, h_max, float(learning_rate), memory_size, loop)
-    hidden_arr = jnp.asarray(hs, jnp.int32)
-    res = run_grid(key, data, hs, seed_ids, jnp.asarray(patience, jnp.int32), spec, segment)
+    return scaler, data
 
+
+def _grid_metrics(res, scaler: Scaler, splits: Sequence[Splits], hidden_arr, h_max: int, model: str) -> dict:
+    """Train / val / test MSE of the best weights, (S, H, seed, 3) each (position, velocity, total).
+
+    Also ``val_component_mse``: the per-output validation MSE, the fused prior's variance
+    (docs/model.md §11.5).
+    """
     metrics = {}
     for name, part in (("train_mse", 0), ("val_mse", 1), ("test_mse", 2)):
         x = jnp.stack([s[part].x for s in splits])
@@ -631,33 +692,16 @@ def train_models(
         m = np.asarray(_eval_metrics_jit(res.params, scaler, x, y, hidden_arr, h_max, model))
         metrics[name] = m[..., :3]
         if name == "val_mse":
-            # The fused prior's variance (docs/model.md §11.5): per output, on the validation split.
             metrics["val_component_mse"] = m[..., 3:]
-    curves = {
+    return metrics
+
+
+def _curves(res) -> dict[str, np.ndarray]:
+    """The grid's loss curves and stopping record, as numpy arrays."""
+    return {
         "train_loss": np.asarray(res.train_loss),
         "val_loss": np.asarray(res.val_loss),
         "stop_iter": np.asarray(res.stop_iter),
         "best_iter": np.asarray(res.best_iter),
         "best_val": np.asarray(res.best_val),
     }
-    return TrainedModels(
-        model=model,
-        config=config,
-        snr_db=np.asarray(snrs, np.float64),
-        hidden=np.asarray(hs, np.int64),
-        seeds=np.asarray(seed_ids, np.int64),
-        h_max=h_max,
-        weights=jax.tree.map(np.asarray, res.params),
-        scaler=jax.tree.map(np.asarray, scaler),
-        metrics=metrics,
-        curves=curves,
-        options={
-            "optimizer": optimizer,
-            "max_iter": max_iter,
-            "patience": patience,
-            "sizes": [int(p.x.shape[0]) for p in splits[0]],
-            "learning_rate": float(learning_rate),
-            "memory_size": memory_size,
-            "loop": loop,
-        },
-    )
