@@ -18,7 +18,40 @@ also what :func:`rals_jax.simulate` runs: a one-cell grid. An episode's
 outcome depends only on (key, launch index, cell), so neither chunking nor
 device count change it.
 
-With ``out_dir`` the sweep is resumable (:mod:`rals_jax.engine.store`).
+Reference for :func:`evaluate_grid`:
+
+- Keys (:mod:`rals_jax.keys`, :mod:`rals_jax.engine.run_keys`): the launches
+  are ``sample_launches(fold_in(key, GRID_LAUNCHES = 0), n_launches)``
+  (evaluation stream), the noise draws come from ``fold_in(key, GRID_NOISE = 1)``.
+- ``out_dir``: a resumable sweep (:mod:`rals_jax.engine.store`). Finished
+  chunks go to ``out_dir/chunks``, the result to ``out_dir/results.nc``; a
+  rerun continues where it stopped (with any ``chunk`` or ``static.chunk``).
+  Chunk files and results.nc carry checksums: a damaged chunk is recomputed,
+  a damaged results.nc refused.
+- Several processes (:func:`rals_jax.init_processes`): every process calls
+  :func:`evaluate_grid` with the same arguments. The episodes still to run
+  are split among the processes in blocks of ``static.chunk`` (round robin
+  over the run order), each runs its share on its own local devices, and
+  every process returns the whole result (gathered with
+  ``multihost_utils.process_allgather``). With ``out_dir`` on a shared
+  filesystem each process writes its own chunk files and process 0 the
+  manifest and results.nc; if a process dies the others stop at the next
+  collective, and a rerun (with any number of processes) resumes from the
+  chunk files, which are only ever whole.
+- Errors: ``TypeError`` or ``ValueError`` before anything compiles, for bad
+  arguments: axis values out of paper()'s ranges, a grid of more than
+  :data:`~rals_jax.engine.axes.MAX_GRID_EPISODES` episodes, devices that are
+  not jax devices, a results directory of another sweep or with an edited
+  manifest.
+- The result: an ``xarray.Dataset`` with one dim per grid axis (named by
+  it, units in its attributes; the ``method`` axis is the dim
+  ``method_name``, since ``sel(method=...)`` is xarray's inexact-selection
+  keyword: select with ``ds.sel(method_name="rals")``), then ``launch``:
+  per-episode :data:`~rals_jax.sim.outcome.OUTCOME_VARS`, the launch
+  variables p0, v0 (m, m/s) and t_ground (s), and the grid, methods, world,
+  configuration, key and package version as attributes. Reduce it with
+  :func:`rals_jax.engine.results.summarize` and
+  :func:`rals_jax.engine.results.paired_split`.
 """
 
 from __future__ import annotations
@@ -676,6 +709,43 @@ def plan_grid(
     chunk: int | None = None,
 ) -> Plan:
     """Validate a grid's arguments (before anything compiles), then :func:`make_plan` it."""
+    grid, world, devices = _check_grid_args(grid, config, world, devices, chunk)
+    key_data = key_data_of(key)
+    seed = int(key) if is_real_number(key) else None
+    snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
+    predictors = resolve_models(grid.methods, snrs, config, models, model_snr_db)
+    drawn = launch_axes(grid)
+    launches = _check_given_launches(grid, config, launches, drawn)
+    if predictors is not None and not isinstance(models, TrainedModels):
+        _check_predictor_function(models, config, launches, snrs)
+    for m in grid.methods:
+        check_program(m, world, config, working_dtype())  # a user's stage of the wrong structure, named
+    # Everything above is validation: nothing has been compiled yet.
+    keys = grid_keys(key_data)  # the one key policy (engine/run_keys.py)
+    launches, cell_set, calibration = _draw_launches(grid, config, keys, drawn, launches)
+    return make_plan(
+        grid,
+        config,
+        key_data,
+        seed=seed,
+        noise_key_data=keys.noise,
+        launches=launches,
+        cell_set=cell_set,
+        models=predictors,
+        world=world,
+        devices=devices,
+        chunk=chunk,
+        calibration=calibration,
+    )
+
+
+def _check_grid_args(grid, config, world: World, devices: Sequence | None, chunk: int | None) -> tuple:
+    """(grid, world, devices) checked: the grid (a dict made a :class:`Grid`) against ``config``, the rest.
+
+    Refuses a grid of more than :data:`~rals_jax.engine.axes.MAX_GRID_EPISODES`
+    episodes, parameters or axis values out of range, a world, device list or
+    chunk size that is not one; ``devices`` comes back a tuple (or None).
+    """
     if isinstance(grid, dict):
         grid = Grid.from_dict(grid)
     if not isinstance(grid, Grid):
@@ -694,63 +764,69 @@ def plan_grid(
     devices = None if devices is None else devices_or_local(devices)  # refuses [], names, ...
     if chunk is not None:
         chunk_size(config.static, devices, chunk)  # refuses a bad value
-    key_data = key_data_of(key)
-    seed = int(key) if is_real_number(key) else None
-    snrs = grid["snr_db"] if "snr_db" in grid.names else (float(config.params.snr_db),)
-    predictors = resolve_models(grid.methods, snrs, config, models, model_snr_db)
-    drawn = launch_axes(grid)
+    return grid, world, devices
+
+
+def _check_given_launches(grid: Grid, config: Config, launches: Launches | None, drawn: tuple) -> Launches | None:
+    """The user's ``launches=`` checked and on the host (numpy leaves, the working dtype), or None.
+
+    A grid that sweeps a launch axis (``drawn``) draws its own launches, one
+    set per value, so it refuses given ones.
+    """
     if launches is not None and drawn:
         raise ValueError(
             f"the grid sweeps {list(drawn)}, which set how the launches are drawn: it draws one set per value "
             "itself, so launches= cannot be given"
         )
-    if launches is not None:
-        check_launches(launches)
-        check_launch_consistency(launches, config)
-        # The grid runs in JAX's working dtype, as simulate does (float32
-        # launches widen exactly in x64 mode).
-        launches = launches.to_host()
-        if len(launches) != grid.n_launches:
-            raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
-    if predictors is not None and not isinstance(models, TrainedModels):
-        from rals_jax.engine.runner import check_predictor
+    if launches is None:
+        return None
+    check_launches(launches)
+    check_launch_consistency(launches, config)
+    # The grid runs in JAX's working dtype, as simulate does (float32
+    # launches widen exactly in x64 mode).
+    launches = launches.to_host()
+    if len(launches) != grid.n_launches:
+        raise ValueError(f"got {len(launches)} launches for a grid of n_launches = {grid.n_launches}")
+    return launches
 
-        check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
-        for snr in sorted(set(float(v) for v in snrs)):
-            warn_snr_mismatch(models, snr, stacklevel=4)  # one Predictor for every cell: named at the caller
-    for m in grid.methods:
-        check_program(m, world, config, working_dtype())  # a user's stage of the wrong structure, named
-    # Everything above is validation: nothing has been compiled yet.
-    keys = grid_keys(key_data)  # the one key policy (engine/run_keys.py)
+
+def _check_predictor_function(models: Callable, config: Config, launches: Launches | None, snrs) -> None:
+    """Check a user's predictor function (its output's shape and dtype) and warn for each SNR it was not made for.
+
+    One Predictor serves every cell, whatever its SNR: a mismatch is a
+    warning (:func:`rals_jax.estimate.anticipation.warn_snr_mismatch`), named
+    at the caller of :func:`evaluate_grid` / :func:`plan_grid`.
+    """
+    from rals_jax.engine.runner import check_predictor
+
+    check_predictor(models, config.static, None if launches is None else launches.p0.dtype)
+    for snr in sorted(set(float(v) for v in snrs)):
+        warn_snr_mismatch(models, snr, stacklevel=5)  # as plan_grid's stacklevel=4 before this step was split out
+
+
+def _draw_launches(grid: Grid, config: Config, keys, drawn: tuple, launches: Launches | None) -> tuple:
+    """(launches, cell_set, calibration): what :func:`make_plan` runs on, drawn from the grid's keys where not given.
+
+    Without launch axes: the given launches, or ``n_launches`` from the
+    launch key; cell_set and calibration None. With them (``drawn``): one set
+    per combination of their values, in C order, all from the same key,
+    ``cell_set`` (n_cells,) the set of each cell, and, when a method starts
+    from a prior, :data:`CALIBRATION_LAUNCHES` calibration launches per set.
+    """
     cell_set = None
     k_launch = jax.random.wrap_key_data(jnp.asarray(keys.launches))
     if drawn:
-        # One set per combination of the launch axes' values, in C order, all from the same key.
         cells = grid.cells()
         shape = tuple(len(grid[a]) for a in drawn)
         cell_set = np.ravel_multi_index([cells[f"{a}_index"] for a in drawn], shape).astype(np.int32)
         launches = _launch_sets(grid, config, drawn, k_launch, grid.n_launches)
     elif launches is None:
         launches = sample_launches(k_launch, grid.n_launches, config, stream=EVAL_STREAM)
-    noise_key_data = keys.noise
     calibration = None
     if drawn and any(m.needs_prior_variance for m in grid.methods):
         k_cal = jax.random.wrap_key_data(jnp.asarray(keys.calibration))
         calibration = _launch_sets(grid, config, drawn, k_cal, CALIBRATION_LAUNCHES)
-    return make_plan(
-        grid,
-        config,
-        key_data,
-        seed=seed,
-        noise_key_data=noise_key_data,
-        launches=launches,
-        cell_set=cell_set,
-        models=predictors,
-        world=world,
-        devices=devices,
-        chunk=chunk,
-        calibration=calibration,
-    )
+    return launches, cell_set, calibration
 
 
 def _launch_sets(grid: Grid, config: Config, drawn: tuple, key, n: int) -> list:
@@ -858,91 +934,83 @@ def evaluate_grid(
 ):
     """Evaluate every cell of a grid on the same launches and noise draws.
 
+    Keys, the resumable ``out_dir``, multi-process runs, the errors raised and
+    the result's layout: the module docstring (reference), docs/grids.md (how to).
+
     Args:
-      grid: the :class:`Grid` (the paper's four axes, or any axes:
-        ``Grid(axes={"method": [...], "catch_radius": [...]}, n_launches=n)``),
-        or a dict (:meth:`Grid.from_dict`).
+      grid: a :class:`Grid`, or a dict of its axes (:meth:`Grid.from_dict`).
       config: the configuration of everything not swept (:func:`rals_jax.paper`).
-      key: an int seed or a PRNG key. Launches come from
-        ``sample_launches(fold_in(key, GRID_LAUNCHES = 0), n_launches)`` (evaluation stream),
-        the noise draws from ``fold_in(key, GRID_NOISE = 1)`` (:mod:`rals_jax.keys`).
-      models: for the cells of a method whose release comes from a predictor
-        (rals), a :class:`rals_jax.TrainedModels` (each cell uses the model trained
-        at its SNR) or a predictor ``fn((L, 6) obs) -> (6,)`` (one fixed model).
-      launches: use these launches instead of sampling them (``n_launches`` of them).
-      model_snr_db: with a ``TrainedModels``, use its model of this SNR for every cell.
-      out_dir: resumable sweep: finished chunks go to ``out_dir/chunks``, the
-        result to ``out_dir/results.nc``; a rerun continues where it stopped
-        (with any ``chunk`` or ``static.chunk``). Chunk files and results.nc
-        carry checksums: a damaged chunk is recomputed, a damaged results.nc
-        refused (:mod:`rals_jax.engine.store`).
-      progress: show a tqdm bar over episodes (its rate is episodes/s).
-      on_chunk: called ``on_chunk(done, total)`` (episodes) after each chunk.
-      devices: devices to shard over: a non-empty sequence of ``jax.Device``
-        (default ``jax.local_devices()``).
+      key: an int seed or a PRNG key.
+      models: the predictor of the cells that need one (rals, fused): a :class:`rals_jax.TrainedModels`
+        (each cell uses the model of its SNR) or a function ``fn((L, 6) obs) -> (6,)`` (one fixed model).
+      launches: these ``n_launches`` launches instead of sampled ones.
+      model_snr_db: with a ``TrainedModels``, use its model of this SNR in every cell.
+      out_dir: the sweep's results directory; a rerun with it resumes where the last one stopped.
+      progress: show a tqdm bar over episodes; on_chunk: ``on_chunk(done, total)`` after each chunk.
+      devices: a non-empty sequence of ``jax.Device`` to shard over (default ``jax.local_devices()``).
       world: the ball model and camera (:class:`rals_jax.World`, default the paper's).
-      chunk: episodes per device and chunk (default: chosen from the backend,
-        :func:`rals_jax.engine.runner.chunk_size`: ``static.chunk`` on CPU,
-        from the device memory on an accelerator). Outcomes do not depend on it.
-
-    In a multi-process run (:func:`rals_jax.init_processes`) every process
-    calls this with the same arguments: the episodes still to run are split
-    among the processes in blocks of ``static.chunk`` (round robin over the
-    run order), each runs its share on its own local devices, and every
-    process returns the whole result (gathered with
-    ``multihost_utils.process_allgather``). With ``out_dir`` on a shared
-    filesystem each process writes its own chunk files and process 0 the
-    manifest and results.nc; if a process dies the others stop at the next
-    collective, and a rerun (with any number of processes) resumes from the
-    chunk files, which are only ever whole.
-
-    Raises:
-      TypeError, ValueError: before anything compiles, for bad arguments:
-        axis values out of paper()'s ranges, a grid of more than
-        :data:`~rals_jax.engine.axes.MAX_GRID_EPISODES` episodes, devices
-        that are not jax devices, a results directory of another sweep or
-        with an edited manifest.
+      chunk: episodes per device and chunk (default :func:`rals_jax.engine.runner.chunk_size`'s).
 
     Returns:
-      ``xarray.Dataset`` with one dim per grid axis (named by it, units in
-      its attributes; the ``method`` axis is the dim ``method_name``, since
-      ``sel(method=...)`` is xarray's inexact-selection keyword: select with
-      ``ds.sel(method_name="rals")``), then ``launch``: per-episode :data:`OUTCOME_VARS`,
-      launch variables p0, v0 (m, m/s), t_ground (s), and the grid, methods,
-      configuration, key and package version as attributes. Reduce it with
-      :func:`rals_jax.engine.results.summarize` and :func:`rals_jax.engine.results.paired_split`.
+      ``xarray.Dataset``: one dim per grid axis (``method`` is ``method_name``:
+      ``ds.sel(method_name="rals")``), then ``launch`` (:func:`rals_jax.engine.results.summarize`).
     """
-    from tqdm import tqdm
-
     if on_chunk is not None and not callable(on_chunk):
         raise TypeError("on_chunk must be callable")
     if out_dir is not None:
         # Before planning, which compiles the release-state table.
         check_dir_entries(os.fspath(out_dir))
     plan = plan_grid(grid, config, key, models, launches, model_snr_db, world, devices, chunk)
-    grid = plan.grid
-    note = _models_note(models, model_snr_db)
-    n = grid.n_episodes
+    n = plan.grid.n_episodes
     flat = empty_outcomes(n, plan.dtype)
     done = np.zeros(n, bool)
     me, procs = jax.process_index(), jax.process_count()
     if procs > 1:
         _same_plan_everywhere(plan)
     store = None if out_dir is None else SweepDir(os.fspath(out_dir), plan, me, procs)
-    if store is not None:
-        sync("rals_jax.grid.open")  # process 0 has written the manifest and cleared stale temporaries
-        final = store.finished()
-        if final is not None:
-            return final
-        for idx, out in store.chunks():
-            _store(flat, idx, out)
-            done[idx] = True
-        sync("rals_jax.grid.read")  # every process has read the same chunks before any writes more
+    if store is not None and (final := _resume(store, flat, done)) is not None:
+        return final
     # The order holds every episode once, so the rest of it is exactly what is missing.
     todo = plan.order[~done[plan.order]]
     owner = _owners(todo.size, plan.config.static.chunk, procs)
-    mine = todo[owner == me]
-    n_done = n - todo.size
+    _run_share(plan, todo[owner == me], store, flat, n - todo.size, progress, on_chunk)
+    return _finish(plan, flat, store, todo, owner, _models_note(models, model_snr_db))
+
+
+def _resume(store: SweepDir, flat: dict, done: np.ndarray):
+    """Read what a results directory holds: its finished result (returned), else its chunks into ``flat``.
+
+    ``done`` (n_episodes,) marks the episodes the chunk files held. Every
+    process reads the same chunks before any writes more (the two syncs).
+    """
+    sync("rals_jax.grid.open")  # process 0 has written the manifest and cleared stale temporaries
+    final = store.finished()
+    if final is not None:
+        return final
+    for idx, out in store.chunks():
+        _store(flat, idx, out)
+        done[idx] = True
+    sync("rals_jax.grid.read")  # every process has read the same chunks before any writes more
+    return None
+
+
+def _run_share(
+    plan: Plan,
+    mine: np.ndarray,
+    store: SweepDir | None,
+    flat: dict,
+    n_done: int,
+    progress: bool,
+    on_chunk: Callable[[int, int], None] | None,
+) -> None:
+    """Run this process's episodes ``mine`` (flat ids, run order) into ``flat``, chunk files and progress.
+
+    ``n_done``: episodes already done (resumed) when it starts; each finished
+    chunk goes to the store (if any), then to ``flat``, the bar and ``on_chunk``.
+    """
+    from tqdm import tqdm
+
+    n = plan.grid.n_episodes
     bar = tqdm(total=n, initial=n_done, unit="ep", unit_scale=True, disable=not progress, smoothing=0.1)
     try:
         for idx, out in plan.run(mine):
@@ -955,7 +1023,17 @@ def evaluate_grid(
                 on_chunk(n_done, n)
     finally:
         bar.close()
-    if procs > 1:
+
+
+def _finish(plan: Plan, flat: dict, store: SweepDir | None, todo: np.ndarray, owner: np.ndarray, note: str):
+    """The result: every process's episodes gathered into ``flat``, checked, as a Dataset written to the store.
+
+    ``todo`` (n_todo,): the episodes this run ran, ``owner`` (n_todo,) the
+    process that ran each (:func:`_owners`); ``note``: the models'
+    description for the attributes. With a store, results.nc exists before
+    any process returns.
+    """
+    if jax.process_count() > 1:
         _gather(flat, todo, owner)
     _check_finite(plan, flat)
     ds = _dataset(plan, flat, note)
