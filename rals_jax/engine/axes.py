@@ -205,6 +205,8 @@ class Grid:
     Attributes:
       axes: ((name, values), ...) in dim order.
       n_launches: launches per cell (the same launches in every cell).
+      <axis name>: that axis's values (``grid.snr_db``; ``grid.method``: the
+        method names); ``grid[name]`` gives them too, methods as Method.
     """
 
     __slots__ = ("axes", "n_launches", "paper_form")
@@ -268,7 +270,13 @@ class Grid:
         raise KeyError(f"the grid has no axis {name!r}; its axes: {self.names}")
 
     def __getattr__(self, name: str):
-        # grid.snr_db, grid.vmax_deg_s, ... as before; grid.method gives the names.
+        """An axis's values as an attribute: ``grid.snr_db``, ``grid.vmax_deg_s``; ``grid.method`` the names.
+
+        Kept on purpose, not a leftover: the paper's grids were read this way
+        before ``grid[name]`` existed, and the notebooks, sweeps, CLI and tests
+        still do. Only reached for names that are not real attributes; an
+        unset slot (a Grid being copied or unpickled) is a plain AttributeError.
+        """
         if name in ("axes", "n_launches", "paper_form"):
             raise AttributeError(name)
         for n, v in object.__getattribute__(self, "axes"):

@@ -243,7 +243,10 @@ class Plan:
       grid, config, world: what is run.
       key_data: the grid's key; seed: the int seed it came from, if any.
       noise_key_data: the key of the episodes' noise draws.
-      launches: numpy leaves, the working dtype.
+      launches: the (first) launch set, numpy leaves in the working dtype
+        ``dtype``; launch_sets: every launch set (one per value of the grid's
+        launch axes, else just ``launches``); cell_set: (n_cells,) the set
+        each cell uses.
       methods: (n_cells,) the Method of each cell; programs: the distinct
         programs; cell_program: (n_cells,) index into programs.
       cell_values: {Params path: (n_cells, ...) SI array} per-cell traced values.
