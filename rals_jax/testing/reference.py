@@ -592,119 +592,149 @@ def simulate_episode(p0, v0, method, z_B, snr_db, vmax, switch_samples, release_
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}")
     rb = _robot(robot)
-    dt = PAPER["dt"]
-    T = PAPER["T"]
-    L = PAPER["L"]
-    H = PAPER["horizon"]
     p0 = np.asarray(p0, dtype=np.float64)
     v0 = np.asarray(v0, dtype=np.float64)
     z_B = np.asarray(z_B, dtype=np.float64)
-
-    if method in ("rals", "oracle"):
-        if release_estimate is None:
-            raise ValueError(f"method {method!r} needs release_estimate")
-        release_estimate = np.asarray(release_estimate, dtype=np.float64)
-        rel_p = release_estimate[0:3]
-        rel_v = release_estimate[3:6]
-
+    release = _release_prior(method, release_estimate)
     _, sigma_B = noise_sigmas(p0, v0, snr_db)
-    tg = t_ground(p0, v0)
     S_eff = max(int(switch_samples), 2)
+    run = _control_loop(p0, v0, z_B, sigma_B, method, release, vmax, S_eff, rb, robot)
+    return _outcome(run, lambda target: distance_to_trajectory(target, p0, v0, 0.0, t_ground(p0, v0)))
 
+
+def _release_prior(method, release_estimate):
+    """(rel_p (3,) m, rel_v (3,) m/s): the release state rals / oracle move on before S samples; else None."""
+    if method not in ("rals", "oracle"):
+        return None
+    if release_estimate is None:
+        raise ValueError(f"method {method!r} needs release_estimate")
+    release_estimate = np.asarray(release_estimate, dtype=np.float64)
+    return release_estimate[0:3], release_estimate[3:6]
+
+
+def _control_loop(p0, v0, z_B, sigma_B, method, release, vmax, S_eff, rb, robot):
+    """The control loop of docs/algorithm.md over instants k = L - T .. H - 1 (k < 0: the throw).
+
+    Each instant: 1. observe flight sample k, 2. the estimate in use, 3. the target,
+    4. the controller, 5. the catch check over [t_k, t_k + dt].
+
+    Returns:
+      dict: caught, catch_time (s), catch_step, min_distance (m), start_time (s), target ((3,) or None).
+    """
+    dt = PAPER["dt"]
+    tg = t_ground(p0, v0)
     q = np.asarray(rb["q0"], dtype=np.float64).copy()
     target = None
     sample_times = []
     sample_positions = []
-
-    caught = False
-    catch_time = -1.0
-    catch_step = -1
-    min_distance = math.inf
-    start_time = -1.0
+    run = {"caught": False, "catch_time": -1.0, "catch_step": -1, "min_distance": math.inf, "start_time": -1.0}
     started = False  # start times can be negative (rals), so keep a flag
 
     # docs/model.md §8: the episode also ends "when the ball can no longer reach
     # the workspace" (docs/algorithm.md, "Episode end").
     t_out = exit_time(p0, v0, robot)
-    for k in range(L - T, H):
+    for k in range(PAPER["L"] - PAPER["T"], PAPER["horizon"]):
         t_k = k * dt
         if k >= 0 and t_k >= t_out:
             break
-
-        # 1. observe flight sample k
-        if k >= 1:
-            # AMBIGUOUS: samples after landing (k*dt > t_ground) are still
-            # generated from the continued parabola (the brief's literal rule
-            # "flight sample k (1..150) is truth(k*dt) + sigma_B z_B[k-1]").
-            obs = ball_position(p0, v0, k * dt) + sigma_B * z_B[k - 1]
+        if k >= 1:  # 1. observe flight sample k
             sample_times.append(k * dt)
-            sample_positions.append(obs)
-
-        # 2. estimate in use
-        estimate = None
-        if k >= S_eff:
-            estimate = fit_parabola(np.array(sample_times), np.array(sample_positions))
-        elif method in ("rals", "oracle"):
-            estimate = (rel_p, rel_v)
-
-        # 3. target
+            sample_positions.append(_flight_sample(p0, v0, sigma_B, z_B, k))
+        estimate = _estimate_in_use(k, S_eff, sample_times, sample_positions, method, release)  # 2.
         ee_k = fk(q, rb)
-        if estimate is not None:
-            cand = select_target(estimate[0], estimate[1], k, ee_k, rb)
-            if cand is not None:
-                target = cand
-
-        # 4. controller
-        if target is None:
-            q_next = q.copy()
-            qdot = np.zeros(3)
-        else:
-            q_next, qdot = controller_step(q, target, vmax, rb)
+        target = _new_target(estimate, target, k, ee_k, rb)  # 3.
+        q_next, qdot = _command(q, target, vmax, rb)  # 4.
         # AMBIGUOUS: "first instant with q-dot != 0" -- we test the commanded
         # q-dot (after vmax / overshoot scaling, before the joint-limit clip).
         if not started and np.any(qdot != 0.0):
             started = True
-            start_time = t_k
-
-        # 5. catch check
-        # AMBIGUOUS: "flight intervals past t_ground are ignored" -- we check
-        # the interval [t_k, t_k + dt] whenever t_k < t_ground, over the whole
-        # interval (the straddling last interval included); the ball near the
-        # ground is >= 1 m from any reachable point, so this cannot change
-        # a catch and cannot set min_distance_m.
-        if k >= 0 and t_k < tg:
-            ee_next = fk(q_next, rb)
-            d, s = interval_min_distance(ball_position(p0, v0, t_k), ball_velocity(v0, t_k), ee_k, ee_next)
-            if d < min_distance:
-                min_distance = d
+            run["start_time"] = t_k
+        if k >= 0 and t_k < tg:  # 5. catch check (see _interval_check)
+            d, s = _interval_check(p0, v0, t_k, ee_k, fk(q_next, rb))
+            if d < run["min_distance"]:
+                run["min_distance"] = d
             if d < PAPER["catch_radius"]:
-                caught = True
-                catch_time = t_k + s
-                catch_step = k
-                q = q_next
+                run.update(caught=True, catch_time=t_k + s, catch_step=k)
                 break
-
         q = q_next
+    run["target"] = target
+    return run
 
-    if caught:
+
+def _flight_sample(p0, v0, sigma_B, z_B, k):
+    """Flight sample k >= 1 (m): truth(k dt) + sigma_B z_B[k - 1].
+
+    AMBIGUOUS: samples after landing (k*dt > t_ground) are still generated from
+    the continued parabola (the brief's literal rule "flight sample k (1..150)
+    is truth(k*dt) + sigma_B z_B[k-1]").
+    """
+    return ball_position(p0, v0, k * PAPER["dt"]) + sigma_B * z_B[k - 1]
+
+
+def _estimate_in_use(k, S_eff, sample_times, sample_positions, method, release):
+    """The (p, v) estimate at instant k: least squares from S_eff samples on, before that the
+    release state (rals, oracle) or nothing (None)."""
+    if k >= S_eff:
+        return fit_parabola(np.array(sample_times), np.array(sample_positions))
+    if method in ("rals", "oracle"):
+        return release
+    return None
+
+
+def _new_target(estimate, target, k, ee_k, rb):
+    """The target after instant k: the estimate's selected catch point, else the previous target."""
+    if estimate is not None:
+        cand = select_target(estimate[0], estimate[1], k, ee_k, rb)
+        if cand is not None:
+            return cand
+    return target
+
+
+def _command(q, target, vmax, rb):
+    """(q_next (3,) rad, commanded qdot (3,) rad/s): the controller step; no target -> stand still."""
+    if target is None:
+        return q.copy(), np.zeros(3)
+    return controller_step(q, target, vmax, rb)
+
+
+def _interval_check(p0, v0, t_k, ee_k, ee_next):
+    """(distance m, s in [0, dt]): the closest approach over the flight interval [t_k, t_k + dt].
+
+    AMBIGUOUS: "flight intervals past t_ground are ignored" -- the caller checks
+    the interval [t_k, t_k + dt] whenever t_k < t_ground, over the whole
+    interval (the straddling last interval included); the ball near the
+    ground is >= 1 m from any reachable point, so this cannot change
+    a catch and cannot set min_distance_m.
+    """
+    return interval_min_distance(ball_position(p0, v0, t_k), ball_velocity(v0, t_k), ee_k, ee_next)
+
+
+def _outcome(run, target_error):
+    """The outcome dict of a finished control loop ``run`` (see :func:`_control_loop`).
+
+    The cause: none (caught), bad prediction (no target, or ``target_error(target)``, the last
+    target's distance to the true path in m, above the catch radius), else no time.
+    """
+    target = run["target"]
+    if run["caught"]:
         cause = CAUSE_NONE
     elif target is None:
         cause = CAUSE_BAD_PREDICTION
     else:
-        d_path = distance_to_trajectory(target, p0, v0, 0.0, tg)
-        cause = CAUSE_BAD_PREDICTION if d_path > PAPER["catch_radius"] else CAUSE_NO_TIME
-
+        cause = CAUSE_BAD_PREDICTION if target_error(target) > PAPER["catch_radius"] else CAUSE_NO_TIME
     return {
-        "caught": bool(caught),
-        "catch_time_s": float(catch_time),
-        "catch_step": int(catch_step),
-        "min_distance_m": float(min_distance),
-        "start_time_s": float(start_time),
+        "caught": bool(run["caught"]),
+        "catch_time_s": float(run["catch_time"]),
+        "catch_step": int(run["catch_step"]),
+        "min_distance_m": float(run["min_distance"]),
+        "start_time_s": float(run["start_time"]),
         "cause": int(cause),
         "last_target": None if target is None else np.array(target),
     }
 
 
-#: Public names of two helpers the §11 reference (reference_world.py) builds on.
+#: Public names of the helpers the §11 reference (reference_world.py) builds on.
 shoulder = _shoulder
 rms = _rms
+command = _command
+outcome = _outcome

@@ -388,6 +388,25 @@ def simulate_episode_world(
     ``k``, ``held`` (the sample indices the estimator holds), ``estimate``
     ((p0, v0) in use, or None) and ``target`` (after that instant's choice).
     """
+    _check_knobs(method, drag_k, latency_s, drop_p, prior_scale)
+    rb = R.PAPER_ROBOT if robot is None else robot
+    p0 = np.asarray(p0, dtype=np.float64)
+    v0 = np.asarray(v0, dtype=np.float64)
+    z_B = np.asarray(z_B, dtype=np.float64)
+    release, prior_var = _release_inputs(method, release_estimate, release_var, prior_scale)
+    world = _world(p0, v0, drag_k, snr_db, rb, substeps)
+    received, observation = _flight_samples(world, z_B, u_drop, drop_p)
+    d_lat = latency_samples(latency_s)
+    S_eff = max(int(switch_samples), 2)
+    run = _control_loop(method, world, received, observation, release, prior_var, vmax, d_lat, S_eff, rb, trace)
+    out = R.outcome(run, world[5])  # world[5]: target_error
+    if trace:
+        out["trace"] = run["steps"]
+    return out
+
+
+def _check_knobs(method, drag_k, latency_s, drop_p, prior_scale):
+    """Refuse an unknown method or a world knob outside its §11 range (ValueError)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}")
     if not (drag_k >= 0.0):
@@ -399,24 +418,19 @@ def simulate_episode_world(
     if not (prior_scale >= 0.0):
         raise ValueError(f"prior_scale must be >= 0, got {prior_scale!r}")
 
-    rb = R.PAPER_ROBOT if robot is None else robot
-    dt = R.PAPER["dt"]
-    T = R.PAPER["T"]
-    L = R.PAPER["L"]
-    H = R.PAPER["horizon"]
-    p0 = np.asarray(p0, dtype=np.float64)
-    v0 = np.asarray(v0, dtype=np.float64)
-    z_B = np.asarray(z_B, dtype=np.float64)
 
-    uses_release = method in ("rals", "oracle", "fused", "fused_time")
-    fused = method in ("fused", "fused_time")
-    if uses_release:
+def _release_inputs(method, release_estimate, release_var, prior_scale):
+    """(release (6,) [p m, v m/s] or None, prior variances (6,) or None) of the methods that use them.
+
+    rals, oracle and the fused methods need the release estimate; the fused ones also the
+    predictor's residual variances, scaled by ``prior_scale`` into the prior's (§11.5).
+    """
+    release = prior_var = None
+    if method in ("rals", "oracle", "fused", "fused_time"):
         if release_estimate is None:
             raise ValueError(f"method {method!r} needs release_estimate")
-        release_estimate = np.asarray(release_estimate, dtype=np.float64)
-        rel_p = release_estimate[0:3]
-        rel_v = release_estimate[3:6]
-    if fused:
+        release = np.asarray(release_estimate, dtype=np.float64)
+    if method in ("fused", "fused_time"):
         if release_var is None:
             raise ValueError(f"method {method!r} needs release_var")
         release_var = np.asarray(release_var, dtype=np.float64).reshape(6)
@@ -426,140 +440,130 @@ def simulate_episode_world(
             prior_var = np.zeros(6)
         else:
             prior_var = release_var * float(prior_scale)
+    return release, prior_var
 
-    # AMBIGUOUS: drag_k = 0 uses the exact parabola and reference.py's own
-    # t_ground / exit_time / noise_sigmas / distance_to_trajectory (the paper,
-    # episode for episode, §11), not RK4 with k = 0 (exact only to rounding)
-    # and not the drag rules of §11.1 (linear-in-z landing, instant-based
-    # episode end), which would differ from the paper by rounding or by an
-    # extra instant or two after the ball has left the workspace.
+
+def _world(p0, v0, drag_k, snr_db, rb, substeps):
+    """The episode's world: (true_position, period_start_state, t_land, t_out, sigma_B, target_error).
+
+    AMBIGUOUS: drag_k = 0 uses the exact parabola and reference.py's own
+    t_ground / exit_time / noise_sigmas / distance_to_trajectory (the paper,
+    episode for episode, §11), not RK4 with k = 0 (exact only to rounding)
+    and not the drag rules of §11.1 (linear-in-z landing, instant-based
+    episode end), which would differ from the paper by rounding or by an
+    extra instant or two after the ball has left the workspace.
+    """
     if drag_k == 0.0:
-        world = _paper_world(p0, v0, snr_db, rb)
-    else:
-        world = _dragged_world(p0, v0, float(drag_k), snr_db, rb, substeps)
-    true_position, period_start_state, t_land, t_out, sigma_B, target_error = world
+        return _paper_world(p0, v0, snr_db, rb)
+    return _dragged_world(p0, v0, float(drag_k), snr_db, rb, substeps)
 
-    d_lat = latency_samples(latency_s)
-    S_eff = max(int(switch_samples), 2)
 
-    # Flight samples j = 1 .. H: the ball at j dt plus sigma_B z_B[j - 1];
-    # received unless u_drop[j - 1] < drop_p.
-    # AMBIGUOUS: as in reference.py, samples after landing are still produced
-    # from the continued true flight (for drag: the RK4 integration carried on
-    # below the ground).
+def _flight_samples(world, z_B, u_drop, drop_p):
+    """(received, observation), lists indexed by j = 0 .. H (entry 0 unused).
+
+    Flight samples j = 1 .. H: the ball at j dt plus sigma_B z_B[j - 1] (m);
+    received unless u_drop[j - 1] < drop_p.
+    AMBIGUOUS: as in reference.py, samples after landing are still produced
+    from the continued true flight (for drag: the RK4 integration carried on
+    below the ground).
+    """
+    true_position, sigma_B = world[0], world[4]
+    H = R.PAPER["horizon"]
     received = [False] * (H + 1)
     observation = [None] * (H + 1)
     for j in range(1, H + 1):
         lost = u_drop is not None and float(u_drop[j - 1]) < drop_p
         received[j] = not lost
         observation[j] = true_position(j) + sigma_B * z_B[j - 1]
+    return received, observation
 
+
+def _control_loop(method, world, received, observation, release, prior_var, vmax, d_lat, S_eff, rb, trace):
+    """The control loop of docs/model.md §8 with §11's estimators, over k = L - T .. H - 1.
+
+    Each instant: 1. the held samples, 2. the estimate in use, 3. the target, 4. the controller,
+    5. the catch check. Returns the dict of :func:`reference.outcome`'s ``run`` (caught,
+    catch_time s, catch_step, min_distance m, start_time s, target) plus ``steps`` (the trace rows).
+    """
+    _, period_start_state, t_land, t_out, sigma_B, _ = world
+    dt = R.PAPER["dt"]
     q = np.asarray(rb["q0"], dtype=np.float64).copy()
     target = None
-    caught = False
-    catch_time = -1.0
-    catch_step = -1
-    min_distance = math.inf
-    start_time = -1.0
+    run = {"caught": False, "catch_time": -1.0, "catch_step": -1, "min_distance": math.inf, "start_time": -1.0}
     started = False
     steps = []
-
-    for k in range(L - T, H):
+    for k in range(R.PAPER["L"] - R.PAPER["T"], R.PAPER["horizon"]):
         t_k = k * dt
         if k >= 0 and t_k >= t_out:
             break
-
         # 1. observe: the estimator holds the received samples 1 .. k - d.
         held = [j for j in range(1, k - d_lat + 1) if received[j]]
         times = np.array([j * dt for j in held])
         positions = np.array([observation[j] for j in held]).reshape(-1, 3)
-
-        # 2. estimate in use
-        estimate = None
-        if fused:
-            # No switch: the posterior mean whenever it is defined (before any
-            # sample, k < 1 or k <= d, it is the prior).
-            p_hat, v_hat, ok = fit_release(times, positions, prior=(release_estimate, prior_var, sigma_B))
-            if ok:
-                estimate = (p_hat, v_hat)
-        elif k >= S_eff and len(held) >= 2:
-            if method == "kalman":
-                # The flight-only filter (P = inf) in batch form: the same
-                # estimate as its recursive form, up to rounding (§11.5).
-                p_hat, v_hat, ok = fit_release(times, positions)
-                estimate = (p_hat, v_hat)
-            else:
-                estimate = R.fit_parabola(times, positions)
-        elif method in ("rals", "oracle"):
-            # AMBIGUOUS: from S_eff on, while latency or drops leave fewer than
-            # two held samples, the switch has not happened yet: rals and
-            # oracle keep the release estimate (classical and kalman have none).
-            estimate = (rel_p, rel_v)
-
-        # 3. target
+        estimate = _estimate(method, k, S_eff, times, positions, release, prior_var, sigma_B)  # 2.
         ee_k = R.fk(q, rb)
-        if estimate is not None:
-            if method == "fused_time":
-                cand = select_target_time_aware(estimate[0], estimate[1], k, q, vmax, rb)
-            else:
-                cand = R.select_target(estimate[0], estimate[1], k, ee_k, rb)
-            if cand is not None:
-                target = cand
-
+        target = _new_target(method, estimate, target, k, q, ee_k, vmax, rb)  # 3.
         if trace:
-            steps.append(
-                {
-                    "k": k,
-                    "held": list(held),
-                    "estimate": None if estimate is None else (np.array(estimate[0]), np.array(estimate[1])),
-                    "target": None if target is None else np.array(target),
-                }
-            )
-
-        # 4. controller
-        if target is None:
-            q_next = q.copy()
-            qdot = np.zeros(3)
-        else:
-            q_next, qdot = R.controller_step(q, target, vmax, rb)
+            steps.append(_trace_row(k, held, estimate, target))
+        q_next, qdot = R.command(q, target, vmax, rb)  # 4.
         if not started and np.any(qdot != 0.0):
             started = True
-            start_time = t_k
-
+            run["start_time"] = t_k
         # 5. catch check: over [t_k, t_k + dt] the ball follows the drag-free
         # parabola of its true state at t_k (exactly the true path when k = 0).
         if k >= 0 and t_k < t_land:
-            ee_next = R.fk(q_next, rb)
             ball_p, ball_v = period_start_state(k)
-            d, s = R.interval_min_distance(ball_p, ball_v, ee_k, ee_next)
-            if d < min_distance:
-                min_distance = d
+            d, s = R.interval_min_distance(ball_p, ball_v, ee_k, R.fk(q_next, rb))
+            if d < run["min_distance"]:
+                run["min_distance"] = d
             if d < R.PAPER["catch_radius"]:
-                caught = True
-                catch_time = t_k + s
-                catch_step = k
-                q = q_next
+                run.update(caught=True, catch_time=t_k + s, catch_step=k)
                 break
-
         q = q_next
+    run.update(target=target, steps=steps)
+    return run
 
-    if caught:
-        cause = R.CAUSE_NONE
-    elif target is None:
-        cause = R.CAUSE_BAD_PREDICTION
-    else:
-        d_path = target_error(target)
-        cause = R.CAUSE_BAD_PREDICTION if d_path > R.PAPER["catch_radius"] else R.CAUSE_NO_TIME
 
-    out = {
-        "caught": bool(caught),
-        "catch_time_s": float(catch_time),
-        "catch_step": int(catch_step),
-        "min_distance_m": float(min_distance),
-        "start_time_s": float(start_time),
-        "cause": int(cause),
-        "last_target": None if target is None else np.array(target),
+def _estimate(method, k, S_eff, times, positions, release, prior_var, sigma_B):
+    """The (p (3,) m, v (3,) m/s) estimate in use at instant k from the held samples, or None."""
+    if method in ("fused", "fused_time"):
+        # No switch: the posterior mean whenever it is defined (before any
+        # sample, k < 1 or k <= d, it is the prior).
+        p_hat, v_hat, ok = fit_release(times, positions, prior=(release, prior_var, sigma_B))
+        return (p_hat, v_hat) if ok else None
+    if k >= S_eff and len(times) >= 2:
+        if method == "kalman":
+            # The flight-only filter (P = inf) in batch form: the same
+            # estimate as its recursive form, up to rounding (§11.5).
+            p_hat, v_hat, ok = fit_release(times, positions)
+            return (p_hat, v_hat)
+        return R.fit_parabola(times, positions)
+    if method in ("rals", "oracle"):
+        # AMBIGUOUS: from S_eff on, while latency or drops leave fewer than
+        # two held samples, the switch has not happened yet: rals and
+        # oracle keep the release estimate (classical and kalman have none).
+        return (release[0:3], release[3:6])
+    return None
+
+
+def _new_target(method, estimate, target, k, q, ee_k, vmax, rb):
+    """The target after instant k: the estimate's catch point (time-aware for fused_time, §11.6),
+    else the previous target."""
+    if estimate is not None:
+        if method == "fused_time":
+            cand = select_target_time_aware(estimate[0], estimate[1], k, q, vmax, rb)
+        else:
+            cand = R.select_target(estimate[0], estimate[1], k, ee_k, rb)
+        if cand is not None:
+            return cand
+    return target
+
+
+def _trace_row(k, held, estimate, target):
+    """One trace row: instant k, the held sample indices, the estimate and the target (copies)."""
+    return {
+        "k": k,
+        "held": list(held),
+        "estimate": None if estimate is None else (np.array(estimate[0]), np.array(estimate[1])),
+        "target": None if target is None else np.array(target),
     }
-    if trace:
-        out["trace"] = steps
-    return out
