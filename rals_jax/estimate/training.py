@@ -291,9 +291,9 @@ def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, unt
 
     - "nested": optax's ``lbfgs`` update as is; each iteration runs the zoom
       linesearch's own while loop. Under ``vmap`` every iteration then costs
-      the *largest* number of linesearch steps in the batch (almost always 2
-      in a batch of 200, where alone 96 % of the iterations need 1), and each
-      step evaluates the loss twice (see :func:`_zoom_one_eval_step`).
+      the *largest* number of linesearch steps in the batch (in a large batch
+      some training nearly always needs more than the one most need alone),
+      and each step evaluates the loss twice (see :func:`_zoom_one_eval_step`).
     - "flat" (default): the same algorithm, the same arithmetic, but the while
       loop's body is *one linesearch step* with one loss-and-gradient
       evaluation; when a linesearch ends, the step is taken, the validation
@@ -312,6 +312,16 @@ def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, unt
         es = early_stop_update(c.es, it, v, p, patience)
         return HeadCarry(it, p, state, value, grad, es, c.train_loss.at[it].set(value), c.val_loss.at[it].set(v))
 
+    body = _flat_body if _flat(spec) else _nested_body
+    return jax.lax.while_loop(cond, body(loss_train, finish, spec), c)
+
+
+def _nested_body(loss_train, finish, spec: TrainSpec):
+    """:func:`head_run`'s "nested" loop body: one optimiser update (optax.lbfgs's own linesearch, or Adam).
+
+    ``finish(c, p, state, value, grad)`` records the iteration (validation loss, early stop, curves).
+    """
+
     def body_nested(c):
         opt = _optimizer(spec)
         if spec.optimizer == "lbfgs":
@@ -323,6 +333,16 @@ def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, unt
             p = optax.apply_updates(c.params, updates)
             value, grad = jax.value_and_grad(loss_train)(p)
         return finish(c, p, state, value, grad)
+
+    return body_nested
+
+
+def _flat_body(loss_train, finish, spec: TrainSpec):
+    """:func:`head_run`'s "flat" loop body: one zoom-linesearch step (one loss-and-gradient evaluation).
+
+    When the linesearch ends the step is taken and recorded (``finish``) and the next L-BFGS
+    direction and linesearch are set up; otherwise only the linesearch state advances.
+    """
 
     def body_flat(c):
         lbfgs = optax.scale_by_lbfgs(memory_size=spec.memory_size)
@@ -346,7 +366,7 @@ def head_run(c: HeadCarry, x_train, y_train, x_val, y_val, hidden, patience, unt
         going = c._replace(opt_state=(lb_state, ls))
         return jax.tree.map(lambda a, b: jnp.where(ended, a, b), done_it, going)
 
-    return jax.lax.while_loop(cond, body_flat if _flat(spec) else body_nested, c)
+    return body_flat
 
 
 def head_result(c: HeadCarry) -> HeadResult:

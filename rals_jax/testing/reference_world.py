@@ -153,10 +153,22 @@ def _fit_axis(times, y, mean, var, sigma):
     if s2 == 0.0 and n < len(free):
         raise ValueError("sigma = 0 with fewer samples than free unknowns")
 
+    sol = _solve_normal(*_normal_equations(h_rows, resid, free, mean, var, s2))
+    for a_i, i in enumerate(free):
+        theta[i] = sol[a_i]
+    return theta, True
+
+
+def _normal_equations(h_rows, resid, free, mean, var, s2):
+    """(A, b) of (sigma^2 Lambda0 + sum h h^T) theta = sigma^2 Lambda0 m + sum h y on the free unknowns.
+
+    ``h_rows`` the (1, t_j) regressors, ``resid`` the data less the fixed unknowns' part (m),
+    ``free`` the indices (of p0_a, v0_a) not fixed, ``s2`` = sigma^2 (m^2).
+    """
     size = len(free)
     A = np.zeros((size, size))
     b = np.zeros(size)
-    for j in range(n):
+    for j in range(len(resid)):
         for a_i, i in enumerate(free):
             b[a_i] += h_rows[j][i] * resid[j]
             for b_i, i2 in enumerate(free):
@@ -165,15 +177,15 @@ def _fit_axis(times, y, mean, var, sigma):
         if math.isfinite(var[i]):  # 0 < var < inf here
             A[a_i, a_i] += s2 / var[i]
             b[a_i] += s2 / var[i] * mean[i]
+    return A, b
 
-    if size == 1:
-        sol = np.array([b[0] / A[0, 0]])
-    else:  # Cramer's rule for the 2 x 2 normal equations
-        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-        sol = np.array([(b[0] * A[1, 1] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det])
-    for a_i, i in enumerate(free):
-        theta[i] = sol[a_i]
-    return theta, True
+
+def _solve_normal(A, b):
+    """The solution of the 1 x 1 or 2 x 2 normal equations A x = b (Cramer's rule for 2 x 2)."""
+    if len(b) == 1:
+        return np.array([b[0] / A[0, 0]])
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return np.array([(b[0] * A[1, 1] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det])
 
 
 def fit_release(times, positions, prior=None, g=9.81):

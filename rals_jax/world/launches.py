@@ -139,8 +139,8 @@ def _classify_one(p0, v0, params: Params, static: StaticConfig):
     ok = is_reachable(pts, params.robot) & has_window
     rho = jnp.where(ok, jnp.hypot(pts[:, 0], pts[:, 1]), jnp.inf)
     # argmin as two plain min-reductions (the smallest rho, then the first
-    # index that has it): the same index as jnp.argmin, about 5x faster on
-    # XLA CPU, whose variadic (value, index) reduction does not vectorise.
+    # index that has it): the same index as jnp.argmin, but faster on XLA
+    # CPU, whose variadic (value, index) reduction does not vectorise.
     best = jnp.min(jnp.where(rho == jnp.min(rho), jnp.arange(static.reach_grid), static.reach_grid))
     any_ok = jnp.any(ok)
     tof = jnp.where(any_ok, ts[best], -1.0)
