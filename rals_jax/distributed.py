@@ -55,19 +55,15 @@ def init_processes(
 
     Args:
       coordinator: ``host:port`` of process 0 (every process passes the same).
-      num_processes: processes in the run (>= 1).
-      process_id: this process, in [0, num_processes).
+      num_processes, process_id: processes in the run (>= 1); this one, in [0, num_processes).
       timeout_s: seconds to wait for every process to join, in [1, 3600].
       local_device_ids: accelerator devices this process uses (default all).
-      job: a name of the work (the CLI passes a hash of the sweep file and
-        its options); processes given different ones are refused at the
-        rendezvous instead of running different grids against each other.
+      job: a name of the work (the CLI's: a hash of the sweep file and options); others refused.
 
     Raises:
       TypeError, ValueError: a bad argument, before anything starts.
-      RuntimeError: JAX's backend already started (call this first), or the
-        processes did not all join within ``timeout_s`` (a wrong address,
-        port or process count, or a process that did not start).
+      RuntimeError: JAX's backend already started (call this first), or the processes did
+        not all join within ``timeout_s`` (a wrong address, port or count, a missing process).
     """
     import jax
 

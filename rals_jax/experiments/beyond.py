@@ -214,13 +214,10 @@ def run_study(
       config: the configuration of everything not swept (default :func:`rals_jax.paper`).
       seed: grid seed (launches and noise; the same in every knob, so all cells are paired).
       progress: show evaluate_grid's progress bar. log: where the one-line notes go.
-      chunk: episodes per device and chunk (default: the backend's, see
-        :func:`rals_jax.evaluate_grid`); a tiny run is faster with a small one.
-        Outcomes do not depend on it.
+      chunk: episodes per device and chunk (default the backend's); outcomes do not depend on it.
 
     Returns:
-      ``{"results": {axis: xarray.Dataset}, "ceiling": dict}`` (the ceiling as
-      :func:`ceiling_rates` returns it, on the launches every grid shares).
+      ``{"results": {axis: xarray.Dataset}, "ceiling": dict}`` (:func:`ceiling_rates`, on the shared launches).
     """
     from rals_jax.engine.grid import evaluate_grid
     from rals_jax.estimate.model_io import load_models

@@ -545,42 +545,23 @@ def reproduce(
     """Reproduce the paper's Figs. 4-15 and write ``out_dir/summary.md`` and ``out_dir/claims.json``.
 
     Args:
-      out_dir: results directory (created; a rerun reuses the models and
-        finished slices, and resumes an interrupted one).
-      launches: launches per grid cell (the paper: 1000); overrides the grids'.
-      seed: grid key (launches, noise) and training key.
-      models: a :class:`rals_jax.TrainedModels` or a model file covering the SNRs
-        of the grids; None trains Model 2 (H = 5) into ``out_dir/models.msgpack``
-        (or reuses it).
-      log: progress messages.
-      small: reduced axes (:func:`small_grids`) and tiny training (CI size).
-      grids: slice name -> :class:`rals_jax.Grid` for ``"fig11_12"``,
-        ``"fig13_14"``, ``"fig15"``, overriding the paper's (or the small) ones.
-      training: overrides of the ``[model]`` table when training (``max_iter``,
-        ``patience``, ``hidden``, ``seeds``, ``kind``).
-      fig4_launches: launches classified for Fig. 4 (default 100 000; small 2000).
-      oracle: also run the oracle on the Fig. 15 slice (a dashed line in Fig. 15a).
-      progress: show progress bars.
-      model_studies: run the model studies of Figs. 5-10
-        (:func:`run_model_studies`; see docs/performance.md for run
-        times; reused from ``model_studies.json`` on a rerun). False skips
-        them; a ``model_studies.json`` already in ``out_dir`` is still drawn
-        and summarised (as :func:`summary_from_dir` does).
-      studies: overrides of the model-study settings (:data:`PAPER_STUDIES`,
-        or :data:`SMALL_STUDIES` when ``small``).
-      beyond: also run the study "beyond the paper" (docs/beyond.md:
-        :func:`rals_jax.experiments.beyond.run_study` into ``out_dir/beyond``,
-        its figures ``beyond_*.png`` and a section of summary.md); the models
-        then also cover its SNRs (10 and 20 dB). With ``small``: one level
-        per knob beside the default, at 135 deg/s. Then the throw-variability
-        study (:func:`rals_jax.experiments.variability.run_study`: nets
-        retrained per level; ``throw_variability.png`` and its tables).
+      out_dir: results directory (a rerun reuses the models and finished slices, resumes the rest).
+      launches: launches per grid cell (the paper: 1000). seed: grid and training key.
+      models: a :class:`rals_jax.TrainedModels` or model file covering the grids' SNRs; None trains
+        Model 2 (H = 5) into ``out_dir/models.msgpack`` (or reuses it).
+      small: reduced axes (:func:`small_grids`), tiny training (CI size). log, progress: messages, bars.
+      grids: slice name (``"fig11_12"``, ``"fig13_14"``, ``"fig15"``) -> :class:`rals_jax.Grid` overrides.
+      training: ``[model]`` overrides (``max_iter``, ``patience``, ``hidden``, ``seeds``, ``kind``).
+      fig4_launches: Fig. 4's launches (default 100 000; small 2000). oracle: the oracle on Fig. 15 too.
+      model_studies: run the Figs. 5-10 studies (:func:`run_model_studies`, reused from
+        ``model_studies.json``); False still draws an existing one. studies: their settings'
+        overrides (:data:`PAPER_STUDIES`, or :data:`SMALL_STUDIES` when ``small``).
+      beyond: also the study beyond the paper (docs/beyond.md, into ``out_dir/beyond``; the
+        models then also cover 10 and 20 dB) and the throw-variability study.
 
     Returns:
-      ``{"results": {slice: Dataset}, "fig4": shares dict, "model_studies":
-      the studies or None, "figures": {name: png path}, "summary": summary.md
-      path, "claims": the :class:`rals_jax.experiments.claims.Claim` records written to
-      claims.json, "seconds": wall time}``.
+      ``{"results": {slice: Dataset}, "fig4", "model_studies", "figures": {name: png path},
+      "summary": summary.md path, "claims": the Claim records of claims.json, "seconds"}``.
     """
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
@@ -592,10 +573,8 @@ def reproduce(
     results = _evaluate_slices(chosen, cfg, seed, trained, out_dir, oracle=oracle, progress=progress, log=log)
     n4 = fig4_launches if fig4_launches is not None else (2000 if small else 100_000)
     fig4 = _fig4(cfg, int(n4), seed, out_dir)
-    if model_studies:
-        ms = _model_studies(out_dir, seed, small, studies, log)
-    else:  # an earlier run's studies are still drawn and summarised
-        ms = _read_json(os.path.join(out_dir, MODEL_STUDIES_JSON))
+    # Without model_studies, an earlier run's studies are still drawn and summarised.
+    ms = _model_studies(out_dir, seed, small, studies, log) if model_studies else _read_json(_studies_path(out_dir))
     # A reduced-size run says so on every figure, not only in summary.md: a PNG travels alone.
     note = _figure_note(int(launches), small)
     png = _draw_paper_figures(results, fig4, ms, out_dir, oracle=oracle, note=note)
@@ -603,19 +582,22 @@ def reproduce(
     text, claims = build_summary(results, fig4, cfg, ms)
     if beyond:
         text += _run_beyond(trained, out_dir, int(launches), seed, small, png, progress=progress, log=log, note=note)
+    summary = _write_summary(out_dir, results, text, claims, log)
+    out = dict(results=results, fig4=fig4, model_studies=ms, figures=png, summary=summary, claims=claims)
+    return out | {"seconds": time.perf_counter() - t0}
+
+
+def _studies_path(out_dir: str) -> str:
+    return os.path.join(out_dir, MODEL_STUDIES_JSON)
+
+
+def _write_summary(out_dir: str, results: dict, text: str, claims, log) -> str:
+    """claims.json and summary.md (its size banner first), each written atomically; returns summary.md's path."""
     summary = os.path.join(out_dir, "summary.md")
     write_claims(os.path.join(out_dir, CLAIMS_JSON), claims)
     atomic_write(summary, lambda tmp: _write(tmp, size_banner(results) + text), ".md")
     log(f"wrote {summary} and {CLAIMS_JSON}")
-    return {
-        "results": results,
-        "fig4": fig4,
-        "model_studies": ms,
-        "figures": png,
-        "summary": summary,
-        "claims": claims,
-        "seconds": time.perf_counter() - t0,
-    }
+    return summary
 
 
 def _checked_slices(out_dir: str, launches, small: bool, grids: Mapping | None, log) -> dict[str, Grid]:

@@ -161,17 +161,14 @@ def evaluate_level(
       n_launches: launches (the same for every level with the same ``seed``).
       seed: :func:`rals_jax.evaluate_grid`'s seed.
       vmaxes: joint-velocity limits, deg/s; must hold :data:`VMAX_DEG_S`.
-      chunk: episodes per device and chunk (default the backend's; the
-        outcomes do not depend on it, a tiny run pads less with a small one).
+      chunk: episodes per device and chunk (default the backend's); outcomes do not depend on it.
 
     Returns:
       dict: ``n``; ``by_vmax`` {vmax: cell}, each cell with ``success``
       {method: (low, rate, high)} (fractions, 95 % Wilson),
-      ``bad_prediction`` {method: rate} and, per pair (a, b) of
-      :data:`PAIRS`, ``"<a>-<b>"``: :func:`paired_gain`; and, at
-      :data:`VMAX_DEG_S`, the table's fields at the top level: ``success``,
-      ``bad_prediction``, ``paired`` (rals vs classical counts), ``gain``,
-      ``gain_ci``.
+      ``bad_prediction`` {method: rate} and, per pair (a, b) of :data:`PAIRS`,
+      ``"<a>-<b>"``: :func:`paired_gain`; at :data:`VMAX_DEG_S`, the table's fields at the
+      top level (``success``, ``bad_prediction``, ``paired``, ``gain``, ``gain_ci``).
     """
     vmaxes = [float(v) for v in vmaxes]
     if VMAX_DEG_S not in vmaxes:
@@ -220,18 +217,15 @@ def run_study(
 
     Args:
       seed: training key seed (every level). levels: the s values.
-      max_iter, sizes, optimizer: training (:func:`train_level`).
-      n_launches, eval_seed, vmaxes, chunk: evaluation (:func:`evaluate_level`).
-      cross: (s_train, s_eval) of the mismatched net (its s_train must be in
-        ``levels``), or None.
+      max_iter, sizes, optimizer / n_launches, eval_seed, vmaxes, chunk: :func:`train_level` / :func:`evaluate_level`.
+      cross: (s_train, s_eval) of the mismatched net (s_train in ``levels``), or None.
       log: optional ``print``-like callable for progress.
 
     Returns:
-      dict with ``setup`` (the settings) and ``rows``: per row ``label``,
-      ``train_level``, ``eval_level``, ``test_mse_pos`` (m^2),
-      ``test_mse_vel`` ((m/s)^2), ``test`` (:func:`net_errors`),
-      ``stop_iter`` (per head), ``train_s`` / ``eval_s`` (wall seconds)
-      and the :func:`evaluate_level` fields.
+      dict with ``setup`` (the settings) and ``rows``: per row ``label``, ``train_level``,
+      ``eval_level``, ``test_mse_pos`` (m^2), ``test_mse_vel`` ((m/s)^2), ``test``
+      (:func:`net_errors`), ``stop_iter`` (per head), ``train_s`` / ``eval_s`` (wall
+      seconds) and the :func:`evaluate_level` fields.
     """
     say = log or (lambda *a: None)
     models, rows = {}, []
