@@ -500,24 +500,8 @@ def plot_knob(
     vms = [float(v) for v in s["vmax_deg_s"].values]
     fig, axes = _figure(len(vms), height=4.6)
     for j, (ax, vm) in enumerate(zip(axes[0], vms, strict=True)):
-        for m in [str(v) for v in s[METHOD_DIM].values]:
-            color, marker, label = METHOD_STYLE.get(m, ("tab:gray", "o", m))
-            c = s.sel({METHOD_DIM: m, "vmax_deg_s": vm})
-            ls = "--" if m == "oracle" else "-"
-            ax.fill_between(x, 100 * c.success_low.values, 100 * c.success_high.values, color=color, alpha=0.15, lw=0)
-            ax.plot(x, 100 * c.success_rate.values, ls=ls, color=color, marker=marker, ms=4, lw=1.5, label=label)
-        if ceiling is not None and k.ceiling_valid and vm in ceiling["vmax_deg_s"]:
-            i = ceiling["vmax_deg_s"].index(vm)
-            for name, ls in (("anticipating", ":"), ("classical", "-.")):
-                c = ceiling[name]
-                r, lo, hi = 100 * c["rate"][i], 100 * c["low"][i], 100 * c["high"][i]
-                label = f"any-policy ceiling (drag-free path), arm starting at {c['start_time_s']:+.2f} s"
-                ax.axhline(r, color="0.3", ls=ls, lw=1.2, label=label)
-                ax.text(x[-1], r - 1, f"{r:.1f} % [{lo:.1f}, {hi:.1f}]", ha="right", va="top", fontsize=7, color="0.3")
+        _knob_panel(ax, s, vm, x, k, ceiling)
         ax.set_title(f"({'abc'[j] if j < 3 else j}) $v_{{max}}$ = {vm:g} deg/s")
-        _x_axis(ax, k, x)
-        ax.set_ylim(-2, 102)
-        ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success rate (% of launches)")
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=_legend_columns(len(vms), 4), fontsize=8)
@@ -531,6 +515,27 @@ def plot_knob(
     )
     _save(fig, path, note)
     return fig
+
+
+def _knob_panel(ax, s, vm: float, x: np.ndarray, k, ceiling: Mapping | None) -> None:
+    """One vmax panel of :func:`plot_knob`: each method's rate (%) and Wilson band vs the knob, and the ceilings."""
+    for m in [str(v) for v in s[METHOD_DIM].values]:
+        color, marker, label = METHOD_STYLE.get(m, ("tab:gray", "o", m))
+        c = s.sel({METHOD_DIM: m, "vmax_deg_s": vm})
+        ls = "--" if m == "oracle" else "-"
+        ax.fill_between(x, 100 * c.success_low.values, 100 * c.success_high.values, color=color, alpha=0.15, lw=0)
+        ax.plot(x, 100 * c.success_rate.values, ls=ls, color=color, marker=marker, ms=4, lw=1.5, label=label)
+    if ceiling is not None and k.ceiling_valid and vm in ceiling["vmax_deg_s"]:
+        i = ceiling["vmax_deg_s"].index(vm)
+        for name, ls in (("anticipating", ":"), ("classical", "-.")):
+            c = ceiling[name]
+            r, lo, hi = 100 * c["rate"][i], 100 * c["low"][i], 100 * c["high"][i]
+            label = f"any-policy ceiling (drag-free path), arm starting at {c['start_time_s']:+.2f} s"
+            ax.axhline(r, color="0.3", ls=ls, lw=1.2, label=label)
+            ax.text(x[-1], r - 1, f"{r:.1f} % [{lo:.1f}, {hi:.1f}]", ha="right", va="top", fontsize=7, color="0.3")
+    _x_axis(ax, k, x)
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
 
 
 def _per_knob(results: Mapping, rows: int, height: float):

@@ -349,6 +349,55 @@ def _yerr(mean, lo, hi):
     return [np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)]
 
 
+def _success_panel(ax, rows: list, cross: list, s: np.ndarray, v: float, su: dict, handles: dict) -> None:
+    """One vmax panel of :func:`plot_study`: success (%, 95 % Wilson) per method vs s; the cross case open squares."""
+    from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS
+
+    offsets = np.linspace(-0.12, 0.12, len(METHODS))
+    for j, m in enumerate(METHODS):
+        lo, rate, hi = (np.array([r["by_vmax"][v]["success"][m][i] for r in rows]) * 100 for i in range(3))
+        h = ax.errorbar(
+            s + offsets[j],
+            rate,
+            yerr=_yerr(rate, lo, hi),
+            marker=METHOD_MARKERS[m],
+            color=METHOD_COLORS[m],
+            capsize=3,
+            label=METHOD_LABELS[m],
+        )
+        handles.setdefault(METHOD_LABELS[m], h)
+    for r in cross:
+        for j, m in enumerate(("rals", "fused", "fused_time")):
+            lo, rate, hi = (100 * x for x in r["by_vmax"][v]["success"][m])
+            label = f"{METHOD_LABELS[m]}, net of s = {r['train_level']:g} on s = {r['eval_level']:g} (open)"
+            x = [r["eval_level"] + 0.25 + 0.07 * j]
+            h = ax.errorbar(x, [rate], yerr=_yerr(rate, lo, hi), marker="s", mfc="none", color=METHOD_COLORS[m],
+                            capsize=3, linestyle="none", label=label)  # fmt: skip
+            handles.setdefault(label, h)
+    ax.set_xlabel("throw variability s (evaluation throws)")
+    ax.set_ylabel("success rate, % (95 % Wilson)")
+    ax.set_title(f"vmax {v:g} deg/s, S = {su['switch_samples']}, {su['snr_db']:g} dB, n = {su['n_launches']}")
+    ax.set_xticks(s)
+    ax.set_xlim(s.min() - 0.3, s.max() + 0.5)
+    ax.grid(alpha=0.3)
+
+
+def _mse_panel(ax, rows: list, cross: list, s: np.ndarray, key: str, su: dict, handles: dict) -> None:
+    """One MSE panel of :func:`plot_study`: the nets' test MSE ("pos" or "vel", 95 % normal) vs s, cross marked."""
+    mean, lo, hi = (np.array([r["test"][key][i] for r in rows]) for i in range(3))
+    h = ax.errorbar(s, mean, yerr=_yerr(mean, lo, hi), marker="o", color="k", capsize=4)
+    handles.setdefault("net trained at its own s (test MSE)", h)
+    for r in cross:
+        m, lo_c, hi_c = r["test"][key]
+        x = [r["eval_level"] + 0.05]
+        h = ax.errorbar(x, [m], yerr=_yerr(m, lo_c, hi_c), marker="s", color="C3", capsize=4, linestyle="none")
+        handles.setdefault(f"net of s = {r['train_level']:g} on s = {r['eval_level']:g} (test MSE)", h)
+    ax.set_yscale("log")
+    ax.set_xlabel("throw variability s (evaluation throws)")
+    ax.set_xticks(s)
+    ax.grid(alpha=0.3, which="both")
+
+
 def plot_study(study: dict, path: str | Path, *, note: str | None = None) -> Path:
     """Figure: success rate vs s, one panel per vmax (every method, 95 % Wilson), then the nets' test MSE.
 
@@ -367,7 +416,7 @@ def plot_study(study: dict, path: str | Path, *, note: str | None = None) -> Pat
     # A Figure of its own, as every figure of the package: no pyplot state, no backend switched.
     from matplotlib.figure import Figure
 
-    from rals_jax.experiments.figures import METHOD_COLORS, METHOD_LABELS, METHOD_MARKERS, add_note
+    from rals_jax.experiments.figures import add_note
 
     rows = [r for r in study["rows"] if r["train_level"] == r["eval_level"]]
     cross = [r for r in study["rows"] if r["train_level"] != r["eval_level"]]
@@ -377,44 +426,9 @@ def plot_study(study: dict, path: str | Path, *, note: str | None = None) -> Pat
     ncol = max(len(vmaxes), 3)
     fig = Figure(figsize=(4.6 * ncol, 8.4))
     axes = fig.subplots(2, ncol, squeeze=False)
-    offsets = np.linspace(-0.12, 0.12, len(METHODS))
     handles = {}
     for k, v in enumerate(vmaxes):
-        ax = axes[0, k]
-        for j, m in enumerate(METHODS):
-            lo, rate, hi = (np.array([r["by_vmax"][v]["success"][m][i] for r in rows]) * 100 for i in range(3))
-            h = ax.errorbar(
-                s + offsets[j],
-                rate,
-                yerr=_yerr(rate, lo, hi),
-                marker=METHOD_MARKERS[m],
-                color=METHOD_COLORS[m],
-                capsize=3,
-                label=METHOD_LABELS[m],
-            )
-            handles.setdefault(METHOD_LABELS[m], h)
-        for r in cross:
-            for j, m in enumerate(("rals", "fused", "fused_time")):
-                lo, rate, hi = (100 * x for x in r["by_vmax"][v]["success"][m])
-                label = f"{METHOD_LABELS[m]}, net of s = {r['train_level']:g} on s = {r['eval_level']:g} (open)"
-                h = ax.errorbar(
-                    [r["eval_level"] + 0.25 + 0.07 * j],
-                    [rate],
-                    yerr=_yerr(rate, lo, hi),
-                    marker="s",
-                    mfc="none",
-                    color=METHOD_COLORS[m],
-                    capsize=3,
-                    linestyle="none",
-                    label=label,
-                )
-                handles.setdefault(label, h)
-        ax.set_xlabel("throw variability s (evaluation throws)")
-        ax.set_ylabel("success rate, % (95 % Wilson)")
-        ax.set_title(f"vmax {v:g} deg/s, S = {su['switch_samples']}, {su['snr_db']:g} dB, n = {su['n_launches']}")
-        ax.set_xticks(s)
-        ax.set_xlim(s.min() - 0.3, s.max() + 0.5)
-        ax.grid(alpha=0.3)
+        _success_panel(axes[0, k], rows, cross, s, v, su, handles)
     lows = [ax.get_ylim()[0] for ax in axes[0, : len(vmaxes)]]
     for ax in axes[0, : len(vmaxes)]:
         ax.set_ylim(min(lows), 100)
@@ -424,27 +438,9 @@ def plot_study(study: dict, path: str | Path, *, note: str | None = None) -> Pat
         (axes[1, 0], "pos", "m²", "release position"),
         (axes[1, 1], "vel", "(m/s)²", "release velocity"),
     ):
-        mean, lo, hi = (np.array([r["test"][key][i] for r in rows]) for i in range(3))
-        h = ax.errorbar(s, mean, yerr=_yerr(mean, lo, hi), marker="o", color="k", capsize=4)
-        handles.setdefault("net trained at its own s (test MSE)", h)
-        for r in cross:
-            m, lo_c, hi_c = r["test"][key]
-            h = ax.errorbar(
-                [r["eval_level"] + 0.05],
-                [m],
-                yerr=_yerr(m, lo_c, hi_c),
-                marker="s",
-                color="C3",
-                capsize=4,
-                linestyle="none",
-            )
-            handles.setdefault(f"net of s = {r['train_level']:g} on s = {r['eval_level']:g} (test MSE)", h)
-        ax.set_yscale("log")
-        ax.set_xlabel("throw variability s (evaluation throws)")
+        _mse_panel(ax, rows, cross, s, key, su, handles)
         ax.set_ylabel(f"test MSE per component, {unit}")
         ax.set_title(f"Model 2 (H = 5, {su['snr_db']:g} dB), {title}")
-        ax.set_xticks(s)
-        ax.grid(alpha=0.3, which="both")
     for ax in axes[1, 2:]:
         ax.axis("off")
     axes[1, 2].legend(list(handles.values()), list(handles.keys()), loc="center", fontsize=9, frameon=False)
