@@ -52,7 +52,7 @@ import numpy as np
 from rals_jax.config import Config, Params, StaticConfig, check_params
 from rals_jax.engine.axes import Grid
 from rals_jax.engine.checks import check_launches, check_predictor
-from rals_jax.engine.chunks import chunk_size, release_states  # noqa: F401  (tests patch it here)
+from rals_jax.engine.chunks import chunk_size
 from rals_jax.engine.grid import make_plan, resolve_models
 from rals_jax.engine.run_keys import simulate_keys
 from rals_jax.estimate.anticipation import Predictor, TrainedModels, make_predictor, warn_snr_mismatch

@@ -148,10 +148,10 @@ class Comparison:
         return "\n".join([head, *self.problems])
 
 
-def _crossed(a: np.ndarray, b: np.ndarray, threshold: float, margin: float) -> np.ndarray:
+def _crossed(a: float, b: float, threshold: float, margin: float) -> bool:
     """The two values lie on either side of the threshold, both within the margin of it."""
-    near = (np.abs(a - threshold) <= margin) & (np.abs(b - threshold) <= margin) & (a >= 0) & (b >= 0)
-    return near & ((a < threshold) != (b < threshold))
+    near = abs(a - threshold) <= margin and abs(b - threshold) <= margin and a >= 0 and b >= 0
+    return bool(near and (a < threshold) != (b < threshold))
 
 
 def _flip_reason(g: dict, w: dict, i: int, tol: Tolerance) -> str:
@@ -159,7 +159,7 @@ def _flip_reason(g: dict, w: dict, i: int, tol: Tolerance) -> str:
     r, m = tol.catch_radius_m, tol.margin_m
     gc, wc = bool(g["caught"][i]), bool(w["caught"][i])
     if gc != wc:
-        if _crossed(g["min_distance_m"][i : i + 1], w["min_distance_m"][i : i + 1], r, m)[0]:
+        if _crossed(g["min_distance_m"][i], w["min_distance_m"][i], r, m):
             return ""
         return (
             f"caught {wc} -> {gc} but min_distance_m {w['min_distance_m'][i]:.6g} -> {g['min_distance_m'][i]:.6g} m "
@@ -173,7 +173,7 @@ def _flip_reason(g: dict, w: dict, i: int, tol: Tolerance) -> str:
     if "has_target" in w and bool(g["has_target"][i]) != bool(w["has_target"][i]):
         return ""  # counted against max_target_flips by the caller
     if g["cause"][i] != w["cause"][i]:
-        if _crossed(g["target_error_m"][i : i + 1], w["target_error_m"][i : i + 1], r, m)[0]:
+        if _crossed(g["target_error_m"][i], w["target_error_m"][i], r, m):
             return ""
         return (
             f"cause {w['cause'][i]} -> {g['cause'][i]} but target_error_m {w['target_error_m'][i]:.6g} -> "

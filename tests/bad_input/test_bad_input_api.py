@@ -46,7 +46,8 @@ def nothing_compiles(monkeypatch):
     def trip(*a, **k):
         raise AssertionError("the run was reached: the bad input was not refused up front")
 
-    for name in ("_trace_jit", "release_states", "make_plan"):
+    # simulate reaches the release states only through make_plan (engine/grid.py).
+    for name in ("_trace_jit", "make_plan"):
         monkeypatch.setattr(sim_mod, name, trip)
 
 

@@ -78,7 +78,7 @@ def nothing_runs(monkeypatch):
         return fail
 
     for mod, names in (
-        (sim_mod, ("_trace_jit", "release_states", "make_plan")),
+        (sim_mod, ("_trace_jit", "make_plan")),
         # Where the chunk driver looks its kernels up (engine/chunks.py imports them from engine/kernels.py).
         (chunks_mod, ("sharded_core", "sharded_release", "sharded_exit_times")),
         (grid_mod, ("sample_launches", "release_states", "exit_times", "run_chunks")),
