@@ -61,14 +61,19 @@ def remove_stale_temps_of(path: str | os.PathLike, suffix: str = "", stale_after
     Returns:
       the paths removed.
     """
-    import time
-
     folder = os.path.dirname(os.path.abspath(os.fspath(path)))
     pattern = os.path.join(glob.escape(folder), glob.escape(temp_prefix(path)) + "*" + glob.escape(suffix))
+    return _unlink_matching(pattern, older_than_s=stale_after_s)
+
+
+def _unlink_matching(pattern: str, older_than_s: float = 0.0) -> list[str]:
+    """Delete the regular files (not links) matching the glob ``pattern`` older than ``older_than_s``; their paths."""
+    import time
+
     removed = []
     for p in glob.glob(pattern):
         try:
-            if os.path.islink(p) or not os.path.isfile(p) or time.time() - os.path.getmtime(p) < stale_after_s:
+            if os.path.islink(p) or not os.path.isfile(p) or time.time() - os.path.getmtime(p) < older_than_s:
                 continue
             os.unlink(p)
         except FileNotFoundError:
@@ -88,17 +93,8 @@ def remove_stale_temps(folder: str | os.PathLike, suffixes: Iterable[str]) -> li
     Returns:
       the paths removed.
     """
-    removed = []
-    for suffix in suffixes:
-        for p in glob.glob(os.path.join(glob.escape(os.fspath(folder)), f"{TMP_PREFIX}*{suffix}")):
-            if not os.path.isfile(p) or os.path.islink(p):
-                continue
-            try:
-                os.unlink(p)
-            except FileNotFoundError:
-                continue
-            removed.append(p)
-    return removed
+    folder = glob.escape(os.fspath(folder))
+    return [p for suffix in suffixes for p in _unlink_matching(os.path.join(folder, f"{TMP_PREFIX}*{suffix}"))]
 
 
 def hash_array(h: Any, name: str, a: Any) -> None:
